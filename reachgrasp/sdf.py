@@ -66,6 +66,7 @@ __all__ = [
 
 Method = Literal["edt", "fmm"]
 _BIG = 1e30  # "no feature yet" in squared-distance arrays
+_EDGE_TOL = 1e-9  # grid-index units: a pose this close to the box counts as on it (float noise in poses())
 _FORMAT = "reachgrasp.sdf/1"
 _warned_no_numba = False
 
@@ -329,13 +330,14 @@ if HAVE_NUMBA:
                         i0 = 0
                         i1 = 0
                         tt = 0.0
-                        ex[ax] = x * a[ax]
+                        ex[ax] = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
                     else:
                         xc = min(max(x, 0.0), n - 1.0)
                         i0 = min(int(math.floor(xc)), n - 2)
                         tt = xc - i0
                         i1 = i0 + 1
-                        ex[ax] = (x - xc) * a[ax]
+                        dx = x - xc
+                        ex[ax] = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
                     d2 += ex[ax] * ex[ax]
                     lo_i[ax] = i0 * strides[ax]
                     hi_i[ax] = i1 * strides[ax]
@@ -406,13 +408,13 @@ def _query_numpy(vals, shape, mins, steps, a, periodic, poses, want_grad):
             i1 = (i0 + 1) % n
         elif n == 1:
             i0 = i1 = np.zeros(N, np.int64)
-            ex[:, ax] = xa * a[ax]
+            ex[:, ax] = np.where(np.abs(xa) > _EDGE_TOL, xa * a[ax], 0.0)
         else:
             xc = np.clip(xa, 0.0, n - 1.0)
             i0 = np.minimum(np.floor(xc).astype(np.int64), n - 2)
             t[:, ax] = xc - i0
             i1 = i0 + 1
-            ex[:, ax] = (xa - xc) * a[ax]
+            ex[:, ax] = np.where(np.abs(xa - xc) > _EDGE_TOL, (xa - xc) * a[ax], 0.0)
         lo[:, ax] = i0 * strides[ax]
         hi[:, ax] = i1 * strides[ax]
     v = np.zeros(N)
