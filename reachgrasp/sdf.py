@@ -596,22 +596,27 @@ class ReachabilitySDF:
         if not path.is_file():
             raise ValueError(f"SDF file not found: {path}")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                missing = [k for k in ("values", "mask_bits", "meta") if k not in z.files]
-                if missing:
-                    raise ValueError(f"{path}: not a reachability SDF file (missing {missing})")
+            z = np.load(path, allow_pickle=False)
+        except Exception as e:
+            raise ValueError(f"{path}: not a readable .npz file ({type(e).__name__})") from None
+        with z:
+            missing = [k for k in ("values", "mask_bits", "meta") if k not in z.files]
+            if missing:
+                raise ValueError(f"{path}: not a reachability SDF file (missing {missing})")
+            try:
                 meta = json.loads(str(z["meta"]))
                 values = z["values"]
                 bits = z["mask_bits"]
-        except ValueError:
-            raise
-        except Exception as e:
-            raise ValueError(f"{path}: cannot read as .npz ({e})") from None
+            except Exception as e:
+                raise ValueError(f"{path}: corrupt SDF file ({e})") from None
         if meta.get("format") != _FORMAT:
             raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
-        grid = GridSpec.from_dict(meta["grid"])
-        mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(grid.shape)
-        params = SDFParams(**meta["params"])
+        try:
+            grid = GridSpec.from_dict(meta["grid"])
+            mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(grid.shape)
+            params = SDFParams(**meta["params"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}: corrupt SDF metadata ({e})") from None
         return cls(values, grid, mask, params, values.dtype.type)
 
     def info(self) -> dict[str, Any]:

@@ -341,3 +341,79 @@ def test_module_imports_without_numba():
 
     code = "import sys; sys.modules['numba'] = None; import reachgrasp.sdf as s; assert not s.HAVE_NUMBA"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# -- plotting and CLI -----------------------------------------------------------------------------------------
+def test_plot_cross_sections_writes_a_png(tmp_path, grid, blob, blob_sdf):
+    from reachgrasp.plotting import orientation_indices, plot_cross_sections
+
+    out = plot_cross_sections(blob, grid, blob_sdf, 0.15, [(1, 2, 0), (0.0, 0.0, PI / 2)], tmp_path / "x.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert orientation_indices(grid, (0.0, 0.0, PI - 0.01)) == [(1, 2, 0)]  # nearest, wrapping to -pi
+    with pytest.raises(ValueError, match="out of range"):
+        orientation_indices(grid, (0, 0, 99))
+
+
+@pytest.fixture
+def fake_space_module(monkeypatch, grid, blob):
+    """Stand-in for reachgrasp.reachability (written elsewhere): ReachabilitySpace.load(path) -> .mask, .grid."""
+    import json as _json
+    import sys
+
+    class ReachabilitySpace:
+        def __init__(self, mask, g):
+            self.mask, self.grid, self.joint_solutions = mask, g, None
+
+        @classmethod
+        def load(cls, path):
+            z = np.load(path)
+            return cls(z["mask"], GridSpec.from_dict(_json.loads(str(z["grid"]))))
+
+    mod = types.ModuleType("reachgrasp.reachability")
+    mod.ReachabilitySpace = ReachabilitySpace
+    monkeypatch.setitem(sys.modules, "reachgrasp.reachability", mod)
+    return lambda path: np.savez(path, mask=blob, grid=_json.dumps(grid.to_dict()))
+
+
+def test_cli_build_info_plot(tmp_path, fake_space_module, blob):
+    import json as _json
+
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    fake_space_module(tmp_path / "space.npz")
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[[obstacles]]\ntype = "sphere"\nradius = 0.1\npose = [0.25, 0, 0.15, 0, 0, 0]\n')
+    run = CliRunner().invoke
+    r = run(app, ["sdf", "build", str(tmp_path / "space.npz"), "-o", str(tmp_path / "f.npz"), "--res-rot", "pi/4",
+                  "--r", "2", "--obstacles", str(scene), "--json"])
+    assert r.exit_code == 0, r.output
+    out = _json.loads(r.output.strip().splitlines()[-1])
+    assert out["cells_blocked_by_obstacles"] > 0 and out["reachable_cells"] == blob.sum() - out["cells_blocked_by_obstacles"]
+    r = run(app, ["sdf", "info", str(tmp_path / "f.npz"), "--json"])
+    assert r.exit_code == 0 and _json.loads(r.output)["params"]["r"] == 2.0
+    r = run(app, ["sdf", "plot", str(tmp_path / "f.npz"), "-o", str(tmp_path / "p.png"), "--z", "0.1", "--rpy", "0,0,pi/2"])
+    assert r.exit_code == 0 and (tmp_path / "p.png").is_file()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["sdf", "info", "missing.npz"],
+        ["sdf", "build", "missing.npz", "-o", "x.npz"],
+        ["sdf", "build", "SPACE", "-o", "x.npz", "--res-lin", "-1"],
+        ["sdf", "build", "SPACE", "-o", "x.npz", "--method", "magic"],
+        ["sdf", "build", "SPACE", "-o", "x.npz", "--obstacles", "missing.toml"],
+    ],
+)
+def test_cli_bad_input_exits_2_without_traceback(tmp_path, fake_space_module, args):
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    fake_space_module(tmp_path / "space.npz")
+    args = [str(tmp_path / "space.npz") if a == "SPACE" else a for a in args]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
