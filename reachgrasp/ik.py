@@ -74,6 +74,13 @@ class IKSettings:
     stall_every: int = 8  # give up a start if E did not drop by stall_ratio over this many iterations
     stall_ratio: float = 0.5
     seed: int = 0
+    backend: str = "numba"  # "numba" (compiled per-target loop) or "numpy" (vectorised across targets)
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("numba", "numpy"):
+            raise ValueError(f"IKSettings.backend must be 'numba' or 'numpy', got {self.backend!r}")
+        if self.max_iter < 1 or self.restarts < 0 or self.stall_every < 1:
+            raise ValueError("IKSettings: max_iter >= 1, restarts >= 0, stall_every >= 1 required")
 
     @property
     def hash(self) -> str:
@@ -227,6 +234,24 @@ class IKSolver:
         self, T: NDArray[np.float64], q0: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], int]:
         """Run LM from ``q0`` (N, n_dof) towards ``T`` (N, 4, 4). Returns (q, converged, pose-iterations)."""
+        if self.settings.backend == "numpy":
+            return self.lm_numpy(T, q0)
+        from ._ik_kernel import lm_batch
+
+        s, ch = self.settings, self.chain
+        q, conv, n_it = lm_batch(
+            ch.F_R, ch.F_p, ch.prismatic, ch.order, ch.tip_R, ch.tip_p,
+            np.nan_to_num(self.lower), np.nan_to_num(self.upper), self.limited, self.continuous,
+            np.ascontiguousarray(T[:, :3, :3]), np.ascontiguousarray(T[:, :3, 3]),
+            np.ascontiguousarray(q0, dtype=np.float64),
+            s.max_iter, s.tol_pos, s.tol_rot, s.damping, s.stall_every, s.stall_ratio,
+        )  # fmt: skip
+        return q, conv, int(n_it)
+
+    def lm_numpy(
+        self, T: NDArray[np.float64], q0: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], int]:
+        """The same LM, vectorised across targets in numpy (active-set compaction)."""
         s = self.settings
         ch = self.chain
         N = len(q0)

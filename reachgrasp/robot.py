@@ -97,8 +97,6 @@ class RobotConfig:
     grids: dict[str, GridSpec]
     default_grid: str
     T_ee_palm_override: NDArray[np.float64] | None = None
-    # link -> convex piece meshes (in the link's collision-mesh coordinates) that replace its mesh.
-    collision_pieces: dict[str, tuple[Path, ...]] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
@@ -167,25 +165,6 @@ class RobotConfig:
         if not isinstance(keep_mesh, list) or not all(isinstance(k, str) for k in keep_mesh):
             raise RobotConfigError(path, "collision.keep_mesh", "expected a list of link names")
 
-        pieces_raw = raw.get("collision", {}).get("convex_pieces", {})
-        if not isinstance(pieces_raw, dict):
-            raise RobotConfigError(path, "collision.convex_pieces", "expected a table of link = [mesh files] or \"glob\"")
-        pieces: dict[str, tuple[Path, ...]] = {}
-        for link, spec in pieces_raw.items():
-            fname = f"collision.convex_pieces.{link}"
-            if isinstance(spec, str):
-                files = sorted(root.glob(spec))
-            elif isinstance(spec, list) and all(isinstance(f, str) for f in spec):
-                files = [root / f for f in spec]
-            else:
-                raise RobotConfigError(path, fname, "expected a list of mesh files or a glob string")
-            if not files:
-                raise RobotConfigError(path, fname, f"no mesh file matches {spec!r}")
-            for f in files:
-                if not f.is_file():
-                    raise RobotConfigError(path, fname, f"file not found: {f}")
-            pieces[link] = tuple(f.resolve() for f in files)
-
         env = raw.get("environment", [])
         if not isinstance(env, list) or not all(isinstance(e, dict) for e in env):
             raise RobotConfigError(path, "environment", "expected an array of tables ([[environment]])")
@@ -234,7 +213,6 @@ class RobotConfig:
             home=floats("home"),
             collision_geometry=coll,
             collision_keep_mesh=tuple(keep_mesh),
-            collision_pieces=pieces,
             environment=tuple(env),
             hand_radius=float(radius),
             grids=grids,
@@ -294,11 +272,7 @@ class Robot:
             for link in config.collision_keep_mesh:
                 if not mf.existFrame(link):
                     raise RobotConfigError(path, "collision.keep_mesh", f"unknown link {link!r}")
-            for link in config.collision_pieces:
-                if not mf.existFrame(link):
-                    raise RobotConfigError(path, f"collision.convex_pieces.{link}", f"unknown link {link!r}")
             _to_convex_hulls(geom, keep=set(config.collision_keep_mesh), frames=m.frames)
-            geom = _replace_with_pieces(geom, config.collision_pieces, frames=m.frames)
         geom.addAllCollisionPairs()
         if config.srdf is not None:
             pin.removeCollisionPairs(m, geom, str(config.srdf))
@@ -368,7 +342,6 @@ class Robot:
         h = hashlib.sha256()
         files = [self.config.path, self.config.urdf] + ([self.config.srdf] if self.config.srdf else [])
         files += [Path(p) for p in self.mesh_files]
-        files += [f for fs in self.config.collision_pieces.values() for f in fs]
         for f in files:
             h.update(Path(f).name.encode())
             h.update(Path(f).read_bytes())
@@ -459,36 +432,6 @@ def _to_convex_hulls(geom: Any, keep: set[str], frames: Any) -> None:
         if isinstance(g, coal.BVHModelBase):
             g.buildConvexHull(True, "Qt")
             obj.geometry = g.convex
-
-
-def _replace_with_pieces(geom: Any, pieces: dict[str, tuple[Path, ...]], frames: Any) -> Any:
-    """Return a geometry model where each link in ``pieces`` has its mesh replaced by convex pieces.
-
-    The pieces are in the coordinates of the link's collision mesh (same placement and scale), so
-    SRDF filtering by link name still applies to them. Pairs are rebuilt later by the caller.
-    """
-    if not pieces:
-        return geom
-    import coal
-    import pinocchio as pin
-    import trimesh
-
-    out = pin.GeometryModel()
-    for obj in geom.geometryObjects:
-        link = frames[obj.parentFrame].name
-        if link not in pieces:
-            out.addGeometryObject(obj)
-            continue
-        scale = np.asarray(obj.meshScale, dtype=np.float64)
-        for k, f in enumerate(pieces[link]):
-            tm = trimesh.load(str(f), force="mesh")
-            pts = coal.StdVec_Vec3s()
-            for v in np.asarray(tm.vertices, dtype=np.float64) * scale:
-                pts.append(v)
-            hull = coal.Convex.convexHull(pts, True, "Qt")
-            piece = pin.GeometryObject(f"{obj.name}_piece{k}", obj.parentJoint, obj.parentFrame, obj.placement, hull)
-            out.addGeometryObject(piece)
-    return out
 
 
 _CACHE: dict[tuple[str, str | None], Robot] = {}
