@@ -45,6 +45,7 @@ __all__ = [
     "SF_MIN_COS",
     "SF_CLOSE",
     "FC_TOL",
+    "FC_TOL_6D",
 ]
 
 SF_MAX_DISTANCE_MM = 50.0
@@ -56,6 +57,10 @@ SF_CLOSE = 0.25
 FC_TOL = 1e-12
 """Relative tolerance: an epsilon below FC_TOL * (largest point norm) is reported as -1 (origin on the boundary).
 GraspIt joggles the input (qhull QJ), which makes that case random; we call it "no force closure"."""
+FC_TOL_6D = 1e-8
+"""Same for the 6-D GWS, looser because qhull's joggle (QJ, ~1e-11 relative) inflates rank-deficient wrench sets
+(e.g. two point contacts, which cannot resist torque about the line through them) to slivers with epsilon of
+the joggle's size."""
 
 
 def point_contact_edges(n_dirs: int = 8) -> NDArray[np.float64]:
@@ -544,14 +549,16 @@ def gws_quality(wrenches: ArrayLike) -> GWSQuality:
     w = np.asarray(wrenches, dtype=np.float64)
     if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
         return GWSQuality(-1.0, 0.0)
+    scale = float(np.linalg.norm(w, axis=1).max())
+    if scale == 0.0:
+        return GWSQuality(-1.0, 0.0)
     try:
         hull = ConvexHull(w, qhull_options="QJ")
     except (QhullError, ValueError):
         return GWSQuality(-1.0, 0.0)
     off = -hull.equations[:, -1]
     eps = float(off.min())
-    scale = float(np.linalg.norm(w, axis=1).max())
-    if eps <= FC_TOL * scale:
+    if eps <= FC_TOL_6D * scale:
         eps = -1.0
     return GWSQuality(eps, float(hull.volume))
 
