@@ -273,24 +273,6 @@ def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
 # =============================================================================================================
 if HAVE_NUMBA:
 
-    @njit(cache=True, inline="always")
-    def _collapse(cv, buf, t, k):  # pragma: no cover - compiled
-        """Multilinear collapse of 64 corner values; along axis ``k`` take the difference (d/du_k) instead."""
-        for i in range(64):
-            buf[i] = cv[i]
-        n = 64
-        for ax in range(5, -1, -1):  # the top bit first: pairs (i, i + n/2)
-            half = n // 2
-            if ax == k:
-                for i in range(half):
-                    buf[i] = buf[i + half] - buf[i]
-            else:
-                ta = t[ax]
-                for i in range(half):
-                    buf[i] = (1.0 - ta) * buf[i] + ta * buf[i + half]
-            n = half
-        return buf[0]
-
     @njit(parallel=True, cache=True, fastmath=False)
     def _query_numba(vals, shape, mins, steps, a, periodic, poses, want_grad, out, grad):  # pragma: no cover
         N = poses.shape[0]
@@ -306,10 +288,8 @@ if HAVE_NUMBA:
             hi_i = np.empty(6, dtype=np.int64)
             t = np.empty(6)
             ex = np.empty(6)
-            wc = np.empty(6)
             gv = np.empty(6)
-            cv = np.empty(64)
-            buf = np.empty(64)
+            dw = np.empty((4, 4))
             for q in range(c * chunk, min((c + 1) * chunk, N)):
                 d2 = 0.0
                 for ax in range(6):
@@ -344,14 +324,48 @@ if HAVE_NUMBA:
                     t[ax] = tt
                 v = 0.0
                 if want_grad:
-                    for corner in range(64):  # bit ax of corner = upper sample along axis ax
-                        idx = 0
-                        for ax in range(6):
-                            idx += hi_i[ax] if (corner >> ax) & 1 else lo_i[ax]
-                        cv[corner] = vals[idx]
-                    v = _collapse(cv, buf, t, -1)
+                    # Same nesting as below, carrying d(weight)/du_j for the axes already fixed (dw[level, j]).
+                    l5 = lo_i[5]
+                    h5 = hi_i[5]
+                    t5 = t[5]
                     for ax in range(6):
-                        gv[ax] = _collapse(cv, buf, t, ax)
+                        gv[ax] = 0.0
+                    for b0 in range(2):
+                        j0 = hi_i[0] if b0 else lo_i[0]
+                        w0 = t[0] if b0 else 1.0 - t[0]
+                        dw[0, 0] = 1.0 if b0 else -1.0
+                        for b1 in range(2):
+                            j1 = j0 + (hi_i[1] if b1 else lo_i[1])
+                            f1 = t[1] if b1 else 1.0 - t[1]
+                            w1 = w0 * f1
+                            dw[1, 0] = dw[0, 0] * f1
+                            dw[1, 1] = w0 if b1 else -w0
+                            for b2 in range(2):
+                                j2 = j1 + (hi_i[2] if b2 else lo_i[2])
+                                f2 = t[2] if b2 else 1.0 - t[2]
+                                w2 = w1 * f2
+                                for j in range(2):
+                                    dw[2, j] = dw[1, j] * f2
+                                dw[2, 2] = w1 if b2 else -w1
+                                for b3 in range(2):
+                                    j3 = j2 + (hi_i[3] if b3 else lo_i[3])
+                                    f3 = t[3] if b3 else 1.0 - t[3]
+                                    w3 = w2 * f3
+                                    for j in range(3):
+                                        dw[3, j] = dw[2, j] * f3
+                                    dw[3, 3] = w2 if b3 else -w2
+                                    for b4 in range(2):
+                                        j4 = j3 + (hi_i[4] if b4 else lo_i[4])
+                                        f4 = t[4] if b4 else 1.0 - t[4]
+                                        w4 = w3 * f4
+                                        va = float(vals[j4 + l5])
+                                        vb = float(vals[j4 + h5])
+                                        lerp = (1.0 - t5) * va + t5 * vb
+                                        v += w4 * lerp
+                                        for j in range(4):
+                                            gv[j] += dw[3, j] * f4 * lerp
+                                        gv[4] += (w3 if b4 else -w3) * lerp
+                                        gv[5] += w4 * (vb - va)
                 else:
                     # Nested over the first five axes, the last (contiguous) axis as one lerp.
                     l5 = lo_i[5]
