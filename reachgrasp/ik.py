@@ -65,7 +65,7 @@ class IKSettings:
     """Solver settings (m, rad). ``hash`` keys cached reachability chunks."""
 
     max_iter: int = 40  # LM iterations per start
-    restarts: int = 10  # random starts after the deterministic ones
+    restarts: int = 6  # random starts after the deterministic ones (more add <0.1 % on the Fetch grid)
     tol_pos: float = 1e-7  # convergence (m)
     tol_rot: float = 1e-6  # convergence (rad)
     accept_pos: float = 1e-3  # a solution counts if FK is within this (m) ...

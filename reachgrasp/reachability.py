@@ -464,7 +464,9 @@ def build_reachability(
                     bar.update(r.stop - r.start)
     finally:
         bar.close()
-    return assemble(robot, grid, settings, [results[c] for c in wanted], time.perf_counter() - t0)
+    space = assemble(robot, grid, settings, [results[c] for c in wanted], time.perf_counter() - t0)
+    space.extra.update(chunk_size=chunk_size, algo_version=ALGO_VERSION, chunks_built=len(wanted), n_chunks=n_chunks)
+    return space
 
 
 def assemble(

@@ -1,7 +1,219 @@
-"""CLI commands (reachability)."""
+"""CLI commands: ``reachgrasp reachability build | info | query`` and ``reachgrasp ik``.
+
+Poses are ``"x y z roll pitch yaw"`` in the robot base frame (m, rad; RPY = Rz(yaw) Ry(pitch) Rx(roll)).
+Heavy modules are imported inside each command. Bad input prints one line on stderr and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Optional
 
 import typer
 
+reach_app = typer.Typer(
+    help="Offline reachability spaces: build on a pose grid, inspect, query stored labels.", no_args_is_help=True
+)
+
+
+def _fail(msg: str) -> None:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code=2)
+
+
+def _emit(data: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        typer.echo(json.dumps(data))
+        return
+    for k, v in data.items():
+        typer.echo(f"{k}: {v}")
+
+
+def _parse_pose(text: str, option: str = "--pose") -> list[float]:
+    """'x y z roll pitch yaw' (commas allowed; angles may be expressions of pi) -> 6 floats."""
+    from reachgrasp.grid import _parse_number
+
+    parts = text.replace(",", " ").split()
+    if len(parts) != 6:
+        _fail(f"{option}: expected 6 numbers 'x y z roll pitch yaw', got {len(parts)} in {text!r}")
+    try:
+        vals = [_parse_number(p, option) for p in parts]
+    except ValueError as e:
+        _fail(str(e))
+    if not all(math.isfinite(v) for v in vals):
+        _fail(f"{option}: values must be finite, got {text!r}")
+    return vals
+
+
+def _load_robot(robot: str, group: Optional[str]) -> Any:
+    from reachgrasp.robot import RobotConfigError, load_robot
+
+    try:
+        return load_robot(robot, group=group)
+    except FileNotFoundError as e:
+        _fail(f"--robot: {e}")
+    except RobotConfigError as e:
+        _fail(f"--robot/--group: {e}")
+
+
+def _load_space(path: Path) -> Any:
+    from reachgrasp.reachability import ReachabilitySpace
+
+    try:
+        return ReachabilitySpace.load(path)
+    except FileNotFoundError as e:
+        _fail(str(e))
+    except (ValueError, OSError, KeyError) as e:
+        _fail(f"cannot read reachability space {path}: {e}")
+
+
+def _nan_to_none(q: Any) -> Any:
+    return [None if not math.isfinite(float(v)) else float(v) for v in q]
+
+
+@reach_app.command("build")
+def build(
+    robot: str = typer.Option(..., "--robot", help="Robot name (e.g. fetch) or path to its robot.toml / directory."),
+    grid: Optional[str] = typer.Option(None, "--grid", help="Grid name from the robot config (default: its default grid)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Reachability space .npz to write."),
+    workers: int = typer.Option(1, "--workers", "-w", help="Local worker processes."),
+    group: Optional[str] = typer.Option(None, "--group", help="Planning group (e.g. arm_with_torso); default from config."),
+    chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="Cells per chunk (default: whole z columns, ~5000)."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Chunk cache (default $REACHGRASP_CACHE or ./.reachgrasp_cache)."),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Neither read nor write the chunk cache."),
+    restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
+) -> None:
+    """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk."""
+    if workers < 1:
+        _fail(f"--workers must be >= 1, got {workers}")
+    if chunk_size is not None and chunk_size < 1:
+        _fail(f"--chunk-size must be >= 1, got {chunk_size}")
+    if restarts is not None and restarts < 0:
+        _fail(f"--restarts must be >= 0, got {restarts}")
+    rb = _load_robot(robot, group)
+    try:
+        g = rb.config.grid(grid)
+    except KeyError as e:
+        _fail(f"--grid: {e.args[0]}")
+    from dataclasses import replace
+
+    from reachgrasp.reachability import DEFAULT_BUILD_SETTINGS, build_reachability
+
+    settings = DEFAULT_BUILD_SETTINGS if restarts is None else replace(DEFAULT_BUILD_SETTINGS, restarts=restarts)
+    try:
+        space = build_reachability(rb, g, workers=workers, chunk_size=chunk_size, cache_dir=cache_dir,
+                                   progress=not quiet, settings=settings, use_cache=not no_cache)  # fmt: skip
+    except ValueError as e:
+        _fail(str(e))
+    space.save(out)
+    info = space.info()
+    info["path"] = str(out)
+    info["poses_per_s"] = info["n_poses"] / max(info["build_seconds"], 1e-9)
+    _emit({k: info[k] for k in ("path", "robot", "group", "grid_shape", "n_poses", "n_reachable", "build_seconds", "poses_per_s")}, as_json)
+
+
+@reach_app.command("info")
+def info(
+    path: Path = typer.Argument(..., help="Reachability space .npz."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Describe a reachability space file (robot, grid, counts, build time, IK settings)."""
+    space = _load_space(path)
+    _emit(space.info(), as_json)
+
+
+@reach_app.command("query")
+def query(
+    path: Path = typer.Argument(..., help="Reachability space .npz."),
+    pose: Optional[str] = typer.Option(None, "--pose", help="'x y z roll pitch yaw' in the base frame (m, rad)."),
+    poses: Optional[Path] = typer.Option(None, "--poses", help=".npy file of N x 6 poses (or N x 4 x 4)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Stored label (and joint solution) of the grid cell nearest to each pose; outside the grid = unreachable."""
+    import numpy as np
+
+    if pose is None and poses is None:
+        _fail("give --pose 'x y z roll pitch yaw' or --poses FILE.npy")
+    P = []
+    if pose is not None:
+        P.append(np.asarray([_parse_pose(pose)]))
+    if poses is not None:
+        if not poses.is_file():
+            _fail(f"--poses: file not found: {poses}")
+        try:
+            arr = np.load(poses, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            _fail(f"--poses: cannot read {poses}: {e}")
+        from reachgrasp.rotations import as_pose6
+
+        try:
+            arr = as_pose6(arr)
+        except ValueError as e:
+            _fail(f"--poses: {e}")
+        if not np.all(np.isfinite(arr)):
+            _fail("--poses: values must be finite")
+        P.append(arr)
+    space = _load_space(path)
+    allp = np.concatenate(P)
+    flat, inside = space.cells(allp)
+    reach = space.is_reachable(allp)
+    q = space.joint_solution(allp)
+    from reachgrasp.ik import Reason
+
+    out = []
+    for i in range(len(allp)):
+        reason = None
+        if inside[i] and space.reason is not None:
+            reason = Reason(int(space.reason.reshape(-1)[flat[i]])).name
+        out.append({
+            "pose": [float(v) for v in allp[i]],
+            "inside_grid": bool(inside[i]),
+            "cell": int(flat[i]),
+            "cell_pose": [float(v) for v in space.grid.poses([flat[i]])[0]] if inside[i] else None,
+            "reachable": bool(reach[i]),
+            "reason": reason if inside[i] else "OUTSIDE_GRID",
+            "q": _nan_to_none(q[i]) if reach[i] else None,
+        })  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps({"robot": space.robot_name, "joint_names": list(space.joint_names), "results": out}))
+    else:
+        for r in out:
+            typer.echo(f"{r['pose']}: reachable={r['reachable']} reason={r['reason']} q={r['q']}")
+
+
+def ik(
+    robot: str = typer.Option(..., "--robot", help="Robot name (e.g. fetch) or path to its robot.toml / directory."),
+    pose: str = typer.Option(..., "--pose", help="'x y z roll pitch yaw' of the ee frame in the base frame (m, rad)."),
+    group: Optional[str] = typer.Option(None, "--group", help="Planning group (default from config)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Solve collision-free IK for one pose now, with the failure reason."""
+    p = _parse_pose(pose)
+    rb = _load_robot(robot, group)
+    from reachgrasp.ik import ik_one
+
+    r = ik_one(rb, p)
+    data = {
+        "robot": rb.name,
+        "group": rb.config.group,
+        "ee_frame": rb.config.ee_frame,
+        "base_frame": rb.config.base_frame,
+        "pose": p,
+        "success": r.success,
+        "reason": r.reason.name,
+        "joint_names": list(rb.joint_names),
+        "q": [float(v) for v in r.q] if r.q is not None else None,
+        "pos_err": r.pos_err if r.success else None,
+        "rot_err": r.rot_err if r.success else None,
+    }
+    _emit(data, as_json)
+
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to the root app."""
+    """Add this module's commands to the root app (``reachability`` group and ``ik``)."""
+    app.add_typer(reach_app, name="reachability")
+    app.command("ik")(ik)
