@@ -30,6 +30,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from .rotations import invert_transform, matrix_to_pose7, pose6_to_matrix, pose7_to_matrix
 
+try:  # optional: mesh containment/distance kernels (numpy fallback below)
+    from numba import njit, prange
+
+    _HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    _HAVE_NUMBA = False
+
 __all__ = [
     "Box",
     "Sphere",
@@ -440,6 +447,25 @@ def _chunks(n_points: int, n_faces: int, budget: int = 2_000_000):
 
 
 def _winding_number(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Generalised winding number (numba kernel when available, else :func:`_winding_number_numpy`)."""
+    if _mesh_kernels() is not None:
+        return _mesh_kernels()[0](np.ascontiguousarray(q), np.ascontiguousarray(tri))
+    return _winding_number_numpy(q, tri)
+
+
+def _point_triangle_distance(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distance to the nearest triangle (numba kernel when available, else :func:`_point_triangle_distance_numpy`)."""
+    if _mesh_kernels() is not None:
+        return _mesh_kernels()[1](np.ascontiguousarray(q), np.ascontiguousarray(tri))
+    return _point_triangle_distance_numpy(q, tri)
+
+
+def _mesh_kernels():
+    """The numba mesh kernels, or None if numba is missing."""
+    return (_winding_number_numba, _point_triangle_distance_numba) if _HAVE_NUMBA else None
+
+
+def _winding_number_numpy(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray[np.float64]:
     """Generalised winding number of points (N, 3) w.r.t. triangles (F, 3, 3): ~1 inside a closed mesh, ~0 outside.
 
     Sum of signed solid angles (Van Oosterom & Strackee) / 4 pi; robust to small holes and to face orientation
@@ -462,7 +488,7 @@ def _winding_number(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray
     return w
 
 
-def _point_triangle_distance(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray[np.float64]:
+def _point_triangle_distance_numpy(q: NDArray[np.float64], tri: NDArray[np.float64]) -> NDArray[np.float64]:
     """Unsigned Euclidean distance (N,) from points (N, 3) to the nearest of triangles (F, 3, 3)."""
     out = np.empty(len(q))
     A, B, C = tri[:, 0], tri[:, 1], tri[:, 2]
@@ -491,6 +517,104 @@ def _point_triangle_distance(q: NDArray[np.float64], tri: NDArray[np.float64]) -
         d2 = np.where(inside, np.minimum(d2, dplane), d2)
         out[sl] = np.sqrt(d2.min(axis=1))
     return out
+
+
+if _HAVE_NUMBA:
+
+    @njit(parallel=True, cache=True)
+    def _winding_number_numba(q, tri):  # pragma: no cover - compiled
+        n, f = q.shape[0], tri.shape[0]
+        out = np.empty(n)
+        for i in prange(n):
+            px, py, pz = q[i, 0], q[i, 1], q[i, 2]
+            acc = 0.0
+            for k in range(f):
+                ax, ay, az = tri[k, 0, 0] - px, tri[k, 0, 1] - py, tri[k, 0, 2] - pz
+                bx, by, bz = tri[k, 1, 0] - px, tri[k, 1, 1] - py, tri[k, 1, 2] - pz
+                cx, cy, cz = tri[k, 2, 0] - px, tri[k, 2, 1] - py, tri[k, 2, 2] - pz
+                la = math.sqrt(ax * ax + ay * ay + az * az)
+                lb = math.sqrt(bx * bx + by * by + bz * bz)
+                lc = math.sqrt(cx * cx + cy * cy + cz * cz)
+                det = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+                den = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb \
+                    + (bx * cx + by * cy + bz * cz) * la
+                acc += math.atan2(det, den)
+            out[i] = abs(acc / (2.0 * math.pi))
+        return out
+
+    @njit(cache=True, inline="always")
+    def _closest_sq(px, py, pz, tri, k):  # pragma: no cover - compiled
+        """Squared distance from p to triangle k (Ericson, Real-Time Collision Detection 5.1.5)."""
+        ax, ay, az = tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2]
+        abx, aby, abz = tri[k, 1, 0] - ax, tri[k, 1, 1] - ay, tri[k, 1, 2] - az
+        acx, acy, acz = tri[k, 2, 0] - ax, tri[k, 2, 1] - ay, tri[k, 2, 2] - az
+        apx, apy, apz = px - ax, py - ay, pz - az
+        d1 = abx * apx + aby * apy + abz * apz
+        d2 = acx * apx + acy * apy + acz * apz
+        if d1 <= 0.0 and d2 <= 0.0:
+            return apx * apx + apy * apy + apz * apz
+        bpx, bpy, bpz = px - tri[k, 1, 0], py - tri[k, 1, 1], pz - tri[k, 1, 2]
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        if d3 >= 0.0 and d4 <= d3:
+            return bpx * bpx + bpy * bpy + bpz * bpz
+        vc = d1 * d4 - d3 * d2
+        if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            v = d1 / (d1 - d3)
+            rx, ry, rz = apx - v * abx, apy - v * aby, apz - v * abz
+            return rx * rx + ry * ry + rz * rz
+        cpx, cpy, cpz = px - tri[k, 2, 0], py - tri[k, 2, 1], pz - tri[k, 2, 2]
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        if d6 >= 0.0 and d5 <= d6:
+            return cpx * cpx + cpy * cpy + cpz * cpz
+        vb = d5 * d2 - d1 * d6
+        if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            w = d2 / (d2 - d6)
+            rx, ry, rz = apx - w * acx, apy - w * acy, apz - w * acz
+            return rx * rx + ry * ry + rz * rz
+        va = d3 * d6 - d5 * d4
+        if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            bcx, bcy, bcz = tri[k, 2, 0] - tri[k, 1, 0], tri[k, 2, 1] - tri[k, 1, 1], tri[k, 2, 2] - tri[k, 1, 2]
+            rx, ry, rz = bpx - w * bcx, bpy - w * bcy, bpz - w * bcz
+            return rx * rx + ry * ry + rz * rz
+        den = va + vb + vc
+        if den == 0.0:  # degenerate (zero-area) triangle: its edges were handled above
+            return apx * apx + apy * apy + apz * apz
+        v = vb / den
+        w = vc / den
+        rx, ry, rz = apx - abx * v - acx * w, apy - aby * v - acy * w, apz - abz * v - acz * w
+        return rx * rx + ry * ry + rz * rz
+
+    @njit(parallel=True, cache=True)
+    def _point_triangle_distance_numba(q, tri):  # pragma: no cover - compiled
+        n, f = q.shape[0], tri.shape[0]
+        # Bounding spheres of the triangles for an early out.
+        cen = np.empty((f, 3))
+        rad = np.empty(f)
+        for k in range(f):
+            for j in range(3):
+                cen[k, j] = (tri[k, 0, j] + tri[k, 1, j] + tri[k, 2, j]) / 3.0
+            r = 0.0
+            for m in range(3):
+                dx, dy, dz = tri[k, m, 0] - cen[k, 0], tri[k, m, 1] - cen[k, 1], tri[k, m, 2] - cen[k, 2]
+                r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
+            rad[k] = r
+        out = np.empty(n)
+        for i in prange(n):
+            px, py, pz = q[i, 0], q[i, 1], q[i, 2]
+            best = np.inf
+            for k in range(f):
+                dx, dy, dz = px - cen[k, 0], py - cen[k, 1], pz - cen[k, 2]
+                lb = math.sqrt(dx * dx + dy * dy + dz * dz) - rad[k]
+                if lb > 0.0 and lb * lb >= best:
+                    continue
+                d = _closest_sq(px, py, pz, tri, k)
+                if d < best:
+                    best = d
+            out[i] = math.sqrt(best)
+        return out
 
 
 Obstacle = Union[Box, Sphere, Cylinder, MeshObstacle]

@@ -160,3 +160,15 @@ def test_load_obstacles_from_toml_and_json(tmp_path):
     assert load_obstacles(tmp_path / "scene.json") == obs
     with pytest.raises(ValueError, match=r"obstacles\[1\]"):
         obstacles_from_config([obs[0].to_dict(), {"type": "box"}])
+
+
+def test_mesh_kernels_numba_and_numpy_agree():
+    from reachgrasp import obstacles as O
+
+    if O._mesh_kernels() is None:
+        pytest.skip("numba not installed")
+    tm = Cylinder(0.1, 0.3, T).to_trimesh()
+    tri = np.asarray(tm.vertices)[tm.faces]
+    P = T[:3, 3] + np.random.default_rng(4).uniform(-0.3, 0.3, (400, 3))
+    np.testing.assert_allclose(O._winding_number(P, tri), O._winding_number_numpy(P, tri), atol=1e-9)
+    np.testing.assert_allclose(O._point_triangle_distance(P, tri), O._point_triangle_distance_numpy(P, tri), atol=1e-12)
