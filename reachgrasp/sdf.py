@@ -739,7 +739,8 @@ def embed_obstacles(
       ``hand_geometry`` = list of ``(coal.CollisionGeometry, T_ee_geom 4x4)`` in the end-effector frame, or
       ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``. Only cells whose position is within ``reach`` (m) of an
       obstacle are tested; ``reach`` defaults to the enclosing radius of ``hand_geometry`` (required with a
-      callable). ``hand_radius`` is ignored.
+      callable). Cells whose position is inside an obstacle are blocked without a test. ``hand_radius`` is
+      ignored.
     * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
       solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
       reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``
@@ -752,6 +753,7 @@ def embed_obstacles(
     mask = space_or_mask.mask if hasattr(space_or_mask, "mask") else space_or_mask
     mask = _check_mask(mask, grid).copy()
     obstacles = list(obstacles)
+    hand_radius = float(hand_radius)
     if not math.isfinite(hand_radius) or hand_radius < 0:
         raise ValueError(f"hand_radius must be finite and >= 0 (m), got {hand_radius!r}")
     if not obstacles:
@@ -769,6 +771,9 @@ def embed_obstacles(
                 reach = _hand_reach(hand_geometry)
         if reach is None:
             raise ValueError("mode='hand' with a hand_collides callable needs reach= (m), the hand's enclosing radius")
+        # The end-effector origin lies on the hand: a position inside an obstacle always collides (this also
+        # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
+        mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
         cand = _candidates(mask, grid, obstacles, reach)
         from .rotations import pose6_to_matrix
 
