@@ -493,7 +493,7 @@ def state_energy(
 
 
 # -- the annealer's evaluator ------------------------------------------------------------------------------------------
-_TIMERS = ("prepare", "collision", "contacts", "closest", "energy")
+_TIMERS = ("prepare", "collision", "contacts", "closest", "sdf", "quality")
 
 
 class SearchEvaluator:
@@ -502,7 +502,8 @@ class SearchEvaluator:
     Per call: one numba pass state -> poses + dofs, the hand collision check, the hand's virtual contacts, the
     object's closest points and one numba pass for SDF lookup + energy. Buffers are reused; the value equals
     :func:`grasp_energy_terms` for the same state. With ``profile=True`` wall time is accumulated per stage in
-    ``timers`` (seconds): prepare, collision, contacts, closest, energy (SDF + contact/quality maths).
+    ``timers`` (seconds): prepare (state -> poses, dofs), collision, contacts (hand FK + frame change), closest
+    (object distance queries), sdf (reachability lookup), quality (contact + potential energy maths).
     """
 
     def __init__(self, scene: Any, energy: GraspEnergy, hand: Any | None = None, sdf: Any | None = "scene", profile: bool = False):
@@ -558,10 +559,14 @@ class SearchEvaluator:
         closest, _, surf_n = self.obj.closest_points(self.pos_obj)
         return self._energy(closest, surf_n)
 
-    def _energy(self, closest: NDArray[np.float64], surf_n: NDArray[np.float64]) -> float:
+    def _lookup(self) -> float:
         t = self.table
+        return _sdf_value(t.vals, t.shape, t.mins, t.steps, t.a, t.periodic, self.T_be) if self.energy.code == 3 else 0.0
+
+    def _energy(self, closest: NDArray[np.float64], surf_n: NDArray[np.float64], R: float | None = None) -> float:
         code = self.energy.code
-        R = _sdf_value(t.vals, t.shape, t.mins, t.steps, t.a, t.periodic, self.T_be) if code == 3 else 0.0
+        if R is None:
+            R = self._lookup()
         self.last_R = R
         e = self.energy
         return _energy_kernel(
@@ -587,9 +592,12 @@ class SearchEvaluator:
         t3 = pc()
         closest, _, surf_n = self.obj.closest_points(self.pos_obj)
         t4 = pc()
-        e = self._energy(closest, surf_n)
+        R = self._lookup()
         t5 = pc()
+        e = self._energy(closest, surf_n, R)
+        t6 = pc()
         tm["contacts"] += t3 - t2
         tm["closest"] += t4 - t3
-        tm["energy"] += t5 - t4
+        tm["sdf"] += t5 - t4
+        tm["quality"] += t6 - t5
         return e
