@@ -140,3 +140,43 @@ def test_pose_parsing_errors_name_the_field():
         with pytest.raises(SceneError, match="object.pose"):
             parse_pose(bad, "object.pose")
     assert Pose.from_matrix(parse_pose([1, 2, 3, 0, 0, 1, 1])).quaternion[2] == pytest.approx(np.sqrt(0.5))
+
+
+# -- CLI: bad input -> one line naming the option, exit code 2, no traceback ------------------------------------------
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (["--robot", "fetch", "--mesh", "/nonexistent/mesh.stl", "--object-pose", "0.7 0 0.8 0 0 0 1"], "--mesh"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8"], "--object-pose"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0 0 0 0 0 0 0"], "--object-pose"),
+        (["--robot", "no_such_robot", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1"], "--robot"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--planner", "foo"], "--planner"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--steps", "-5"], "--steps"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--obstacles", "/nope.json"], "--obstacles"),
+    ],
+)
+def test_cli_plan_rejects_bad_input(tmp_path, args, option):
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    mesh = tmp_path / "m.stl"
+    mesh.write_text("solid x\nendsolid x\n")
+    args = [str(mesh) if a == "MESH" else a for a in args]
+    r = CliRunner().invoke(app, ["plan", *args])
+    assert r.exit_code == 2
+    err = r.stderr if hasattr(r, "stderr") else r.output
+    lines = [line for line in err.strip().splitlines() if line]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {option}")
+    assert "Traceback" not in r.output
+
+
+def test_cli_rank_rejects_bad_grasps_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    bad = tmp_path / "g.json"
+    bad.write_text("{not json")
+    r = CliRunner().invoke(app, ["rank", "--robot", "fetch", "--mesh", "x.stl", "--object-pose", "0 0 0 0 0 0 1", "--grasps", str(bad)])
+    assert r.exit_code == 2 and "--grasps" in r.output
