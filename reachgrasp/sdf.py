@@ -66,6 +66,7 @@ __all__ = [
 
 Method = Literal["edt", "fmm"]
 _BIG = 1e30  # "no feature yet" in squared-distance arrays
+_BRUTE_MAX_N = 8  # lines this short use a direct O(n^2) minimum (less overhead than the envelope)
 _EDGE_TOL = 1e-9  # grid-index units: a pose this close to the box counts as on it (float noise in poses())
 _FORMAT = "reachgrasp.sdf/1"
 _warned_no_numba = False
@@ -105,14 +106,17 @@ if HAVE_NUMBA:
 
     @njit(cache=True, nogil=True)
     def _line_half_edt(line, n, periodic, h2, g, v, z, e):  # pragma: no cover - compiled
-        """In place: line[p] <- h2 * min_q (line[q]/h2 + max(|p-q| - 1/2, 0)^2), periodic by 3x tiling."""
-        reps = 3 if periodic else 1
-        m = reps * n
+        """In place: line[p] <- h2 * min_q (line[q]/h2 + max(|p-q| - 1/2, 0)^2).
+
+        Periodic lines are padded by ``n//2 + 1`` wrapped samples on each side: the nearest periodic image of
+        any site is at most n/2 away, so this is exact (and cheaper than tiling the line three times).
+        """
+        pad = n // 2 + 1 if periodic else 0
+        m = n + 2 * pad
         inv = 1.0 / h2
-        for c in range(reps):
-            for j in range(n):
-                x = line[j]
-                g[c * n + j] = _BIG if x >= _BIG else x * inv
+        for i in range(m):
+            x = line[(i - pad) % n]
+            g[i] = _BIG if x >= _BIG else x * inv
         # Felzenszwalb-Huttenlocher lower envelope of parabolas (x - q)^2 + g[q] over finite sites.
         k = -1
         for q in range(m):
@@ -135,7 +139,7 @@ if HAVE_NUMBA:
         if k < 0:
             return  # no feature on this line yet: stays BIG
         z[k + 1] = np.inf
-        p0 = n if periodic else 0
+        p0 = pad
         kk = 0
         for j in range(n + 1):  # envelope at x = p0 - 1/2 + j (both half-step neighbours of each cell)
             x = p0 - 0.5 + j
@@ -151,34 +155,68 @@ if HAVE_NUMBA:
                 best = e[j + 1]
             line[j] = _BIG if best >= _BIG else best * h2
 
+    @njit(cache=True, nogil=True)
+    def _line_half_brute(line, n, kw, tmp):  # pragma: no cover - compiled
+        """Same as :func:`_line_half_edt` by direct O(n^2) minimum; faster for short lines. kw[p*n+q] = kernel."""
+        for j in range(n):
+            tmp[j] = line[j]
+        for p in range(n):
+            best = tmp[p]
+            for q in range(n):
+                x = tmp[q]
+                if x < _BIG:
+                    val = x + kw[p * n + q]
+                    if val < best:
+                        best = val
+            line[p] = best
+
     @njit(parallel=True, cache=True)
-    def _axis_pass_numba(A, pre, n, post, periodic, h2):  # pragma: no cover - compiled
-        """One separable pass along the middle axis of A viewed as (pre, n, post), flat C order, in place."""
+    def _axis_pass_numba(A, B, pre, n, post, periodic, h2):  # pragma: no cover - compiled
+        """One separable pass along the middle axis of A and B viewed as (pre, n, post), flat C order, in place."""
         nlines = pre * post
         nchunks = min(nlines, 512)
-        m = 3 * n if periodic else n
+        m = n + 2 * (n // 2 + 1) if periodic else n
         for c in prange(nchunks):
             lo = c * nlines // nchunks
             hi = (c + 1) * nlines // nchunks
-            line = np.empty(n)
+            la = np.empty(n)
+            lb = np.empty(n)
             g = np.empty(m)
             v = np.empty(m, dtype=np.int64)
             z = np.empty(m + 1)
             e = np.empty(n + 1)
+            brute = n <= _BRUTE_MAX_N
+            kw = np.empty(n * n)
+            for p in range(n):  # kernel table for the short-line route
+                for q in range(n):
+                    d = abs(p - q)
+                    if periodic:
+                        d = min(d, n - d)
+                    kw[p * n + q] = 0.0 if d == 0 else h2 * (d - 0.5) * (d - 0.5)
             for li in range(lo, hi):
                 i = li // post
                 kq = li - i * post
                 base = i * n * post + kq
                 for j in range(n):
-                    line[j] = A[base + j * post]
-                _line_half_edt(line, n, periodic, h2, g, v, z, e)
+                    la[j] = A[base + j * post]
+                    lb[j] = B[base + j * post]
+                if brute:
+                    _line_half_brute(la, n, kw, e)
+                    _line_half_brute(lb, n, kw, e)
+                else:
+                    _line_half_edt(la, n, periodic, h2, g, v, z, e)
+                    _line_half_edt(lb, n, periodic, h2, g, v, z, e)
                 for j in range(n):
-                    A[base + j * post] = line[j]
+                    A[base + j * post] = la[j]
+                    B[base + j * post] = lb[j]
 
 
-def _sq_edt_numba(features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]) -> NDArray[np.float64]:
-    """Squared metric distance from every cell centre to the nearest feature voxel (0 on feature cells)."""
+def _sq_edt_numba(
+    features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Squared metric distance from every cell centre to the nearest voxel of ``features`` and of ``~features``."""
     A = np.where(features, 0.0, _BIG).ravel()
+    B = np.where(features, _BIG, 0.0).ravel()
     shape = features.shape
     for ax in range(features.ndim):
         n = shape[ax]
@@ -186,8 +224,8 @@ def _sq_edt_numba(features: NDArray[np.bool_], a: NDArray[np.float64], periodic:
             continue
         pre = int(np.prod(shape[:ax], dtype=np.int64))
         post = int(np.prod(shape[ax + 1 :], dtype=np.int64))
-        _axis_pass_numba(A, pre, n, post, bool(periodic[ax]), float(a[ax]) ** 2)
-    return A.reshape(shape)
+        _axis_pass_numba(A, B, pre, n, post, bool(periodic[ax]), float(a[ax]) ** 2)
+    return A.reshape(shape), B.reshape(shape)
 
 
 def _sq_edt_numpy(features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]) -> NDArray[np.float64]:
@@ -213,9 +251,11 @@ def _sq_edt_numpy(features: NDArray[np.bool_], a: NDArray[np.float64], periodic:
 
 
 def _edt_signed(mask: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool], use_numba: bool) -> NDArray[np.float64]:
-    sq = _sq_edt_numba if use_numba else _sq_edt_numpy
-    d_in = sq(~mask, a, periodic)  # reachable cells: distance to the nearest unreachable voxel
-    d_out = sq(mask, a, periodic)  # unreachable cells: distance to the nearest reachable voxel
+    # d_in: reachable cells' distance to the nearest unreachable voxel; d_out: the reverse.
+    if use_numba:
+        d_in, d_out = _sq_edt_numba(~mask, a, periodic)
+    else:
+        d_in, d_out = _sq_edt_numpy(~mask, a, periodic), _sq_edt_numpy(mask, a, periodic)
     return np.where(mask, np.sqrt(d_in), -np.sqrt(d_out))
 
 
