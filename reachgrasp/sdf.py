@@ -17,10 +17,14 @@ Half-cell conventions of the two generators:
   centre-to-centre distance minus half a step, ``(k - 1/2) * metric_step``; diagonally it is the distance to the
   nearest face/corner of that voxel. Computed by a separable Felzenszwalb-Huttenlocher lower envelope per axis:
   the 1-D kernel ``step^2 * max(|k| - 1/2, 0)^2`` equals the min of the parabola envelope evaluated at ``p - 1/2``
-  and ``p + 1/2`` (and the cell itself), so every pass is exact; periodic axes tile the line three times.
+  and ``p + 1/2`` (and the cell itself), so every pass is exact; periodic lines are padded with n/2 + 1 wrapped
+  samples per side (exact: the nearest periodic image is at most n/2 away). Lines of <= 8 cells use a direct
+  O(n^2) minimum instead of the envelope (same result, less overhead). This equals the simpler
+  "centre-to-centre EDT minus half a cell" only for axis-aligned neighbours on unit steps; it stays right for
+  unequal steps (the paper grid's roll step is 4 units, so a roll neighbour's boundary is 2 units away, not 0.5).
 * ``method="fmm"`` (the paper's, scikit-fmm): ``phi = +0.5`` on reachable and ``-0.5`` on unreachable cells, so the
   zero level sits half-way between neighbours, ``dx = metric_steps``. First/second-order fast marching
-  over-estimates distances in 6-D (about 1.2x for order 1); it is kept as the reference method.
+  over-estimates distances in 6-D (median 1.2-1.35x for order 1); it is kept as the reference method.
 
 Degenerate masks (no reachable cell, or all reachable) have no boundary; the field is then the constant
 ``-cap`` / ``+cap`` with ``cap`` the metric length of the grid box diagonal, and a warning is issued.
