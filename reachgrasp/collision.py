@@ -12,6 +12,7 @@ Joint values are angles in the config's joint order, (N, n_dof).
 
 from __future__ import annotations
 
+import weakref
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
@@ -101,12 +102,11 @@ class CollisionChecker:
         return out
 
 
-_CHECKERS: dict[int, CollisionChecker] = {}
+_CHECKERS: "weakref.WeakKeyDictionary[Robot, CollisionChecker]" = weakref.WeakKeyDictionary()
 
 
 def checker_for(robot: "Robot") -> CollisionChecker:
     """The (per-process, cached) checker of ``robot`` against its static environment."""
-    key = id(robot)
-    if key not in _CHECKERS:
-        _CHECKERS[key] = CollisionChecker(robot)
-    return _CHECKERS[key]
+    if robot not in _CHECKERS:
+        _CHECKERS[robot] = CollisionChecker(robot)
+    return _CHECKERS[robot]

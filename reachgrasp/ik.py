@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import weakref
 from dataclasses import asdict, dataclass, field
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, Sequence
@@ -406,15 +407,15 @@ class IKSolver:
 
 
 # -- convenience -----------------------------------------------------------------------------------
-_SOLVERS: dict[tuple[int, str], IKSolver] = {}
+_SOLVERS: "weakref.WeakKeyDictionary[Robot, dict[str, IKSolver]]" = weakref.WeakKeyDictionary()
 
 
 def _solver(robot: "Robot", settings: IKSettings | None) -> IKSolver:
     s = settings or IKSettings()
-    key = (id(robot), s.hash)
-    if key not in _SOLVERS:
-        _SOLVERS[key] = IKSolver(robot, s)
-    return _SOLVERS[key]
+    per_robot = _SOLVERS.setdefault(robot, {})
+    if s.hash not in per_robot:
+        per_robot[s.hash] = IKSolver(robot, s)
+    return per_robot[s.hash]
 
 
 def solve_ik(

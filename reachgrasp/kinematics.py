@@ -12,6 +12,7 @@ origin and angular velocity, both expressed in the base frame (Pinocchio's LOCAL
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -75,7 +76,7 @@ def _joint_axis(model, jid: int) -> tuple[NDArray[np.float64], bool]:
     return lin / np.linalg.norm(lin), True
 
 
-_CHAINS: dict[int, Chain] = {}
+_CHAINS: "weakref.WeakKeyDictionary[Robot, Chain]" = weakref.WeakKeyDictionary()
 
 
 def chain_of(robot: "Robot") -> Chain:
@@ -83,9 +84,8 @@ def chain_of(robot: "Robot") -> Chain:
 
     Raises ValueError if the planning joints do not form a serial chain ending at the ee frame.
     """
-    key = id(robot)
-    if key in _CHAINS:
-        return _CHAINS[key]
+    if robot in _CHAINS:
+        return _CHAINS[robot]
     m = robot.model
     ids = sorted(robot.joint_ids)
     for k, jid in enumerate(ids):
@@ -116,7 +116,7 @@ def chain_of(robot: "Robot") -> Chain:
     cfg_index = {jid: i for i, jid in enumerate(robot.joint_ids)}
     order = np.array([cfg_index[j] for j in ids])
     ch = Chain(F_R, F_p, pris, tip_R, tip_p, order)
-    _CHAINS[key] = ch
+    _CHAINS[robot] = ch
     return ch
 
 

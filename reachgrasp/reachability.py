@@ -17,6 +17,7 @@ import json
 import os
 import tempfile
 import time
+import weakref
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,7 @@ __all__ = [
     "build_chunk",
     "build_reachability",
     "chunk_key",
+    "robot_hash",
     "default_chunk_size",
     "DEFAULT_BUILD_SETTINGS",
 ]
@@ -54,6 +56,33 @@ class ReachabilityFileError(ValueError):
     """A reachability file is unreadable, of an unknown format version, or does not match the robot/grid."""
 
 
+def robot_hash(robot: "Robot") -> str:
+    """sha256 (16 hex) of what decides reachability: URDF, SRDF, collision meshes, and the config fields
+    base/ee frame, planning joints, fixed joint values, collision settings and the static environment.
+    (Edits elsewhere in robot.toml, e.g. the hand model, do not invalidate a space.)"""
+    import hashlib
+
+    if robot in _HASHES:
+        return _HASHES[robot]
+    c = robot.config
+    h = hashlib.sha256()
+    files = [c.urdf] + ([c.srdf] if c.srdf else []) + [Path(f) for f in robot.mesh_files]
+    for f in files:
+        h.update(Path(f).name.encode())
+        h.update(Path(f).read_bytes())
+    fields = {
+        "base_frame": c.base_frame, "ee_frame": c.ee_frame, "joints": list(robot.joint_names),
+        "fixed_joints": c.fixed_joints, "collision_geometry": c.collision_geometry,
+        "keep_mesh": list(c.collision_keep_mesh), "environment": list(c.environment),
+    }  # fmt: skip
+    h.update(json.dumps(fields, sort_keys=True, default=str).encode())
+    _HASHES[robot] = h.hexdigest()[:16]
+    return _HASHES[robot]
+
+
+_HASHES: "weakref.WeakKeyDictionary[Robot, str]" = weakref.WeakKeyDictionary()
+
+
 def default_chunk_size(grid: GridSpec, target: int = 5000) -> int:
     """Chunks of whole orientation blocks (so neighbours in position share a chunk), about ``target`` cells."""
     inner = int(np.prod(grid.shape[2:]))  # whole z columns if they are not too long
@@ -64,7 +93,7 @@ def default_chunk_size(grid: GridSpec, target: int = 5000) -> int:
 
 def chunk_key(robot: "Robot", grid: GridSpec, chunk_size: int, chunk_index: int, settings: IKSettings) -> str:
     """Cache key of one chunk (also its file name stem)."""
-    return f"{robot.name}-{robot.hash}-{grid.hash}-c{chunk_size}-{settings.hash}-a{ALGO_VERSION}-{chunk_index:06d}"
+    return f"{robot.name}-{robot_hash(robot)}-{grid.hash}-c{chunk_size}-{settings.hash}-a{ALGO_VERSION}-{chunk_index:06d}"
 
 
 @dataclass
@@ -180,9 +209,6 @@ def solve_cells(
     return res
 
 
-_WORKER_ROBOTS: dict[tuple[str, str | None], Any] = {}
-
-
 def _robot(robot_or_name: "Robot | str", group: str | None) -> "Robot":
     from .robot import load_robot
 
@@ -219,22 +245,18 @@ def build_chunk(
                        res.q[res.success].astype(np.float32), time.perf_counter() - t0, res.n_iterations)  # fmt: skip
 
 
-_SOLVER_CACHE: dict[tuple[int, str], IKSolver] = {}
-
-
 def _solver(robot: "Robot", settings: IKSettings) -> IKSolver:
-    key = (id(robot), settings.hash)
-    if key not in _SOLVER_CACHE:
-        _SOLVER_CACHE[key] = IKSolver(robot, settings)
-    return _SOLVER_CACHE[key]
+    from .ik import _solver as ik_solver
+
+    return ik_solver(robot, settings)
 
 
 def _worker_chunk(args: tuple) -> tuple[ChunkResult, str]:
     """Process-pool task: build one chunk, write it to the cache, return it."""
-    config_path, group, robot_hash, grid_dict, idx, settings_dict, chunk_size, cache_file = args
+    config_path, group, rhash, grid_dict, idx, settings_dict, chunk_size, cache_file = args
     rb = _robot(config_path, group)
-    if rb.hash != robot_hash:
-        raise RuntimeError(f"robot files changed during the build (hash {rb.hash} != {robot_hash})")
+    if robot_hash(rb) != rhash:
+        raise RuntimeError(f"robot files changed during the build (hash {robot_hash(rb)} != {rhash})")
     r = build_chunk(rb, GridSpec.from_dict(grid_dict), idx, IKSettings(**settings_dict), chunk_size)
     if cache_file:
         r.save(Path(cache_file))
@@ -382,10 +404,10 @@ class ReachabilitySpace:
         if robot is not None:
             if robot.name != space.robot_name:
                 raise ReachabilityFileError(f"{path}: built for robot {space.robot_name!r}, not {robot.name!r}")
-            if robot.hash != space.robot_hash:
+            if robot_hash(robot) != space.robot_hash:
                 raise ReachabilityFileError(
                     f"{path}: built for robot {space.robot_name!r} with hash {space.robot_hash}, but the loaded robot "
-                    f"(files or planning group {robot.config.group!r}) has hash {robot.hash}; rebuild the space"
+                    f"(files or planning group {robot.config.group!r}) has hash {robot_hash(robot)}; rebuild the space"
                 )
         if grid is not None and grid.hash != space.grid.hash:
             raise ReachabilityFileError(f"{path}: built on grid {space.grid.to_dict()}, not the requested {grid.to_dict()}")
@@ -452,7 +474,7 @@ def build_reachability(
                 bar.update(r.stop - r.start)
         else:
             args = [
-                (str(robot.config.path), robot.config.group, robot.hash, grid.to_dict(), c, settings.to_dict(),
+                (str(robot.config.path), robot.config.group, robot_hash(robot), grid.to_dict(), c, settings.to_dict(),
                  chunk_size, str(f) if f else "")  # fmt: skip
                 for c, f in pending
             ]
@@ -485,7 +507,7 @@ def assemble(
     q = np.concatenate(q_parts) if q_parts else np.zeros((0, robot.n_dof), np.float32)
     return ReachabilitySpace(
         mask=mask.reshape(grid.shape), grid=grid, solution_index=idx.astype(np.int64), solution_q=q.astype(np.float32),
-        robot_name=robot.name, robot_hash=robot.hash, joint_names=tuple(robot.joint_names),
+        robot_name=robot.name, robot_hash=robot_hash(robot), joint_names=tuple(robot.joint_names),
         ik_settings=settings.to_dict(), reason=reason.reshape(grid.shape), build_seconds=float(seconds),
         group=robot.config.group,
     )  # fmt: skip
