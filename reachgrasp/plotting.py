@@ -6,6 +6,7 @@ headless and inside other programs.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -60,7 +61,8 @@ def plot_cross_sections(
     """Write a PNG with one column per orientation slice at height ``z`` (m, nearest grid layer).
 
     Top row: an arrow per x-y cell along the end effector's approach direction (its local axis ``approach_axis``,
-    0 = x, projected on the x-y plane), green if reachable, red if not. Bottom row (if ``sdf`` is given, a
+    0 = x, projected on the x-y plane), green if reachable, red if not; a near-vertical approach is drawn as a
+    triangle pointing up or down. Bottom row (if ``sdf`` is given, a
     :class:`~reachgrasp.sdf.ReachabilitySDF`): the field on the same slice, sampled ``upsample`` times finer by
     its own interpolation, with the zero contour in black. Returns the path written.
     """
@@ -96,8 +98,11 @@ def plot_cross_sections(
         ax = fig.add_subplot(n_rows, n_cols, c + 1)
         u = np.full(X.shape, d[0])
         v = np.full(X.shape, d[1])
+        vertical = math.hypot(d[0], d[1]) < 0.3  # approach mostly along z: markers, not stubby arrows
         for sel, colour in ((reach, "tab:green"), (~reach, "tab:red")):
-            if np.any(sel):
+            if np.any(sel) and vertical:
+                ax.scatter(X[sel], Y[sel], c=colour, s=14, marker="v" if d[2] < 0 else "^")
+            elif np.any(sel):
                 ax.quiver(X[sel], Y[sel], u[sel], v[sel], color=colour, angles="xy", scale_units="xy",
                           scale=1.0 / (0.8 * min(grid.steps[0], grid.steps[1])), pivot="middle", width=0.006)
         ax.set_xlim(extent[0], extent[1])
