@@ -52,6 +52,13 @@ ALGO_VERSION = 1  # bump when build_chunk's algorithm changes (invalidates cache
 DEFAULT_BUILD_SETTINGS = IKSettings()
 
 
+def _chmod_default(path: str) -> None:
+    """mkstemp creates files 0600; give them the usual umask-based mode."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 class ReachabilityFileError(ValueError):
     """A reachability file is unreadable, of an unknown format version, or does not match the robot/grid."""
 
@@ -118,6 +125,7 @@ class ChunkResult:
                 np.savez(f, chunk_index=self.chunk_index, start=self.start, stop=self.stop,
                          reachable=np.packbits(self.reachable), n=len(self.reachable), reason=self.reason,
                          q=self.q, seconds=self.seconds, n_iterations=self.n_iterations)  # fmt: skip
+            _chmod_default(tmp)
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -369,6 +377,7 @@ class ReachabilitySpace:
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez_compressed(f, **arrays)
+            _chmod_default(tmp)
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
