@@ -62,9 +62,7 @@ class CollisionChecker:
 
         self.robot = robot
         self.obstacles = list(robot.environment if obstacles is None else obstacles)
-        self._self_pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
-            robot.model, robot.collision_model, 1
-        )
+        self._self_pool_: Any = None  # built on first use (arm_collides needs only the environment)
         self._env_geom = _env_model(robot, self.obstacles) if self.obstacles else None
         self._env_pool = (
             pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(robot.model, self._env_geom, 1)
@@ -82,7 +80,13 @@ class CollisionChecker:
 
     def self_collides(self, theta: ArrayLike) -> NDArray[np.bool_]:
         """(N, n_dof) -> (N,) True where the robot collides with itself."""
-        return self._run(self._self_pool, np.atleast_2d(np.asarray(theta, dtype=np.float64)))
+        import pinocchio as pin
+
+        if self._self_pool_ is None:
+            self._self_pool_ = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
+                self.robot.model, self.robot.collision_model, 1
+            )
+        return self._run(self._self_pool_, np.atleast_2d(np.asarray(theta, dtype=np.float64)))
 
     def env_collides(self, theta: ArrayLike) -> NDArray[np.bool_]:
         """(N, n_dof) -> (N,) True where a moving robot link collides with an obstacle."""

@@ -437,7 +437,9 @@ def solve_ik(
 def ik_one(robot: "Robot", pose: ArrayLike, settings: IKSettings | None = None, seed: ArrayLike | None = None) -> OneIK:
     """Solve one target pose (6, 7 or 4 x 4, base frame)."""
     p = np.asarray(pose, dtype=np.float64)
-    r = solve_ik(robot, p[None] if p.ndim in (1, 2) and p.shape != (4, 4) or p.ndim == 1 else p[None], settings, seeds=seed)
+    if p.shape not in ((6,), (7,), (4, 4)):
+        raise ValueError(f"pose must be 6 (xyz rpy), 7 (xyz quat) or 4 x 4, got shape {p.shape}")
+    r = solve_ik(robot, p[None], settings, seeds=seed)
     ok = bool(r.success[0])
     return OneIK(ok, r.q[0].copy() if ok else None, Reason(int(r.reason[0])), float(r.pos_err[0]), float(r.rot_err[0]))
 
