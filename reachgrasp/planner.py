@@ -286,7 +286,8 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
             continue
         closed = np.asarray(res.dofs, dtype=np.float64).ravel()
         cp = np.asarray(res.contact_points_world, dtype=np.float64).reshape(-1, 3)
-        cn = np.asarray(res.contact_normals_world, dtype=np.float64).reshape(-1, 3)
+        # autograsp reports the object's OUTWARD surface normals; the hand pushes along their opposite.
+        cn = -np.asarray(res.contact_normals_world, dtype=np.float64).reshape(-1, 3)
         # Quality in the object frame (GraspIt's world = object frame), torques scaled by the max radius.
         cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
         cn_o = cn @ T_ob[:3, :3].T

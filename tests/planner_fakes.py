@@ -186,7 +186,7 @@ class FakeGripper:
         for s in touching:
             for x in (0.12, 0.15):
                 touch_p.append((T @ np.array([x, s * w, 0, 1]))[:3])
-                touch_n.append(T[:3, :3] @ np.array([0, -s, 0.0]))
+                touch_n.append(T[:3, :3] @ np.array([0, s, 0.0]))  # object's outward normal (as Hand.autograsp)
         final = np.array([w])
         return AutograspResult(
             dofs=final,
