@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
-ALGO_VERSION = 1  # bump when build_chunk's algorithm changes (invalidates cached chunks)
+ALGO_VERSION = 2  # bump when build_chunk's algorithm changes (invalidates cached chunks)
 DEFAULT_BUILD_SETTINGS = IKSettings()
 
 
@@ -249,8 +249,20 @@ def build_chunk(
     solver = _solver(rb, settings)
     rng = np.random.default_rng([settings.seed, chunk_index])
     res = solve_cells(solver, grid, start, stop, rng, neighbour_rounds)
-    return ChunkResult(chunk_index, start, stop, res.success.copy(), res.reason.copy(),
-                       res.q[res.success].astype(np.float32), time.perf_counter() - t0, res.n_iterations)  # fmt: skip
+    q32 = float32_within_limits(res.q[res.success], rb.lower, rb.upper)
+    return ChunkResult(chunk_index, start, stop, res.success.copy(), res.reason.copy(), q32,
+                       time.perf_counter() - t0, res.n_iterations)  # fmt: skip
+
+
+def float32_within_limits(q: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float32]:
+    """Round joint values to float32 without leaving the limits (a joint at its limit could round past it)."""
+    q32 = q.astype(np.float32)
+    hi32, lo32 = np.float32(np.inf), np.float32(-np.inf)
+    over = q32.astype(np.float64) > upper
+    q32[over] = np.nextafter(q32[over], lo32)
+    under = q32.astype(np.float64) < lower
+    q32[under] = np.nextafter(q32[under], hi32)
+    return q32
 
 
 def _solver(robot: "Robot", settings: IKSettings) -> IKSolver:

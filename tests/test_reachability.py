@@ -59,6 +59,7 @@ def test_labels_confirmed_by_fk_and_collision(fetch, small_space):
     pe, re = pose_errors(fetch, q.astype(np.float64), SMALL.poses(idx))
     assert pe.max() < 1e-3 and re.max() < 1e-2  # float32 storage keeps ~1e-6 m
     assert not checker_for(fetch).classify(q.astype(np.float64)).any()
+    assert fetch.within_limits(np.where(np.isfinite(fetch.lower), q.astype(np.float64), 0.0), tol=0).all()
     reason = space.reason.reshape(-1)
     assert np.all((reason == Reason.OK) == space.mask.reshape(-1))
 
@@ -244,3 +245,12 @@ def test_cli_bad_input(args, needle):
 def test_cli_help(cmd):
     r = runner.invoke(app, cmd + ["--help"])
     assert r.exit_code == 0 and "Usage" in r.output
+
+
+def test_float32_storage_stays_within_limits(fetch):
+    lo, hi = fetch.lower, fetch.upper
+    q = np.where(np.isfinite(hi), hi, 1.0)[None].repeat(3, 0)
+    q[1] = np.where(np.isfinite(lo), lo, -1.0)
+    q32 = rmod.float32_within_limits(q, lo, hi)
+    assert q32.dtype == np.float32 and fetch.within_limits(np.where(np.isfinite(lo), q32.astype(np.float64), 0.0), tol=0).all()
+    assert np.abs(q32 - q).max() < 1e-6
