@@ -636,8 +636,20 @@ class Hand:
         return world.collides_arrays(self.geometries, T, self.geom_aabb_local)
 
     @cached_property
-    def _link_meshes_cached(self) -> dict[str, Any]:
-        return self.link_meshes()
+    def _joint_reach(self) -> F64:
+        return _joint_reach(self)
+
+    @cached_property
+    def _link_samples(self) -> dict[str, F64]:
+        """Surface samples (~2 mm apart, plus vertices) of each link's collision mesh, link frame."""
+        import trimesh
+
+        out = {}
+        for name, m in self.link_meshes().items():
+            n = int(min(20000, max(200, m.area / 2e-3**2)))
+            S, _ = trimesh.sample.sample_surface(m, n, seed=0)
+            out[name] = np.concatenate([np.asarray(S), m.vertices])
+        return out
 
     def link_meshes(self) -> dict[str, Any]:
         """URDF collision meshes (trimesh, URDF scale applied) in their LINK frames, one per link (concatenated)."""
@@ -718,7 +730,7 @@ def autograsp(hand: Hand, T_world_palm: ArrayLike, dofs: ArrayLike, world: "Coll
             a.append(j)
             j = int(kin.parent[j])
         ancestors.append(a)
-    reach = _joint_reach(hand)
+    reach = hand._joint_reach
     dof_val = d0.copy()
     joint_stopped = np.zeros(J, dtype=bool)
     dof_done = hand.close_velocity == 0
@@ -768,36 +780,30 @@ def autograsp(hand: Hand, T_world_palm: ArrayLike, dofs: ArrayLike, world: "Coll
 
 
 def _joint_reach(hand: Hand) -> F64:
-    """Upper bound (m) of the displacement of any hand point per unit motion of each joint (lever arm)."""
-    J = len(hand.kin.joint_names)
-    reach = np.zeros(J)
-    meshes = None
-    T = hand.link_transforms_from_joints(np.zeros((1, J)))[0]
-    # joint frames at q = 0 via the links attached to them
+    """Per joint, a bound (m per rad, or 1 for prismatic) of how far any point of the links it moves travels:
+    the largest distance from the joint origin to the AABB corners of its descendant geometries, at q = 0."""
+    k = hand.kin
+    J = len(k.joint_names)
+    T = hand._geometry_transforms_q(np.zeros(J))
+    reach = np.ones(J)
     for j in range(J):
-        if hand.kin.prismatic[j]:
-            reach[j] = 1.0
+        if k.prismatic[j]:
             continue
-        Tj = hand.kin.T_parent_joint[j] if hand.kin.parent[j] < 0 else None
-        r = 0.0
-        for gi, g in enumerate(hand.geometries):
-            li = int(hand.geom_link[gi])
-            a = []
-            jj = int(hand.kin.link_joint[li])
+        o = _joint_frame_q0(hand, j)[:3, 3]
+        r = 1e-3
+        for gi in range(len(hand.geometries)):
+            jj = int(hand._geom_joint[gi])
+            chain = []
             while jj >= 0:
-                a.append(jj)
-                jj = int(hand.kin.parent[jj])
-            if j not in a:
+                chain.append(jj)
+                jj = int(k.parent[jj])
+            if j not in chain:
                 continue
-            corners = hand.geom_aabb_local[gi]
-            c = np.array([[corners[i][0], corners[k][1], corners[m][2]] for i in (0, 1) for k in (0, 1) for m in (0, 1)])
-            Tg = T[li] @ hand.T_link_geom[gi]
-            pw = c @ Tg[:3, :3].T + Tg[:3, 3]
-            # joint origin in palm frame at q = 0
-            Tjp = _joint_frame_q0(hand, j)
-            r = max(r, float(np.max(np.linalg.norm(pw - Tjp[:3, 3], axis=1))))
-        reach[j] = max(r, 1e-3)
-        del Tj, meshes
+            a = hand.geom_aabb_local[gi]
+            c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+            pw = c @ T[gi][:3, :3].T + T[gi][:3, 3]
+            r = max(r, float(np.max(np.linalg.norm(pw - o, axis=1))))
+        reach[j] = r
     return reach
 
 
@@ -812,44 +818,33 @@ def _joint_frame_q0(hand: Hand, j: int) -> F64:
 
 
 def _object_contacts(hand: Hand, T_world_palm: F64, q: F64, obj: "GraspObject", tol: float):
-    """Contact points on the object where hand link meshes are within ``tol`` of its surface (world frame)."""
-    T_wo = obj.T_world_object
+    """Contacts between the hand link surfaces and the object (world frame).
+
+    Each link's mesh surface is sampled (~2 mm); samples within ``tol`` of the object surface give contact
+    points (the object's closest points) and the object's outward normals there. A touching link whose convex
+    hull reached the object before its (concave) mesh did reports its single nearest sample if within 5 mm.
+    The patch of each link is reduced to at most 8 spread-out points, like GraspIt's contact polygons.
+    """
+    T_wo = obj.T_base_object
     T_ow = np.linalg.inv(T_wo)
     Tl = hand.link_transforms_from_joints(q[None])[0]
-    meshes = hand._link_meshes_cached
+    lo_o, hi_o = obj.mesh.bounds
     pts, nrm, links = [], [], []
-    for name, m in meshes.items():
+    for name, S in hand._link_samples.items():
         li = hand.kin.link_index(name)
         T_ol = T_ow @ T_world_palm @ Tl[li]
-        V = m.vertices @ T_ol[:3, :3].T + T_ol[:3, 3]  # hand link vertices in the object frame
-        lo, hi = V.min(0) - tol, V.max(0) + tol
-        ob = obj.mesh.bounds
-        if np.any(hi < ob[0]) or np.any(lo > ob[1]):
+        V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
+        if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
         cp, dist, n = obj.closest_points(V)
         sel = dist < tol
-        # object vertices close to the hand link (covers object corners touching a flat finger face)
-        ov = obj.mesh.vertices
-        near = np.all((ov >= lo) & (ov <= hi), axis=1)
-        P = [cp[sel]]
-        Nn = [n[sel]]
-        if np.any(near):
-            import trimesh
-
-            T_lo = np.linalg.inv(T_ol)
-            ovl = ov[near] @ T_lo[:3, :3].T + T_lo[:3, 3]
-            _, dl, _ = trimesh.proximity.closest_point(m, ovl)
-            inside = m.contains(ovl) if m.is_watertight else np.zeros(len(ovl), bool)
-            ok = (dl < tol) | inside
-            if np.any(ok):
-                idx = np.flatnonzero(near)[ok]
-                c2, _, n2 = obj.closest_points(ov[idx])
-                P.append(c2)
-                Nn.append(n2)
-        P, Nn = np.concatenate(P), np.concatenate(Nn)
-        if len(P) == 0:
-            continue
-        P, Nn = _reduce_patch(P, Nn, cell=2e-3, max_points=8)
+        if not np.any(sel):
+            k = int(np.argmin(dist))
+            if dist[k] >= 5e-3:
+                continue
+            sel = np.zeros(len(V), dtype=bool)
+            sel[k] = True
+        P, Nn = _reduce_patch(cp[sel], n[sel], cell=2e-3, max_points=8)
         pts.append(P)
         nrm.append(Nn)
         links += [name] * len(P)

@@ -1,0 +1,456 @@
+"""The grasp target: a triangle mesh with its centre of mass, radius, collision geometry and a distance field.
+
+Frames: the mesh is in the OBJECT frame (metres). ``T_base_object`` (4x4, set by the scene) places it in the
+robot base frame, which the planner uses as its world frame. All queries here take and return object-frame
+points unless they say otherwise.
+
+Closest points are what GraspIt's contact energy needs for every virtual contact at every step, so they are
+served from a precomputed signed distance grid (``DistanceField``; default 2.5 mm cells, 6 cm margin):
+trilinear SDF d and the interpolated node direction n of its gradient (exact at the nodes: (p - closest)/d)
+give closest = p - d * n and normal = n. Points outside the grid
+fall back to exact trimesh queries. :func:`closest_points_kernel` is the ``@njit`` version for other numba
+code (no Python overhead per call); it clamps outside points to the grid and adds the distance to the box.
+
+Sign convention: d < 0 inside the object, > 0 outside, for watertight meshes. For open scans (several parts),
+the sign comes from the nearest face's orientation, so d is "outside the nearest surface".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT"]
+
+F64 = NDArray[np.float64]
+MAX_EXTENT = 2.0  # m; bigger meshes are almost certainly in mm or not a graspable object
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Distance field
+# ----------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DistanceField:
+    """Signed distance samples ``values[i, j, k]`` at ``origin + (i, j, k) * spacing`` (object frame, m)."""
+
+    origin: F64  # (3,)
+    spacing: float
+    values: F64  # (nx, ny, nz) signed distance, m
+    normals: F64  # (nx, ny, nz, 3) outward unit direction of grad d (exact at the nodes)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.values.shape  # type: ignore[return-value]
+
+    @property
+    def upper(self) -> F64:
+        return self.origin + (np.array(self.values.shape) - 1) * self.spacing
+
+    def query(self, points: ArrayLike) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+        """(N, 3) -> closest (N, 3), distance (N,), normal (N, 3), inside-grid mask (N,)."""
+        P = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        C = np.empty_like(P)
+        D = np.empty(len(P))
+        Nn = np.empty_like(P)
+        ok = np.empty(len(P), dtype=np.bool_)
+        closest_points_kernel(self.values, self.normals, self.origin, self.spacing, P, C, D, Nn, ok)
+        return C, D, Nn, ok
+
+
+@nb.njit(cache=True)
+def closest_points_kernel(values: F64, normals: F64, origin: F64, h: float, P: F64, closest: F64, dist: F64,
+                          normal: F64, inside: NDArray[np.bool_]) -> None:
+    """Closest surface points from the distance grid (object frame), written into the output arrays.
+
+    At q = P clamped to the grid: d = trilinear SDF, n = normalised trilinear blend of the node directions,
+    closest = q - d n. Outside the grid the distance adds |P - q| and ``inside`` is False.
+    """
+    nx, ny, nz = values.shape
+    for m in range(P.shape[0]):
+        x, y, z = P[m, 0], P[m, 1], P[m, 2]
+        fx = min(max((x - origin[0]) / h, 0.0), nx - 1.0)
+        fy = min(max((y - origin[1]) / h, 0.0), ny - 1.0)
+        fz = min(max((z - origin[2]) / h, 0.0), nz - 1.0)
+        i = min(int(fx), nx - 2)
+        j = min(int(fy), ny - 2)
+        k = min(int(fz), nz - 2)
+        u, v, w = fx - i, fy - j, fz - k
+        d = 0.0
+        gx = gy = gz = 0.0
+        for a in range(2):
+            wa = u if a else 1.0 - u
+            for b in range(2):
+                wb = v if b else 1.0 - v
+                for c in range(2):
+                    wt = wa * wb * (w if c else 1.0 - w)
+                    d += wt * values[i + a, j + b, k + c]
+                    gx += wt * normals[i + a, j + b, k + c, 0]
+                    gy += wt * normals[i + a, j + b, k + c, 1]
+                    gz += wt * normals[i + a, j + b, k + c, 2]
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if g > 1e-12:
+            gx, gy, gz = gx / g, gy / g, gz / g
+        else:
+            gx, gy, gz = 0.0, 0.0, 1.0
+        qx, qy, qz = origin[0] + fx * h, origin[1] + fy * h, origin[2] + fz * h
+        closest[m, 0], closest[m, 1], closest[m, 2] = qx - d * gx, qy - d * gy, qz - d * gz
+        normal[m, 0], normal[m, 1], normal[m, 2] = gx, gy, gz
+        ex, ey, ez = x - qx, y - qy, z - qz
+        e = math.sqrt(ex * ex + ey * ey + ez * ez)
+        inside[m] = e == 0.0
+        dist[m] = d + e if d >= 0 else d - e
+
+
+@nb.njit(cache=True, inline="always")
+def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point to p on triangle abc (Ericson, Real-Time Collision Detection 5.1.5), scalars only."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3) if d1 != d3 else 0.0
+        return ax + t * abx, ay + t * aby, az + t * abz
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6) if d2 != d6 else 0.0
+        return ax + t * acx, ay + t * acy, az + t * acz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        den = (d4 - d3) + (d5 - d6)
+        t = (d4 - d3) / den if den > 0.0 else 0.0
+        return bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
+    tot = va + vb + vc
+    if tot == 0.0:  # degenerate triangle
+        return ax, ay, az
+    v, w = vb / tot, vc / tot
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
+
+
+@nb.njit(cache=True)
+def _point_triangle_distance(P: F64, A: F64, B: F64, C: F64, cand: NDArray[np.int64], out_d: F64,
+                             out_cp: F64, out_f: NDArray[np.int64]) -> None:
+    """Exact unsigned distance from P[n] to the nearest of the candidate triangles cand[n, :]."""
+    for n in range(P.shape[0]):
+        best = 1e300
+        px, py, pz = P[n, 0], P[n, 1], P[n, 2]
+        for m in range(cand.shape[1]):
+            f = cand[n, m]
+            if f < 0:
+                continue
+            qx, qy, qz = _closest_on_triangle(px, py, pz, A[f, 0], A[f, 1], A[f, 2], B[f, 0], B[f, 1], B[f, 2],
+                                              C[f, 0], C[f, 1], C[f, 2])
+            dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+            if dd < best:
+                best = dd
+                out_cp[n, 0], out_cp[n, 1], out_cp[n, 2] = qx, qy, qz
+                out_f[n] = f
+        out_d[n] = math.sqrt(best)
+
+
+def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.06, band: float = 0.012,
+                         k: int = 8) -> DistanceField:
+    """Signed distance grid of a mesh (object frame) with the outward unit direction of its gradient per node.
+
+    Distances are exact point-triangle distances: to the faces of the ``k`` nearest surface samples (KD-tree
+    over ~spacing/2-spaced samples) within ``band`` of the surface, to the nearest sample's face beyond it.
+    The sign comes from the closest face's orientation (vertex normal at vertices).
+    """
+    from scipy.spatial import cKDTree
+
+    lo = mesh.bounds[0] - margin
+    hi = mesh.bounds[1] + margin
+    n = np.ceil((hi - lo) / spacing).astype(int) + 1
+    axes = [lo[i] + spacing * np.arange(n[i]) for i in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    # surface samples carrying their face index (every face gets at least its centroid)
+    area = mesh.area_faces
+    step = 0.5 * spacing
+    counts = np.ceil(area / step**2).astype(np.int64)
+    if counts.sum() > 3_000_000:
+        counts = np.ceil(counts * 3_000_000 / counts.sum()).astype(np.int64)
+    fidx = np.repeat(np.arange(len(mesh.faces)), counts)
+    rng = np.random.default_rng(0)
+    r1, r2 = rng.random(len(fidx)), rng.random(len(fidx))
+    s = np.sqrt(r1)
+    tri = mesh.triangles
+    S = (1 - s)[:, None] * tri[fidx, 0] + (s * (1 - r2))[:, None] * tri[fidx, 1] + (s * r2)[:, None] * tri[fidx, 2]
+    S = np.concatenate([mesh.triangles_center, mesh.vertices, S])
+    vf = np.zeros(len(mesh.vertices), dtype=np.int64)  # one face per vertex
+    vf[mesh.faces.ravel()] = np.repeat(np.arange(len(mesh.faces)), 3)
+    fidx = np.concatenate([np.arange(len(mesh.faces)), vf, fidx]).astype(np.int64)
+    tree = cKDTree(S)
+    A, B, C = (np.ascontiguousarray(tri[:, i]) for i in range(3))
+    d = np.empty(len(G))
+    cp = np.empty_like(G)
+    f = np.empty(len(G), dtype=np.int64)
+    # near the surface: exact distance to the faces of the k nearest fine samples
+    d1, _ = tree.query(G, k=1, distance_upper_bound=band, workers=1)
+    near = np.flatnonzero(np.isfinite(d1))
+    far = np.flatnonzero(~np.isfinite(d1))
+    if len(near):
+        _, nnk = tree.query(G[near], k=k, workers=1)
+        dn, cpn, fn = np.empty(len(near)), np.empty((len(near), 3)), np.empty(len(near), dtype=np.int64)
+        _point_triangle_distance(np.ascontiguousarray(G[near]), A, B, C, fidx[nnk], dn, cpn, fn)
+        d[near], cp[near], f[near] = dn, cpn, fn
+    # far from it: the faces of the k nearest samples of a coarse (~4 band/12 spaced) subset
+    if len(far):
+        coarse_step = band / 3.0
+        pick = np.unique(np.floor(S / coarse_step).astype(np.int64), axis=0, return_index=True)[1]
+        ctree = cKDTree(S[pick])
+        _, nnc = ctree.query(G[far], k=min(k, len(pick)), workers=1)
+        nnc = nnc.reshape(len(far), -1)
+        df, cpf, ff = np.empty(len(far)), np.empty((len(far), 3)), np.empty(len(far), dtype=np.int64)
+        _point_triangle_distance(np.ascontiguousarray(G[far]), A, B, C, fidx[pick][nnc], df, cpf, ff)
+        d[far], cp[far], f[far] = df, cpf, ff
+    sign = _sign(mesh, G, cp, f, d)
+    v = G - cp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dirn = np.where(d[:, None] > 1e-7, v / d[:, None] * sign[:, None], mesh.face_normals[f])
+    return DistanceField(origin=lo, spacing=float(spacing), values=(sign * d).reshape(n),
+                         normals=dirn.reshape(tuple(n) + (3,)).astype(np.float64))
+
+
+_SDF_VERSION = "1"
+
+
+def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceField:
+    """:func:`build_distance_field` with an on-disk cache (float32 npz); set REACHGRASP_CACHE="" to disable."""
+    import hashlib
+    import os
+
+    root = os.environ.get("REACHGRASP_CACHE", str(Path.home() / ".cache" / "reachgrasp"))
+    if not root:
+        return build_distance_field(mesh, spacing, margin)
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(f"{spacing:.9g}/{margin:.9g}/{_SDF_VERSION}".encode())
+    path = Path(root) / "sdf" / f"{h.hexdigest()[:24]}.npz"
+    if path.is_file():
+        try:
+            z = np.load(path)
+            return DistanceField(z["origin"], float(z["spacing"]), z["values"].astype(np.float64),
+                                 z["normals"].astype(np.float64))
+        except (OSError, KeyError, ValueError):
+            pass  # corrupt cache entry: rebuild
+    f = build_distance_field(mesh, spacing, margin)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, origin=f.origin, spacing=f.spacing, values=f.values.astype(np.float32),
+                 normals=f.normals.astype(np.float32))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # read-only home: no cache
+    return f
+
+
+def _sign(mesh: Any, P: F64, cp: F64, f: NDArray[np.int64], d: F64) -> F64:
+    """+1 outside / -1 inside, from the angle-weighted vertex/edge/face pseudo-normal at the closest point."""
+    v = P - cp
+    fn = mesh.face_normals[f]
+    s = np.sign(np.einsum("ij,ij->i", v, fn))
+    # near edges/vertices the face normal is ambiguous: use the vertex normal of the nearest vertex instead
+    tri = mesh.faces[f]
+    V = mesh.vertices[tri]  # (N, 3, 3)
+    dv = np.linalg.norm(V - cp[:, None, :], axis=2)
+    j = np.argmin(dv, axis=1)
+    at_vertex = dv[np.arange(len(P)), j] < 1e-9
+    if np.any(at_vertex):
+        vn = mesh.vertex_normals[tri[np.arange(len(P)), j]]
+        s[at_vertex] = np.sign(np.einsum("ij,ij->i", v[at_vertex], vn[at_vertex]))
+    s[s == 0] = 1.0
+    return s
+
+
+# ----------------------------------------------------------------------------------------------------------
+# GraspObject
+# ----------------------------------------------------------------------------------------------------------
+def _check_mesh(mesh: Any, source: str) -> None:
+    if mesh is None or len(getattr(mesh, "vertices", [])) == 0 or len(getattr(mesh, "faces", [])) == 0:
+        raise ValueError(f"{source}: empty mesh (no vertices or faces)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{source}: mesh has non-finite vertex coordinates")
+    ext = float(np.max(mesh.extents))
+    if ext > MAX_EXTENT:
+        raise ValueError(f"{source}: mesh extent {ext:.3g} m exceeds {MAX_EXTENT} m (wrong units, e.g. mm?)")
+    if not float(mesh.area) > 0:
+        raise ValueError(f"{source}: mesh has zero surface area (degenerate faces)")
+
+
+@dataclass
+class GraspObject:
+    """A target object: ``mesh`` in the object frame (m), posed in the base frame by ``T_base_object``.
+
+    ``collision_mesh`` (optional) is used for collision instead of ``mesh`` (e.g. a convex decomposition);
+    it is split into connected pieces and each piece is a coal convex hull.
+    """
+
+    mesh: Any
+    name: str = "object"
+    T_base_object: F64 = field(default_factory=lambda: np.eye(4))
+    collision_mesh: Any = None
+    sdf_spacing: float = 0.0025
+    sdf_margin: float = 0.06
+
+    def __post_init__(self) -> None:
+        _check_mesh(self.mesh, self.name)
+        if self.collision_mesh is not None:
+            _check_mesh(self.collision_mesh, f"{self.name} (collision)")
+        T = np.asarray(self.T_base_object, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"{self.name}: T_base_object must be a finite 4x4 transform")
+        self.T_base_object = T
+
+    @classmethod
+    def from_file(cls, path: str | Path, T_base_object: ArrayLike | None = None, scale: float = 1.0,
+                  collision_path: str | Path | None = None, name: str | None = None, **kw: Any) -> "GraspObject":
+        """Load STL / OBJ / PLY / GLB (scenes are concatenated). ``scale`` multiplies the vertices (e.g. 0.001)."""
+        import trimesh
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"object mesh not found: {path}")
+
+        def load(p: Path) -> Any:
+            try:
+                m = trimesh.load(p, force="mesh", process=True)
+            except Exception as e:  # trimesh raises many types for bad files
+                raise ValueError(f"{p}: cannot read mesh ({e})") from None
+            if not isinstance(m, trimesh.Trimesh):
+                raise ValueError(f"{p}: empty mesh (no triangles)")
+            if scale != 1.0:
+                m.apply_scale(scale)
+            return m
+
+        mesh = load(path)
+        coll = load(Path(collision_path)) if collision_path is not None else None
+        return cls(mesh=mesh, name=name or path.parent.name if path.stem in ("mesh", "textured") else (name or path.stem),
+                   T_base_object=np.eye(4) if T_base_object is None else np.asarray(T_base_object, float),
+                   collision_mesh=coll, **kw)
+
+    # -- aliases ---------------------------------------------------------------------------------------
+    @property
+    def T_world_object(self) -> F64:
+        """The planner's world frame is the robot base frame."""
+        return self.T_base_object
+
+    # -- mass properties -------------------------------------------------------------------------------
+    @cached_property
+    def center_of_mass(self) -> F64:
+        """CoG (m, object frame): volume centroid if watertight, else the area-weighted surface centroid."""
+        m = self.mesh
+        if m.is_watertight and m.volume > 0:
+            return np.asarray(m.center_mass, dtype=np.float64)
+        w = m.area_faces
+        return (m.triangles_center * w[:, None]).sum(0) / w.sum()
+
+    @property
+    def cog(self) -> F64:
+        return self.center_of_mass
+
+    @cached_property
+    def max_radius(self) -> float:
+        """Largest CoG-to-vertex distance (m), GraspIt's ``maxRadius`` (torque scale of the GWS)."""
+        return float(np.max(np.linalg.norm(self.mesh.vertices - self.center_of_mass, axis=1)))
+
+    # -- collision -------------------------------------------------------------------------------------
+    @cached_property
+    def coal_bvh(self) -> Any:
+        """coal BVH (OBBRSS) of ``mesh`` in the object frame (exact, concave)."""
+        return _coal_bvh(self.mesh)
+
+    @cached_property
+    def collision_geometries(self) -> tuple[Any, ...]:
+        """Geometries for collision checks: convex hulls of the pieces of ``collision_mesh``; else the mesh's hull
+        if it is convex; else the mesh BVH (a surface: a body entirely inside a concave mesh is not a hit)."""
+        import coal
+
+        if self.collision_mesh is None:
+            m = self.mesh
+            if m.is_watertight and m.volume > 0 and m.convex_hull.volume <= 1.001 * m.volume:
+                b = _coal_bvh(m.convex_hull)  # convex: a solid (a BVH is only a surface: no hit deep inside)
+                b.buildConvexHull(True, "Qt")
+                return (b.convex,)
+            return (self.coal_bvh,)
+        out = []
+        for piece in self.collision_mesh.split(only_watertight=False):
+            if len(piece.faces) < 4:
+                continue
+            b = _coal_bvh(piece)
+            b.buildConvexHull(True, "Qt")
+            out.append(b.convex)
+        return tuple(out) if out else (self.coal_bvh,)
+
+    # -- distances -------------------------------------------------------------------------------------
+    @cached_property
+    def distance_field(self) -> DistanceField:
+        """Signed distance grid: built on first use (~5-10 s for a 16k-face scan on one core), then cached on
+        disk under ``$REACHGRASP_CACHE`` (default ``~/.cache/reachgrasp``) keyed by mesh and grid parameters."""
+        return cached_distance_field(self.mesh, self.sdf_spacing, self.sdf_margin)
+
+    def closest_points(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
+        """(N, 3) object-frame points -> closest surface points (N, 3), signed distance (N,), outward normal (N, 3).
+
+        From the distance grid; points beyond its margin use :meth:`closest_points_exact`.
+        """
+        P = np.asarray(points_object, dtype=np.float64).reshape(-1, 3)
+        C, D, Nn, ok = self.distance_field.query(P)
+        if not np.all(ok):
+            bad = ~ok
+            C[bad], D[bad], Nn[bad] = self.closest_points_exact(P[bad])
+        return C, D, Nn
+
+    def closest_points_exact(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
+        """Exact (trimesh) closest points; distance signed by the closest face's normal; normal = face normal."""
+        import trimesh
+
+        P = np.asarray(points_object, dtype=np.float64).reshape(-1, 3)
+        C, d, f = trimesh.proximity.closest_point(self.mesh, P)
+        n = self.mesh.face_normals[f]
+        s = np.sign(np.einsum("ij,ij->i", P - C, n))
+        s[s == 0] = 1.0
+        return C, s * d, n
+
+    @property
+    def kernel_args(self) -> tuple[F64, F64, F64, float]:
+        """(values, normals, origin, spacing) for :func:`closest_points_kernel` in other numba code."""
+        f = self.distance_field
+        return f.values, f.normals, f.origin, f.spacing
+
+    def to_world(self, points_object: ArrayLike) -> F64:
+        P = np.asarray(points_object, dtype=np.float64)
+        return P @ self.T_base_object[:3, :3].T + self.T_base_object[:3, 3]
+
+
+def _coal_bvh(mesh: Any) -> Any:
+    import coal
+
+    b = coal.BVHModelOBBRSS()
+    b.beginModel(len(mesh.faces), len(mesh.vertices))
+    b.addVertices(np.asarray(mesh.vertices, dtype=np.float64))
+    b.addTriangles(np.asarray(mesh.faces, dtype=np.int64))
+    b.endModel()
+    return b
