@@ -419,6 +419,36 @@ class EnergyTerms:
         return np.nan_to_num(self.R, nan=-np.inf) > 0.0
 
 
+class _Closest:
+    """Closest object points for the energies: the object's numba distance-grid kernel when it has one
+    (``kernel_args``; far points are clamped to the grid plus the distance to it, so no slow exact fallback in
+    the inner loop), else ``obj.closest_points``. Both the annealer and :func:`grasp_energy_terms` use this, so
+    planning and ranking score a grasp identically."""
+
+    def __init__(self, obj: Any) -> None:
+        self.obj = obj
+        args = getattr(obj, "kernel_args", None)
+        self.args = args
+        if args is not None:
+            from .objects import closest_points_kernel
+
+            self.kernel = closest_points_kernel
+        self._buf: dict[int, tuple] = {}
+
+    def __call__(self, P: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(N, 3) object-frame points -> (closest (N, 3), outward surface normal (N, 3)); outputs may be reused."""
+        if self.args is None:
+            c, _, n = self.obj.closest_points(P)
+            return np.asarray(c, dtype=np.float64), np.asarray(n, dtype=np.float64)
+        N = len(P)
+        b = self._buf.get(N)
+        if b is None:
+            b = self._buf[N] = (np.empty((N, 3)), np.empty(N), np.empty((N, 3)), np.empty(N, dtype=np.bool_))
+        v, nrm, o, h = self.args
+        self.kernel(v, nrm, o, h, P, b[0], b[1], b[2], b[3])
+        return b[0], b[2]
+
+
 def _hand_edges(hand: Any) -> ForceEdges:
     cached = getattr(hand, "_reachgrasp_force_edges", None)
     if cached is None:
@@ -456,9 +486,9 @@ def grasp_energy_terms(
     R_ = T_op[:, :3, :3]
     pos_o = np.einsum("nij,nkj->nki", R_, pos_p) + T_op[:, None, :3, 3]
     nrm_o = np.ascontiguousarray(np.einsum("nij,nkj->nki", R_, nrm_p))
-    closest, _, surf_n = scene.object.closest_points(pos_o.reshape(-1, 3))
-    closest_mm = np.ascontiguousarray(np.asarray(closest, dtype=np.float64).reshape(N, K, 3) * 1e3)
-    surf_n = np.ascontiguousarray(np.asarray(surf_n, dtype=np.float64).reshape(N, K, 3))
+    closest, surf_n = _Closest(scene.object)(np.ascontiguousarray(pos_o.reshape(-1, 3)))
+    closest_mm = np.ascontiguousarray(closest.reshape(N, K, 3) * 1e3)
+    surf_n = np.ascontiguousarray(surf_n.reshape(N, K, 3))
     T_be = ee_poses(scene.T_base_object, T_op, scene.robot.T_ee_palm)
     if sdf is not None:
         R = SDFTable.from_sdf(sdf).query(T_be)
@@ -525,7 +555,13 @@ class SearchEvaluator:
         self.T_bo = np.ascontiguousarray(scene.T_base_object, dtype=np.float64)
         self.T_pe = np.ascontiguousarray(invert_transform(scene.robot.T_ee_palm))
         self.world = scene.world
+        self.collider = None
+        if hasattr(hand, "geometries") and hasattr(hand, "geometry_transforms"):
+            from .hand_collider import HandCollider
+
+            self.collider = HandCollider.from_scene(scene)  # same test as hand.in_collision(world), less overhead
         self.obj = scene.object
+        self.closest = _Closest(scene.object)
         edges = _hand_edges(hand)
         self.coef, self.count = edges.coef, edges.count
         K = int(hand.n_contacts)
@@ -552,12 +588,17 @@ class SearchEvaluator:
         if self.profile:
             return self._profiled(x)
         _prepare(x, 6, self.A_inv, self.E, self.origin, self.lo, self.hi, self.T_bo, self.T_pe, self.T_op, self.T_bp, self.T_be, self.dofs)
-        if self.hand.in_collision(self.T_bp, self.dofs, self.world):
+        if self._collides():
             return None
         pos, nrm = self.hand.contacts(self.dofs2)
         _to_object_frame(self.T_op, pos[0], nrm[0], self.pos_obj, self.pos_mm, self.nrm_obj)
-        closest, _, surf_n = self.obj.closest_points(self.pos_obj)
+        closest, surf_n = self.closest(self.pos_obj)
         return self._energy(closest, surf_n)
+
+    def _collides(self) -> bool:
+        if self.collider is not None:
+            return self.collider.collides(self.T_bp, self.dofs)
+        return bool(self.hand.in_collision(self.T_bp, self.dofs, self.world))
 
     def _lookup(self) -> float:
         t = self.table
@@ -581,7 +622,7 @@ class SearchEvaluator:
         t0 = pc()
         _prepare(x, 6, self.A_inv, self.E, self.origin, self.lo, self.hi, self.T_bo, self.T_pe, self.T_op, self.T_bp, self.T_be, self.dofs)
         t1 = pc()
-        hit = self.hand.in_collision(self.T_bp, self.dofs, self.world)
+        hit = self._collides()
         t2 = pc()
         tm["prepare"] += t1 - t0
         tm["collision"] += t2 - t1
@@ -590,7 +631,7 @@ class SearchEvaluator:
         pos, nrm = self.hand.contacts(self.dofs2)
         _to_object_frame(self.T_op, pos[0], nrm[0], self.pos_obj, self.pos_mm, self.nrm_obj)
         t3 = pc()
-        closest, _, surf_n = self.obj.closest_points(self.pos_obj)
+        closest, surf_n = self.closest(self.pos_obj)
         t4 = pc()
         R = self._lookup()
         t5 = pc()

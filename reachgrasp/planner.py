@@ -262,6 +262,32 @@ def _merge(results: Sequence[tuple[NDArray[np.float64], NDArray[np.float64], Any
 
 
 # -- post-processing ---------------------------------------------------------------------------------------------
+class _GridClosest:
+    """Proxy of a GraspObject whose ``closest_points`` uses only the distance grid (far points: clamped to the
+    grid plus the distance to it) instead of falling back to exact trimesh queries, which are slow and can
+    exhaust memory for the many hand-mesh vertices autograsp asks about. Contacts need distances < 1 mm, all
+    well inside the grid, so the result is the same."""
+
+    def __init__(self, obj: Any) -> None:
+        from .energy import _Closest
+
+        self._obj = obj
+        self._closest = _Closest(obj)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._obj, name)
+
+    def closest_points(self, points_object: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        if self._closest.args is None:
+            return self._obj.closest_points(points_object)
+        P = np.ascontiguousarray(np.asarray(points_object, dtype=np.float64).reshape(-1, 3))
+        from .objects import closest_points_kernel
+
+        C, D, Nn, ok = np.empty_like(P), np.empty(len(P)), np.empty_like(P), np.empty(len(P), dtype=np.bool_)
+        closest_points_kernel(*self._closest.args, P, C, D, Nn, ok)
+        return C, D, Nn
+
+
 def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[np.float64], energy: GraspEnergy) -> tuple[list[Grasp], int]:
     hand = scene.hand
     if len(states) == 0:
@@ -274,13 +300,14 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
     T_bo = np.asarray(scene.T_base_object)
     T_ob = invert_transform(T_bo)
     obj = scene.object
+    grasp_obj = _GridClosest(obj)
     com = np.asarray(obj.center_of_mass, dtype=np.float64)
     joint_names = list(getattr(hand, "joint_names", []))
     grasps: list[Grasp] = []
     dropped = 0
     for i in range(len(states)):
         T_bp = T_bo @ T_op[i]
-        res = hand.autograsp(T_bp, pre[i], scene.world, obj)
+        res = hand.autograsp(T_bp, pre[i], scene.world, grasp_obj)
         if bool(res.in_collision):
             dropped += 1
             continue

@@ -8,7 +8,8 @@ Dict / JSON / TOML form (shared with the evaluation harness and the HTTP service
 
     {
       "robot": "fetch",
-      "object": {"mesh": "meshes/mug.stl", "pose": [0.7, 0.0, 0.8, 0, 0, 0, 1]},
+      "object": {"mesh": "objects/025_mug/mesh.obj", "pose": [0.7, 0.0, 0.8, 0, 0, 0, 1],
+                 "collision_mesh": "objects/025_mug/collision_vhacd.stl"},
       "obstacles": [{"type": "box", "size": [0.6, 1.2, 0.05], "pose": [0.7, 0, 0.7, 0, 0, 0, 1]}],
       "sdf": "default"
     }
@@ -21,6 +22,7 @@ are resolved against ``base_dir`` (the file's directory). Errors are :class:`Sce
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -30,8 +32,11 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Scene", "SceneError", "parse_pose", "default_sdf", "DEFAULT_SPACE_NAME"]
+__all__ = ["Scene", "SceneError", "parse_pose", "default_sdf", "convex_pieces", "DEFAULT_SPACE_NAME", "COLLISION_MESH_NAME"]
 
+COLLISION_MESH_NAME = "collision_vhacd.stl"
+"""A file of this name next to the object mesh (as in ``objects/<name>/``) is used for collision checks (its convex
+pieces) unless ``object.collision_mesh`` says otherwise (a path, or "none" for the exact mesh)."""
 DEFAULT_SPACE_NAME = "paper"
 """File stem of a robot's shipped reachability space: ``robots/<name>/reachability/paper.npz``."""
 
@@ -130,10 +135,19 @@ class Scene:
     """Mesh file the object was loaded from (for :meth:`to_dict`)."""
     world_factory: Callable[[], Any] | None = field(default=None, repr=False)
     """Makes an empty collision world (default: :class:`reachgrasp.collision_world.CollisionWorld`)."""
+    object_collision: tuple | None = field(default=None, repr=False)
+    """Convex pieces (coal geometries, object frame) standing in for the object in collision checks; None = the
+    object's own collision geometry (its exact mesh BVH unless it has a collision mesh)."""
+    object_collision_path: str | None = None
 
     def __post_init__(self) -> None:
         self.T_base_object = parse_pose(self.T_base_object, "object.pose")
         self.obstacles = list(self.obstacles)
+        if hasattr(self.object, "T_base_object") and not np.array_equal(self.object.T_base_object, self.T_base_object):
+            # The object carries its pose too (autograsp reads it): give this scene its own posed copy,
+            # sharing the mesh, collision geometry and distance field (shallow copy keeps cached properties).
+            self.object = copy.copy(self.object)
+            self.object.T_base_object = self.T_base_object.copy()
         if self.hand is None:
             from .hand import Hand
 
@@ -149,7 +163,13 @@ class Scene:
             w = CollisionWorld()
         else:
             w = self.world_factory()
-        w.add("object", self.object.geometry, self.T_base_object)
+        if self.object_collision is not None:
+            for i, g in enumerate(self.object_collision):
+                w.add("object" if i == 0 else f"object#{i}", g, self.T_base_object)
+        elif hasattr(w, "add_object"):
+            w.add_object(self.object, "object", self.T_base_object)
+        else:  # minimal worlds (tests): one geometry
+            w.add("object", self.object.geometry, self.T_base_object)
         for i, ob in enumerate(self.obstacles):
             g, _ = ob.to_coal()
             w.add(f"obstacle_{i}", g, np.asarray(ob.T_base_obstacle))
@@ -162,7 +182,7 @@ class Scene:
         """Same scene, object moved (shares robot, hand, object, SDF; new collision world)."""
         return Scene(
             self.robot, self.object, np.asarray(T_base_object), self.obstacles, self.sdf, self.hand, self.object_path,
-            self.world_factory,
+            self.world_factory, self.object_collision, self.object_collision_path,
         )
 
     # -- dict form -----------------------------------------------------------------------------------------
@@ -192,12 +212,18 @@ class Scene:
             raise SceneError("object.pose", "required field is missing")
         T = parse_pose(pose, "object.pose")
         robot = _load_robot(d["robot"])
+        unknown_obj = sorted(set(obj) - {"mesh", "pose", "collision_mesh"})
+        if unknown_obj:
+            raise SceneError("object", f"unknown field(s) {unknown_obj}; allowed: ['collision_mesh', 'mesh', 'pose']")
         grasp_object, mesh_path = _load_object(mesh, bd)
+        coll_path = _collision_path(obj.get("collision_mesh"), mesh_path, bd)
+        pieces = convex_pieces(coll_path) if coll_path is not None else None
         obstacles = _load_obstacles(d.get("obstacles", []), bd)
         sdf_obj = _load_sdf(d.get("sdf", "default"), robot, bd) if isinstance(sdf, str) and sdf == "from-dict" else (
             _load_sdf(sdf, robot, bd) if isinstance(sdf, (str, Path)) or sdf is None else sdf
         )
-        return cls(robot, grasp_object, T, obstacles, sdf_obj, object_path=str(mesh_path))
+        return cls(robot, grasp_object, T, obstacles, sdf_obj, object_path=str(mesh_path), object_collision=pieces,
+                   object_collision_path=None if coll_path is None else str(coll_path))
 
     @classmethod
     def load(cls, path: str | Path, sdf: Any = "from-dict") -> "Scene":
@@ -222,7 +248,8 @@ class Scene:
 
         return {
             "robot": self.robot.name,
-            "object": {"mesh": self.object_path, "pose": [float(v) for v in matrix_to_pose7(self.T_base_object)]},
+            "object": {"mesh": self.object_path, "pose": [float(v) for v in matrix_to_pose7(self.T_base_object)]}
+            | ({"collision_mesh": self.object_collision_path} if self.object_collision_path else {}),
             "obstacles": [ob.to_dict() for ob in self.obstacles],
             "sdf": "default" if self.sdf is not None else None,
         }
@@ -253,6 +280,58 @@ def _load_object(mesh: Any, base_dir: Path | None) -> tuple[Any, Path]:
         return GraspObject.from_file(p), p
     except (ValueError, OSError) as e:
         raise SceneError("object.mesh", str(e)) from None
+
+
+def _collision_path(value: Any, mesh_path: Path, base_dir: Path | None) -> Path | None:
+    """Explicit ``object.collision_mesh``, else a ``collision_vhacd.stl`` next to the mesh (``objects/<name>/``)."""
+    if value is None:
+        auto = mesh_path.parent / COLLISION_MESH_NAME
+        return auto if auto.is_file() else None
+    if value is False or value == "none":
+        return None
+    if not isinstance(value, (str, Path)):
+        raise SceneError("object.collision_mesh", f"expected a file path, got {value!r}")
+    c = Path(value)
+    if base_dir is not None and not c.is_absolute():
+        c = base_dir / c
+    if not c.is_file():
+        raise SceneError("object.collision_mesh", f"file not found: {c}")
+    return c
+
+
+def convex_pieces(path: str | Path) -> tuple:
+    """Convex decomposition file (all pieces in one mesh, e.g. V-HACD output) -> coal convex hulls, one per
+    connected component (object frame, metres). Connected components via scipy (no networkx needed)."""
+    import coal
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    try:
+        m = trimesh.load(Path(path), force="mesh", process=True)
+    except Exception as e:  # trimesh raises many types for bad files
+        raise SceneError("object.collision_mesh", f"{path}: cannot read mesh ({e})") from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0 or not np.all(np.isfinite(m.vertices)):
+        raise SceneError("object.collision_mesh", f"{path}: empty or non-finite mesh")
+    F = np.asarray(m.faces)
+    nv = len(m.vertices)
+    rows = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+    cols = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    n, label = connected_components(coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(nv, nv)), directed=False)
+    out = []
+    for k in range(n):
+        V = np.asarray(m.vertices[label == k], dtype=np.float64)
+        if len(V) < 4 or np.linalg.matrix_rank(V - V.mean(0), tol=1e-9) < 3:
+            continue
+        b = coal.BVHModelOBBRSS()
+        b.beginModel(0, len(V))
+        b.addVertices(V)
+        b.endModel()
+        b.buildConvexHull(True, "Qt")
+        out.append(b.convex)
+    if not out:
+        raise SceneError("object.collision_mesh", f"{path}: no 3-D piece found")
+    return tuple(out)
 
 
 def _load_obstacles(items: Any, base_dir: Path | None) -> list:

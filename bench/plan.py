@@ -1,0 +1,148 @@
+"""Benchmark: 10K annealing steps of SA-Ours and SA-C&P, Fetch gripper and Barrett hand, one core.
+
+Targets (issue 4): SA-Ours 10K steps <= 1.0 s (Fetch) and <= 2.0 s (Barrett); the paper's GraspIt! took 8.7 s and
+11.4 s. Each configuration runs once untimed (numba warm-up, scene caches), then timed without instrumentation
+(the headline), then once more with per-stage perf_counter accumulators for the time split:
+
+* prepare: state -> palm/ee poses + eigengrasp -> dofs (numba)
+* collision: hand vs object/obstacles/environment (coal)
+* contacts: hand virtual contacts (FK) + palm -> object frame
+* closest: closest object points of the contacts
+* sdf: reachability lookup (SA-Ours only)
+* quality: contact energy + potential epsilon (numba hull)
+* loop: the annealer itself (neighbours, acceptance, best list) = total - the above
+
+``plan_seconds`` is the full ``plan()`` call (annealing + closing the 20 listed hands + 6-D quality).
+
+Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--json]``;
+``--json`` prints one JSON object as the last line.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+PAPER_SECONDS = {"fetch": 8.7, "staubli_barrett": 11.4}
+TARGET_SECONDS = {"fetch": 1.0, "staubli_barrett": 2.0}
+SHORT = {"fetch": "fetch", "staubli_barrett": "barrett"}
+
+# Object on a table in front of each robot (base frame, metres): a 7 cm x 12 cm cylinder standing upright.
+SCENES = {
+    "fetch": {"object": [0.70, 0.0, 0.75], "table": {"type": "box", "size": [0.6, 1.0, 0.04], "pose": [0.75, 0.0, 0.67, 0, 0, 0]}},
+    "staubli_barrett": {"object": [-0.60, 0.0, -0.365], "table": None},  # the cell's own table (robot environment)
+}
+
+
+def _mesh_file(tmp: Path) -> Path:
+    import trimesh
+
+    p = tmp / "cylinder_7x12cm.stl"
+    trimesh.creation.cylinder(radius=0.035, height=0.12, sections=32).export(p)
+    return p
+
+
+def _scene(robot: str, mesh: Path):
+    from reachgrasp.scene import Scene
+
+    spec = SCENES[robot]
+    d = {"robot": robot, "object": {"mesh": str(mesh), "pose": spec["object"] + [0, 0, 0, 1]}}
+    if spec["table"] is not None:
+        d["obstacles"] = [spec["table"]]
+    return Scene.from_dict(d, sdf="default")
+
+
+def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
+    from reachgrasp.energy import GraspEnergy
+    from reachgrasp.planner import plan, run_chain
+
+    en = GraspEnergy.for_planner(planner)
+    run_chain(scene, en, min(steps, 500), seed, 20)  # warm-up
+    t0 = time.perf_counter()
+    res, _ = run_chain(scene, en, steps, seed, 20)
+    seconds = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res_p, ev = run_chain(scene, en, steps, seed, 20, profile=True)
+    prof_total = time.perf_counter() - t0
+    split = dict(ev.timers)
+    split["loop"] = max(prof_total - sum(split.values()), 0.0)
+    t0 = time.perf_counter()
+    pr = plan(scene, planner, steps=steps, seed=seed)
+    plan_seconds = time.perf_counter() - t0
+    st = res.stats
+    return {
+        "seconds": seconds,
+        "plan_seconds": plan_seconds,
+        "evaluations": st.evaluations,
+        "legal": st.legal,
+        "jumps": st.jumps,
+        "fails": st.fails,
+        "best_energy": float(res.energies[0]) if len(res.energies) else None,
+        "n_grasps": len(pr.grasps),
+        "reachable_fraction": float(np.mean([g.R > 0 for g in pr.grasps])) if pr.grasps and pr.grasps[0].R is not None else None,
+        "force_closure_fraction": float(np.mean([g.epsilon > 0 for g in pr.grasps])) if pr.grasps else None,
+        "profiled_seconds": prof_total,
+        "split_seconds": split,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hands", default="fetch,staubli_barrett")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    robots = [r.strip() for r in args.hands.split(",") if r.strip()]
+    out: dict = {"steps": args.steps, "seed": args.seed, "numba_threads": os.environ.get("NUMBA_NUM_THREADS")}
+    with tempfile.TemporaryDirectory() as tmp:
+        mesh = _mesh_file(Path(tmp))
+        for robot in robots:
+            t0 = time.perf_counter()
+            try:
+                scene = _scene(robot, mesh)
+            except Exception as e:  # noqa: BLE001 - report and continue with the other hand
+                print(f"{robot}: cannot build the scene: {e}", file=sys.stderr)
+                continue
+            load = time.perf_counter() - t0
+            rows = {p: _bench_one(scene, p, args.steps, args.seed) for p in ("sa-ours", "sa-cp")}
+            short = SHORT.get(robot, robot)
+            print(f"\n== {robot} (K = {scene.hand.n_contacts} contacts; scene load {load:.2f} s) ==")
+            print(f"{'':22s}{'SA-Ours':>12s}{'SA-C&P':>12s}")
+            for key, fmt in (("seconds", "{:12.3f}"), ("plan_seconds", "{:12.3f}"), ("evaluations", "{:12d}"),
+                             ("legal", "{:12d}"), ("fails", "{:12d}"), ("reachable_fraction", "{:12.2f}"),
+                             ("force_closure_fraction", "{:12.2f}")):
+                vals = [rows[p][key] for p in ("sa-ours", "sa-cp")]
+                print(f"{key:22s}" + "".join(fmt.format(v) if v is not None else f"{'-':>12s}" for v in vals))
+            for stage in rows["sa-ours"]["split_seconds"]:
+                vals = [rows[p]["split_seconds"][stage] for p in ("sa-ours", "sa-cp")]
+                print(f"  {stage:20s}" + "".join(f"{v:12.3f}" for v in vals))
+            s = rows["sa-ours"]["seconds"]
+            print(f"SA-Ours {args.steps} steps: {s:.3f} s (target {TARGET_SECONDS.get(robot, float('nan'))} s; "
+                  f"paper GraspIt {PAPER_SECONDS.get(robot, float('nan'))} s -> {PAPER_SECONDS.get(robot, float('nan')) / s:.1f}x faster)")
+            for p in ("sa-ours", "sa-cp"):
+                key = f"{p.replace('-', '_')}_{short}"
+                out[f"{key}_seconds"] = rows[p]["seconds"]
+                out[f"{key}_plan_seconds"] = rows[p]["plan_seconds"]
+                out[f"{key}_split"] = rows[p]["split_seconds"]
+                out[f"{key}_evaluations"] = rows[p]["evaluations"]
+            out[f"sa_ours_{short}_speedup_vs_paper"] = PAPER_SECONDS[robot] / s if robot in PAPER_SECONDS else None
+            out[f"sa_ours_{short}_meets_target"] = bool(s <= TARGET_SECONDS.get(robot, float("inf")))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""Hand-vs-scene collision test for the annealer's inner loop: the same geometry and coal narrowphase as
+``Hand.in_collision`` on the scene's ``CollisionWorld``, with the per-call Python/numpy work cut down.
+
+Per query: hand geometry poses from the hand's FK (``Hand.geometry_transforms``), one numba pass for world AABBs and
+the AABB-overlap broadphase against the static bodies, then cached ``coal.ComputeCollision`` functors on the
+overlapping pairs only, stopping at the first hit. Bodies (object pieces, obstacles, robot environment; base
+frame) are taken from the :class:`~reachgrasp.scene.Scene`, as ``Scene.world`` is built.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["HandCollider", "scene_bodies"]
+
+
+def scene_bodies(scene: Any) -> list[tuple[str, Any, NDArray[np.float64]]]:
+    """[(name, coal geometry, T_base_body)] of everything the hand must not touch, as ``Scene.world`` holds it."""
+    out: list[tuple[str, Any, NDArray[np.float64]]] = []
+    T_bo = np.asarray(scene.T_base_object, dtype=np.float64)
+    pieces = getattr(scene, "object_collision", None)
+    if pieces is None:
+        pieces = getattr(scene.object, "collision_geometries", None) or (scene.object.geometry,)
+    for i, g in enumerate(pieces):
+        out.append(("object" if i == 0 else f"object#{i}", g, T_bo))
+    for i, ob in enumerate(scene.obstacles):
+        out.append((f"obstacle_{i}", ob.to_coal()[0], np.asarray(ob.T_base_obstacle, dtype=np.float64)))
+    for i, ob in enumerate(getattr(scene.robot, "environment", []) or []):
+        out.append((f"env_{i}", ob.to_coal()[0], np.asarray(ob.T_base_obstacle, dtype=np.float64)))
+    return out
+
+
+def _local_aabb(g: Any) -> NDArray[np.float64]:
+    g.computeLocalAABB()
+    return np.array([g.aabb_local.min_, g.aabb_local.max_], dtype=np.float64)
+
+
+@nb.njit(cache=True)
+def _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs):
+    """World poses of the hand geometries into ``T_wg`` and the (geometry, body) AABB overlaps into ``pairs``."""
+    G = T_pg.shape[0]
+    B = bc.shape[0]
+    n = 0
+    for g in range(G):
+        for i in range(4):
+            for j in range(4):
+                s = 0.0
+                for k in range(4):
+                    s += T_wp[i, k] * T_pg[g, k, j]
+                T_wg[g, i, j] = s
+        cx = np.empty(3)
+        hx = np.empty(3)
+        for i in range(3):
+            c = 0.0
+            h = 0.0
+            for k in range(3):
+                lc = 0.5 * (aabb[g, 0, k] + aabb[g, 1, k])
+                lh = 0.5 * (aabb[g, 1, k] - aabb[g, 0, k])
+                c += T_wg[g, i, k] * lc
+                h += abs(T_wg[g, i, k]) * lh
+            cx[i] = c + T_wg[g, i, 3]
+            hx[i] = h
+        for b in range(B):
+            if (abs(cx[0] - bc[b, 0]) <= hx[0] + bh[b, 0] and abs(cx[1] - bc[b, 1]) <= hx[1] + bh[b, 1]
+                    and abs(cx[2] - bc[b, 2]) <= hx[2] + bh[b, 2]):
+                pairs[n, 0] = g
+                pairs[n, 1] = b
+                n += 1
+    return n
+
+
+class HandCollider:
+    """``collides(T_base_palm, dofs) -> bool`` for one hand against fixed bodies (not thread-safe)."""
+
+    def __init__(self, hand: Any, bodies: Sequence[tuple[str, Any, NDArray[np.float64]]]) -> None:
+        import coal
+
+        self.hand = hand
+        self.geoms = tuple(hand.geometries)
+        self.aabb = np.ascontiguousarray(getattr(hand, "geom_aabb_local", None) if getattr(hand, "geom_aabb_local", None) is not None
+                                         else np.array([_local_aabb(g) for g in self.geoms]), dtype=np.float64)
+        self.body_names = [b[0] for b in bodies]
+        self.body_geoms = [b[1] for b in bodies]
+        self.body_tf = [coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])) for _, _, T in bodies]
+        cs, hs = [], []
+        for _, g, T in bodies:
+            a = _local_aabb(g)
+            c, h = 0.5 * (a[0] + a[1]), 0.5 * (a[1] - a[0])
+            cs.append(T[:3, :3] @ c + T[:3, 3])
+            hs.append(np.abs(T[:3, :3]) @ h)
+        self.bc = np.asarray(cs, dtype=np.float64).reshape(-1, 3)
+        self.bh = np.asarray(hs, dtype=np.float64).reshape(-1, 3)
+        self._functors = [[coal.ComputeCollision(g, bg) for bg in self.body_geoms] for g in self.geoms]
+        self._req = coal.CollisionRequest()
+        self._req.num_max_contacts = 1
+        self._res = coal.CollisionResult()
+        self._T_wg = np.zeros((len(self.geoms), 4, 4))
+        self._pairs = np.zeros((len(self.geoms) * max(len(bodies), 1), 2), dtype=np.int64)
+        self._Transform3s = coal.Transform3s
+
+    @classmethod
+    def from_scene(cls, scene: Any) -> "HandCollider":
+        return cls(scene.hand, scene_bodies(scene))
+
+    def collides(self, T_base_palm: NDArray[np.float64], dofs: NDArray[np.float64]) -> bool:
+        """True if any hand geometry at ``dofs`` (n_dof,), palm at ``T_base_palm``, intersects any body."""
+        T_pg = self.hand.geometry_transforms(dofs.reshape(1, -1))[0]
+        n = _broadphase(T_base_palm, T_pg, self.aabb, self.bc, self.bh, self._T_wg, self._pairs)
+        if n == 0:
+            return False
+        res, req, Tw = self._res, self._req, self._T_wg
+        last = -1
+        tf = None
+        for k in range(n):
+            g = self._pairs[k, 0]
+            b = self._pairs[k, 1]
+            if g != last:
+                tf = self._Transform3s(Tw[g, :3, :3], Tw[g, :3, 3])
+                last = g
+            res.clear()
+            if self._functors[g][b](tf, self.body_tf[b], req, res):
+                return True
+        return False
