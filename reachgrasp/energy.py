@@ -444,8 +444,7 @@ class _Closest:
         b = self._buf.get(N)
         if b is None:
             b = self._buf[N] = (np.empty((N, 3)), np.empty(N), np.empty((N, 3)), np.empty(N, dtype=np.bool_))
-        v, nrm, o, h = self.args
-        self.kernel(v, nrm, o, h, P, b[0], b[1], b[2], b[3])
+        self.kernel(*self.args, P, b[0], b[1], b[2], b[3])  # kernel_args = grid arrays, then points and outputs
         return b[0], b[2]
 
 

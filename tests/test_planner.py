@@ -180,3 +180,106 @@ def test_cli_rank_rejects_bad_grasps_file(tmp_path):
     bad.write_text("{not json")
     r = CliRunner().invoke(app, ["rank", "--robot", "fetch", "--mesh", "x.stl", "--object-pose", "0 0 0 0 0 0 1", "--grasps", str(bad)])
     assert r.exit_code == 2 and "--grasps" in r.output
+
+
+# -- real robots and hands (Fetch gripper, Barrett hand) --------------------------------------------------------------
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+MUG = REPO / "objects" / "025_mug" / "mesh.obj"
+REAL = {"fetch": [0.7, 0.0, 0.75, 0, 0, 0, 1], "staubli_barrett": [-0.6, 0.0, -0.37, 0, 0, 0, 1]}
+
+
+@pytest.fixture(scope="module")
+def real_scenes():
+    from reachgrasp.scene import Scene
+
+    table = {"type": "box", "size": [0.5, 0.8, 0.04], "pose": [0.75, 0.0, 0.729, 0, 0, 0]}  # top 0.02 below the mug
+    out = {}
+    for robot, pose in REAL.items():
+        d = {"robot": robot, "object": {"mesh": str(MUG), "pose": pose}}
+        if robot == "fetch":
+            d["obstacles"] = [table]
+        out[robot] = Scene.from_dict(d)
+    return out
+
+
+@pytest.mark.parametrize("robot", list(REAL))
+def test_fast_collider_agrees_with_hand_in_collision(real_scenes, robot):
+    from reachgrasp.hand_collider import HandCollider
+    from reachgrasp.search_space import SearchSpace, states_to_poses
+
+    sc = real_scenes[robot]
+    h = sc.hand
+    sp = SearchSpace.axis_angle(h.amp_lower, h.amp_upper)
+    X = np.random.default_rng(0).uniform(sp.lower, sp.upper, (400, sp.n_vars))
+    X[:, :3] *= 0.4  # near the object, where it matters
+    T = sc.T_base_object @ states_to_poses(X, h.T_palm_approach)
+    D = h.dofs_from_amplitudes(X[:, 6:])
+    assert np.all(D >= h.dof_lower) and np.all(D <= h.dof_upper)
+    hc = HandCollider.from_scene(sc)
+    a = [h.in_collision(T[i], D[i], sc.world) for i in range(len(T))]
+    b = [hc.collides(T[i], D[i]) for i in range(len(T))]
+    assert a == b and 0 < sum(a) < len(a)
+
+
+@pytest.mark.parametrize("robot", list(REAL))
+def test_real_hand_plan_returns_collision_free_reachability_scored_grasps(real_scenes, robot):
+    sc = real_scenes[robot]
+    res = plan(sc, "sa-ours", steps=600, seed=1, n_grasps=8)
+    again = plan(sc, "sa-ours", steps=600, seed=1, n_grasps=8)
+    assert [g.to_dict() for g in res.grasps] == [g.to_dict() for g in again.grasps]
+    assert len(res.grasps) > 0
+    h = sc.hand
+    for g in res.grasps:
+        T_bp = g.pose_in_base.matrix()
+        assert _rigid(T_bp) and _rigid(g.ee_pose.matrix())
+        assert np.allclose(T_bp @ np.linalg.inv(sc.robot.T_ee_palm), g.ee_pose.matrix(), atol=1e-6)
+        assert not h.in_collision(T_bp, np.array(g.dofs), sc.world)
+        assert g.R is not None and np.isfinite(g.R)
+        assert set(g.joint_values) == set(h.joint_names)
+        assert np.all(np.array(g.dofs) >= h.dof_lower - 1e-9) and np.all(np.array(g.dofs) <= h.dof_upper + 1e-9)
+    json.dumps(res.to_dict())
+
+
+def test_bad_meshes_are_rejected_with_the_field_named(tmp_path):
+    from reachgrasp.scene import Scene
+
+    pose = [0.7, 0, 0.75, 0, 0, 0, 1]
+    empty = tmp_path / "empty.stl"
+    empty.write_text("solid x\nendsolid x\n")
+    huge = tmp_path / "huge.obj"
+    huge.write_text("v 0 0 0\nv 1000 0 0\nv 0 1000 0\nv 0 0 1000\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    for bad in (empty, huge, nan, tmp_path / "missing.stl"):
+        with pytest.raises(SceneError) as e:
+            Scene.from_dict({"robot": "fetch", "object": {"mesh": str(bad), "pose": pose}}, sdf=None)
+        assert e.value.field == "object.mesh"
+    with pytest.raises(SceneError) as e:
+        Scene.from_dict({"robot": "fetch", "object": {"mesh": str(MUG), "pose": [1, 2]}}, sdf=None)
+    assert e.value.field == "object.pose"
+    with pytest.raises(SceneError) as e:
+        Scene.from_dict({"object": {"mesh": str(MUG), "pose": pose}}, sdf=None)
+    assert e.value.field == "robot"
+    with pytest.raises(SceneError) as e:
+        Scene.from_dict({"robot": "fetch", "object": {"mesh": str(MUG), "pose": pose}, "obstacles": [{"type": "cube"}]}, sdf=None)
+    assert e.value.field == "obstacles"
+
+
+def test_cli_plan_and_rank_end_to_end(tmp_path):
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    args = ["--robot", "fetch", "--mesh", str(MUG), "--object-pose", "0.7 0 0.75 0 0 0 1"]
+    r = CliRunner().invoke(app, ["plan", *args, "--steps", "300", "--n-grasps", "5", "--json", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["planner"] == "sa-ours" and len(out["grasps"]) > 0
+    gfile = tmp_path / "grasps.json"
+    gfile.write_text(json.dumps(out))
+    r2 = CliRunner().invoke(app, ["rank", *args, "--grasps", str(gfile), "--json"])
+    assert r2.exit_code == 0, r2.output
+    ranked = json.loads(r2.stdout.strip().splitlines()[-1])["ranked"]
+    assert len(ranked) == len(out["grasps"])
+    E = [x["energy"] for x in ranked]
+    assert E == sorted(E)
