@@ -73,6 +73,67 @@ def _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs):
     return n
 
 
+@nb.njit(cache=True)
+def _obb_overlap(Ra, ca, ha, Rb, cb, hb) -> bool:
+    """Separating-axis test of two oriented boxes (rotation columns = box axes, centre, half extents)."""
+    R = np.empty((3, 3))
+    AR = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += Ra[k, i] * Rb[k, j]
+            R[i, j] = s
+            AR[i, j] = abs(s) + 1e-9
+    d0 = cb[0] - ca[0]
+    d1 = cb[1] - ca[1]
+    d2 = cb[2] - ca[2]
+    t = np.empty(3)
+    for i in range(3):
+        t[i] = d0 * Ra[0, i] + d1 * Ra[1, i] + d2 * Ra[2, i]
+    for i in range(3):  # axes of A
+        if abs(t[i]) > ha[i] + hb[0] * AR[i, 0] + hb[1] * AR[i, 1] + hb[2] * AR[i, 2]:
+            return False
+    for j in range(3):  # axes of B
+        tb = t[0] * R[0, j] + t[1] * R[1, j] + t[2] * R[2, j]
+        if abs(tb) > ha[0] * AR[0, j] + ha[1] * AR[1, j] + ha[2] * AR[2, j] + hb[j]:
+            return False
+    for i in range(3):  # cross products A_i x B_j
+        i1 = (i + 1) % 3
+        i2 = (i + 2) % 3
+        for j in range(3):
+            j1 = (j + 1) % 3
+            j2 = (j + 2) % 3
+            ra = ha[i1] * AR[i2, j] + ha[i2] * AR[i1, j]
+            rb = hb[j1] * AR[i, j2] + hb[j2] * AR[i, j1]
+            if abs(t[i2] * R[i1, j] - t[i1] * R[i2, j]) > ra + rb:
+                return False
+    return True
+
+
+@nb.njit(cache=True)
+def _narrow_candidates(T_wg, aabb, bR, bc, bh, pairs, n):
+    """Keep the AABB-overlap pairs whose oriented boxes overlap too; returns the new count."""
+    m = 0
+    ca = np.empty(3)
+    ha = np.empty(3)
+    for k in range(n):
+        g = pairs[k, 0]
+        b = pairs[k, 1]
+        for i in range(3):
+            lc = 0.5 * (aabb[g, 0, i] + aabb[g, 1, i])
+            ha[i] = 0.5 * (aabb[g, 1, i] - aabb[g, 0, i])
+            ca[i] = lc
+        cw = np.empty(3)
+        for i in range(3):
+            cw[i] = T_wg[g, i, 0] * ca[0] + T_wg[g, i, 1] * ca[1] + T_wg[g, i, 2] * ca[2] + T_wg[g, i, 3]
+        if _obb_overlap(T_wg[g, :3, :3], cw, ha, bR[b], bc[b], bh[b]):
+            pairs[m, 0] = g
+            pairs[m, 1] = b
+            m += 1
+    return m
+
+
 class HandCollider:
     """``collides(T_base_palm, dofs) -> bool`` for one hand against fixed bodies (not thread-safe)."""
 
@@ -94,6 +155,17 @@ class HandCollider:
             hs.append(np.abs(T[:3, :3]) @ h)
         self.bc = np.asarray(cs, dtype=np.float64).reshape(-1, 3)
         self.bh = np.asarray(hs, dtype=np.float64).reshape(-1, 3)
+        # oriented boxes of the bodies: their local AABBs in the world
+        obc, obh, obR = [], [], []
+        for _, g, T in bodies:
+            a = _local_aabb(g)
+            obc.append(T[:3, :3] @ (0.5 * (a[0] + a[1])) + T[:3, 3])
+            obh.append(0.5 * (a[1] - a[0]))
+            obR.append(T[:3, :3])
+        self.obc = np.asarray(obc, dtype=np.float64).reshape(-1, 3)
+        self.obh = np.asarray(obh, dtype=np.float64).reshape(-1, 3)
+        self.obR = np.ascontiguousarray(np.asarray(obR, dtype=np.float64).reshape(-1, 3, 3))
+        self._last_hit = (-1, -1)
         self._functors = [[coal.ComputeCollision(g, bg) for bg in self.body_geoms] for g in self.geoms]
         self._req = coal.CollisionRequest()
         self._req.num_max_contacts = 1
@@ -112,16 +184,22 @@ class HandCollider:
         n = _broadphase(T_base_palm, T_pg, self.aabb, self.bc, self.bh, self._T_wg, self._pairs)
         if n == 0:
             return False
+        n = _narrow_candidates(self._T_wg, self.aabb, self.obR, self.obc, self.obh, self._pairs, n)
+        if n == 0:
+            return False
         res, req, Tw = self._res, self._req, self._T_wg
-        last = -1
-        tf = None
-        for k in range(n):
-            g = self._pairs[k, 0]
-            b = self._pairs[k, 1]
-            if g != last:
-                tf = self._Transform3s(Tw[g, :3, :3], Tw[g, :3, 3])
-                last = g
+        pairs = self._pairs[:n].tolist()
+        lh = list(self._last_hit)
+        if lh in pairs:  # temporal coherence: neighbours of a colliding state tend to hit the same pair
+            pairs.remove(lh)
+            pairs.insert(0, lh)
+        tfs: dict[int, Any] = {}
+        for g, b in pairs:
+            tf = tfs.get(g)
+            if tf is None:
+                tf = tfs[g] = self._Transform3s(Tw[g, :3, :3], Tw[g, :3, 3])
             res.clear()
             if self._functors[g][b](tf, self.body_tf[b], req, res):
+                self._last_hit = (g, b)
                 return True
         return False
