@@ -1,4 +1,4 @@
-"""CLI commands: ``reachgrasp sdf build | info | plot``.
+"""CLI commands: ``reachgrasp sdf build | info | plot | evaluate | sweep``.
 
 Heavy modules are imported inside each command. Bad input prints one line on stderr and exits with code 2.
 """
@@ -13,7 +13,7 @@ from typing import Any, Optional
 
 import typer
 
-sdf_app = typer.Typer(help="Reachability signed distance fields: build from a reachability space, inspect, plot.",
+sdf_app = typer.Typer(help="Reachability signed distance fields: build from a reachability space, inspect, plot, evaluate.",
                       no_args_is_help=True)
 
 
@@ -171,6 +171,176 @@ def plot(
     except (ValueError, OSError) as e:
         _fail(str(e))
     _emit({"output": str(out), "columns": len(slices)}, as_json)
+
+
+def _load_robot(name: str) -> Any:
+    from reachgrasp.robot import RobotConfigError, load_robot
+
+    try:
+        return load_robot(name)
+    except FileNotFoundError as e:
+        _fail(f"--robot: {e}")
+    except RobotConfigError as e:
+        _fail(f"--robot: {e}")
+
+
+def _robot_space(rb: Any, path: Optional[Path]) -> Any:
+    """The given space file, or the robot's shipped one (``robots/<name>/reachability/paper.npz``); must match the robot."""
+    from reachgrasp.reachability import ReachabilityFileError, ReachabilitySpace
+    from reachgrasp.scene import DEFAULT_SPACE_NAME
+
+    if path is None:
+        path = Path(rb.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
+        if not path.is_file():
+            _fail(f"robot {rb.name!r} ships no reachability space ({path}); pass --space")
+    if not path.is_file():
+        _fail(f"--space: reachability space not found: {path}")
+    try:
+        return ReachabilitySpace.load(path, robot=rb)
+    except (ReachabilityFileError, ValueError, OSError, KeyError) as e:
+        _fail(f"--space: {e}")
+
+
+def _log(quiet: bool) -> Any:
+    return (lambda s: None) if quiet else (lambda s: typer.echo(s, err=True))
+
+
+def _fmt(v: Any) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
+
+
+@sdf_app.command("evaluate")
+def evaluate(
+    robot: str = typer.Option(..., "--robot", help="Robot name (e.g. fetch) or path to its robot.toml / directory."),
+    space: Optional[Path] = typer.Option(None, "--space", help="Reachability space .npz (default: the robot's shipped paper.npz)."),
+    n: int = typer.Option(10_000, "--n", help="Number of random poses."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random poses."),
+    res_lin: str = typer.Option("0.10", "--res-lin", help="SDF translational resolution res_lin (m)."),
+    res_rot: str = typer.Option("pi/4", "--res-rot", help="SDF rotational resolution res_rot (rad), e.g. pi/4."),
+    r: str = typer.Option("1.0", "--r", help="Metric ratio r."),
+    method: str = typer.Option("edt", "--method", help="edt (exact, fast) or fmm (scikit-fmm, the paper's)."),
+    threshold: float = typer.Option(0.0, "--threshold", help="Classify reachable where SDF > threshold (paper: 0)."),
+    rotations: str = typer.Option("rpy", "--rotations", help="rpy: roll/pitch/yaw each uniform (default); so3: Haar-uniform."),
+    scene: Optional[str] = typer.Option(None, "--scene", help="Evaluate in a shipped scene: 'obstacles' = scenes/sdf_obstacles_<robot>.toml."),
+    obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Evaluate with the obstacles of this .toml/.json file."),
+    modes: str = typer.Option("none,paper,hand,arm", "--modes", help="Embedding modes with obstacles (comma list of none, paper, hand, arm, arm_ik)."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Directory to cache the IK ground truth in (.npz)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines on stderr."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The paper's SDF test: random poses in the grid box, collision-free IK labels, classified by the SDF's sign."""
+    from reachgrasp import sdf_eval as ev
+
+    if n < 1:
+        _fail(f"--n must be >= 1, got {n}")
+    if method not in ("edt", "fmm"):
+        _fail(f"--method must be 'edt' or 'fmm', got {method!r}")
+    if rotations not in ("rpy", "so3"):
+        _fail(f"--rotations must be 'rpy' or 'so3', got {rotations!r}")
+    if not math.isfinite(threshold):
+        _fail("--threshold must be finite")
+    rl, rr, rv = _number(res_lin, "--res-lin"), _number(res_rot, "--res-rot"), _number(r, "--r")
+    if scene is not None and obstacles is not None:
+        _fail("give --scene or --obstacles, not both")
+    mode_list = [m.strip() for m in modes.split(",") if m.strip()]
+    bad = [m for m in mode_list if m not in ev.OBSTACLE_MODES]
+    if bad or not mode_list:
+        _fail(f"--modes: unknown mode(s) {bad}; choose from {list(ev.OBSTACLE_MODES)}")
+    rb = _load_robot(robot)
+    sp = _robot_space(rb, space)
+    log = _log(quiet or as_json)
+    obs = None
+    if scene is not None or obstacles is not None:
+        from reachgrasp.obstacles import load_obstacles
+
+        path = obstacles if obstacles is not None else ev.scene_path(rb.name, scene)  # type: ignore[arg-type]
+        if obstacles is None and not path.is_file():
+            _fail(f"--scene: no scene {scene!r} for robot {rb.name!r} ({path} not found)")
+        try:
+            obs = load_obstacles(path)
+        except ValueError as e:
+            _fail(f"{'--obstacles' if obstacles is not None else '--scene'}: {e}")
+        if not obs:
+            _fail(f"{path}: no obstacles")
+    if cache_dir is not None:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+    if obs is None:
+        res = ev.evaluate(rb, sp, n=n, seed=seed, res_lin=rl, res_rot=rr, r=rv, method=method, threshold=threshold,
+                          rotations=rotations, gt_cache=cache_dir / "ground_truth.npz" if cache_dir else None, log=log)  # fmt: skip
+        if as_json:
+            typer.echo(json.dumps(res))
+            return
+        gt = res["ground_truth"]
+        typer.echo(f"robot: {res['robot']}  grid {res['grid_shape']} ({res['reachable_cells']} / {res['n_cells']} reachable)")
+        typer.echo(f"params: res_lin={rl} res_rot={ev.rot_label(rr)} r={rv} method={method} threshold={threshold}")
+        typer.echo(f"ground truth: {gt['n_reachable']} / {gt['n']} reachable by IK ({gt['reasons']}; {gt['seconds']:.1f} s)")
+        typer.echo(f"accuracy: {_fmt(res['accuracy'])}")
+        typer.echo(f"precision: {_fmt(res['precision'])}")
+        typer.echo(f"recall: {_fmt(res['recall'])}")
+        typer.echo(f"f1: {_fmt(res['f1'])}")
+        typer.echo(f"sdf_generation_seconds: {res['sdf_generation_seconds']:.4f}")
+        nl = res["nearest_cell_label"]
+        typer.echo(f"nearest-cell label (no SDF): accuracy {_fmt(nl['accuracy'])} precision {_fmt(nl['precision'])} "
+                   f"recall {_fmt(nl['recall'])}")  # fmt: skip
+        for row in res["thresholds"]:
+            typer.echo(f"  SDF > {row['threshold']:<5g}: accuracy {_fmt(row['accuracy'])} precision {_fmt(row['precision'])} "
+                       f"recall {_fmt(row['recall'])}")  # fmt: skip
+        return
+    res = ev.evaluate_obstacles(rb, sp, obs, n=n, seed=seed, res_lin=rl, res_rot=rr, r=rv, method=method, modes=mode_list,
+                                rotations=rotations, gt_dir=cache_dir, log=log)  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps(res))
+        return
+    typer.echo(f"robot: {res['robot']}  {len(obs)} obstacles  hand_radius {res['hand_radius']} m  "
+               f"params res_lin={rl} res_rot={ev.rot_label(rr)} r={rv} method={method}")  # fmt: skip
+    typer.echo(f"ground truth: {res['ground_truth_free']['n_reachable']} reachable without obstacles, "
+               f"{res['ground_truth_obstacles']['n_reachable']} with; {res['affected']} of {n} poses made unreachable")  # fmt: skip
+    typer.echo(f"{'mode':>7} {'accuracy':>9} {'precision':>9} {'recall':>7} {'embed s':>8} {'sdf s':>6} {'blocked':>8} {'affected ok':>11}")
+    for mode, m in res["modes"].items():
+        typer.echo(f"{mode:>7} {_fmt(m['accuracy']):>9} {_fmt(m['precision']):>9} {_fmt(m['recall']):>7} "
+                   f"{m['embed_seconds']:8.3f} {m['sdf_seconds']:6.3f} {m['cells_blocked']:8d} "
+                   f"{m['affected_correct']:>5d}/{m['affected']:<5d}")  # fmt: skip
+
+
+@sdf_app.command("sweep")
+def sweep(
+    robot: str = typer.Option(..., "--robot", help="Robot name (e.g. fetch) or path to its robot.toml / directory."),
+    out: Path = typer.Option(Path("results/sdf_sweep"), "--out", "-o", help="Directory for sweep.csv/.md/.json, the ground truth and spaces."),
+    full: bool = typer.Option(False, "--full", help="Also the expensive grids (> 1.5 M poses; Fetch: 10 cm/pi/8, 5 cm/pi/4, 5 cm/pi/8, ~30 M poses to build)."),
+    space: Optional[Path] = typer.Option(None, "--space", help="Base reachability space (default: the robot's shipped paper.npz); its grid sets the bounds."),
+    n: int = typer.Option(10_000, "--n", help="Number of random poses."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random poses."),
+    method: str = typer.Option("edt", "--method", help="edt or fmm."),
+    workers: int = typer.Option(1, "--workers", "-w", help="Worker processes for reachability builds."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Reachability chunk cache (default $REACHGRASP_CACHE or ./.reachgrasp_cache)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The paper's parameter sweep: res_lin {5,10,20} cm x res_rot {pi/8,pi/4,pi/2} x r {0.1,1,2,5,10}.
+
+    Default run: the grids of <= 1.5 M poses (Fetch: 20 cm x all three res_rot, 10 cm x {pi/4, pi/2}, 5 cm x pi/2)."""
+    from reachgrasp import sdf_eval as ev
+
+    if n < 1:
+        _fail(f"--n must be >= 1, got {n}")
+    if method not in ("edt", "fmm"):
+        _fail(f"--method must be 'edt' or 'fmm', got {method!r}")
+    if workers < 1:
+        _fail(f"--workers must be >= 1, got {workers}")
+    rb = _load_robot(robot)
+    sp = _robot_space(rb, space)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        _fail(f"--out: cannot create {out}: {e}")
+    log = _log(quiet or as_json)
+    res = ev.sweep(rb, sp, out, full=full, n=n, seed=seed, method=method, workers=workers, cache_dir=cache_dir,
+                   progress=not (quiet or as_json), log=log)  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps(res, default=ev._json_default))
+        return
+    typer.echo(ev.sweep_markdown(res))
+    typer.echo(f"written: {out / 'sweep.md'}, {out / 'sweep.csv'}, {out / 'sweep.json'}, {out / 'ground_truth.npz'}")
 
 
 def register(app: typer.Typer) -> None:
