@@ -836,15 +836,16 @@ def _object_contacts(hand: Hand, T_world_palm: F64, q: F64, obj: "GraspObject", 
         V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
         if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
-        cp, dist, n = obj.closest_points(V)
-        sel = dist < tol
+        _, dist, _ = obj.closest_points(V)
+        sel = np.abs(dist) < tol
         if not np.any(sel):
             k = int(np.argmin(dist))
             if dist[k] >= 5e-3:
                 continue
             sel = np.zeros(len(V), dtype=bool)
             sel[k] = True
-        P, Nn = _reduce_patch(cp[sel], n[sel], cell=2e-3, max_points=8)
+        cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
+        P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
         pts.append(P)
         nrm.append(Nn)
         links += [name] * len(P)

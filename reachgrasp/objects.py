@@ -7,7 +7,7 @@ points unless they say otherwise.
 Closest points are what GraspIt's contact energy needs for every virtual contact at every step, so they are
 served from a precomputed signed distance grid (``DistanceField``; default 2.5 mm cells, 6 cm margin):
 trilinear SDF d and the interpolated node direction n of its gradient (exact at the nodes: (p - closest)/d)
-give closest = p - d * n and normal = n. Points outside the grid
+give the normal; closest = p - trilinear(node-to-closest-point offsets). Points outside the grid
 fall back to exact trimesh queries. :func:`closest_points_kernel` is the ``@njit`` version for other numba
 code (no Python overhead per call); it clamps outside points to the grid and adds the distance to the box.
 
@@ -43,7 +43,8 @@ class DistanceField:
     origin: F64  # (3,)
     spacing: float
     values: F64  # (nx, ny, nz) signed distance, m
-    normals: F64  # (nx, ny, nz, 3) outward unit direction of grad d (exact at the nodes)
+    normals: NDArray[np.float32]  # (nx, ny, nz, 3) outward unit direction of grad d (exact at the nodes)
+    offsets: NDArray[np.float32]  # (nx, ny, nz, 3) node - its closest surface point (exact at the nodes)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -60,30 +61,33 @@ class DistanceField:
         D = np.empty(len(P))
         Nn = np.empty_like(P)
         ok = np.empty(len(P), dtype=np.bool_)
-        closest_points_kernel(self.values, self.normals, self.origin, self.spacing, P, C, D, Nn, ok)
+        closest_points_kernel(self.values, self.normals, self.offsets, self.origin, self.spacing, P, C, D, Nn, ok)
         return C, D, Nn, ok
 
 
 @nb.njit(cache=True)
-def closest_points_kernel(values: F64, normals: F64, origin: F64, h: float, P: F64, closest: F64, dist: F64,
-                          normal: F64, inside: NDArray[np.bool_]) -> None:
+def closest_points_kernel(values: F64, normals: Any, offsets: Any, origin: F64, h: float, P: F64, closest: F64,
+                          dist: F64, normal: F64, inside: NDArray[np.bool_]) -> None:
     """Closest surface points from the distance grid (object frame), written into the output arrays.
 
     At q = P clamped to the grid: d = trilinear SDF, n = normalised trilinear blend of the node directions,
-    closest = q - d n. Outside the grid the distance adds |P - q| and ``inside`` is False.
+    closest = q - trilinear(node offsets) (the node-to-closest-point vector field is piecewise affine, so this
+    is accurate near faces and convex edges). Outside the grid the distance adds |P - q|, ``inside`` is False.
     """
     nx, ny, nz = values.shape
     for m in range(P.shape[0]):
         x, y, z = P[m, 0], P[m, 1], P[m, 2]
-        fx = min(max((x - origin[0]) / h, 0.0), nx - 1.0)
-        fy = min(max((y - origin[1]) / h, 0.0), ny - 1.0)
-        fz = min(max((z - origin[2]) / h, 0.0), nz - 1.0)
+        rx, ry, rz = (x - origin[0]) / h, (y - origin[1]) / h, (z - origin[2]) / h
+        fx = min(max(rx, 0.0), nx - 1.0)
+        fy = min(max(ry, 0.0), ny - 1.0)
+        fz = min(max(rz, 0.0), nz - 1.0)
         i = min(int(fx), nx - 2)
         j = min(int(fy), ny - 2)
         k = min(int(fz), nz - 2)
         u, v, w = fx - i, fy - j, fz - k
         d = 0.0
         gx = gy = gz = 0.0
+        ox = oy = oz = 0.0
         for a in range(2):
             wa = u if a else 1.0 - u
             for b in range(2):
@@ -94,18 +98,24 @@ def closest_points_kernel(values: F64, normals: F64, origin: F64, h: float, P: F
                     gx += wt * normals[i + a, j + b, k + c, 0]
                     gy += wt * normals[i + a, j + b, k + c, 1]
                     gz += wt * normals[i + a, j + b, k + c, 2]
+                    ox += wt * offsets[i + a, j + b, k + c, 0]
+                    oy += wt * offsets[i + a, j + b, k + c, 1]
+                    oz += wt * offsets[i + a, j + b, k + c, 2]
         g = math.sqrt(gx * gx + gy * gy + gz * gz)
         if g > 1e-12:
             gx, gy, gz = gx / g, gy / g, gz / g
         else:
             gx, gy, gz = 0.0, 0.0, 1.0
         qx, qy, qz = origin[0] + fx * h, origin[1] + fy * h, origin[2] + fz * h
-        closest[m, 0], closest[m, 1], closest[m, 2] = qx - d * gx, qy - d * gy, qz - d * gz
+        closest[m, 0], closest[m, 1], closest[m, 2] = qx - ox, qy - oy, qz - oz
         normal[m, 0], normal[m, 1], normal[m, 2] = gx, gy, gz
-        ex, ey, ez = x - qx, y - qy, z - qz
-        e = math.sqrt(ex * ex + ey * ey + ez * ez)
-        inside[m] = e == 0.0
-        dist[m] = d + e if d >= 0 else d - e
+        inside[m] = rx == fx and ry == fy and rz == fz
+        if inside[m]:
+            dist[m] = d
+        else:
+            ex, ey, ez = x - qx, y - qy, z - qz
+            e = math.sqrt(ex * ex + ey * ey + ez * ez)
+            dist[m] = d + e if d >= 0 else d - e
 
 
 @nb.njit(cache=True, inline="always")
@@ -205,6 +215,20 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
     d = np.empty(len(G))
     cp = np.empty_like(G)
     f = np.empty(len(G), dtype=np.int64)
+    # Candidate faces: those of the nearest samples plus their edge neighbours (long sliver faces)
+    adj = np.full((len(mesh.faces), 3), -1, dtype=np.int64)
+    fa = mesh.face_adjacency
+    for a, b in ((0, 1), (1, 0)):
+        order = np.argsort(fa[:, a], kind="stable")
+        src, dst = fa[order, a], fa[order, b]
+        first = np.searchsorted(src, src)
+        slot = np.arange(len(src)) - first
+        ok = slot < 3
+        adj[src[ok], slot[ok]] = dst[ok]
+
+    def with_neighbours(faces: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.concatenate([faces, adj[faces[:, 0]]], axis=1)
+
     # near the surface: exact distance to the faces of the k nearest fine samples
     d1, _ = tree.query(G, k=1, distance_upper_bound=band, workers=1)
     near = np.flatnonzero(np.isfinite(d1))
@@ -212,7 +236,7 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
     if len(near):
         _, nnk = tree.query(G[near], k=k, workers=1)
         dn, cpn, fn = np.empty(len(near)), np.empty((len(near), 3)), np.empty(len(near), dtype=np.int64)
-        _point_triangle_distance(np.ascontiguousarray(G[near]), A, B, C, fidx[nnk], dn, cpn, fn)
+        _point_triangle_distance(np.ascontiguousarray(G[near]), A, B, C, with_neighbours(fidx[nnk]), dn, cpn, fn)
         d[near], cp[near], f[near] = dn, cpn, fn
     # far from it: the faces of the k nearest samples of a coarse (~4 band/12 spaced) subset
     if len(far):
@@ -222,17 +246,29 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
         _, nnc = ctree.query(G[far], k=min(k, len(pick)), workers=1)
         nnc = nnc.reshape(len(far), -1)
         df, cpf, ff = np.empty(len(far)), np.empty((len(far), 3)), np.empty(len(far), dtype=np.int64)
-        _point_triangle_distance(np.ascontiguousarray(G[far]), A, B, C, fidx[pick][nnc], df, cpf, ff)
+        _point_triangle_distance(np.ascontiguousarray(G[far]), A, B, C, with_neighbours(fidx[pick][nnc]), df, cpf, ff)
         d[far], cp[far], f[far] = df, cpf, ff
     sign = _sign(mesh, G, cp, f, d)
+    # Watertight meshes: away from the surface the sign is topological: nodes connected to the grid boundary
+    # without passing within 0.75 cell of the surface are outside, the others inside (fixes pseudo-normal
+    # slips at sharp edges). Open scans keep the local sign (a flood fill would leak through their holes).
+    from scipy import ndimage
+
+    free = (d > 0.75 * spacing).reshape(n) & bool(mesh.is_watertight)
+    lab, _ = ndimage.label(free)
+    border = np.unique(np.concatenate([lab[[0, -1]].ravel(), lab[:, [0, -1]].ravel(), lab[:, :, [0, -1]].ravel()]))
+    outside = np.isin(lab, border[border > 0]).ravel()
+    far = free.ravel()
+    sign = np.where(far, np.where(outside, 1.0, -1.0), sign) if mesh.is_watertight else sign
     v = G - cp
     with np.errstate(invalid="ignore", divide="ignore"):
         dirn = np.where(d[:, None] > 1e-7, v / d[:, None] * sign[:, None], mesh.face_normals[f])
     return DistanceField(origin=lo, spacing=float(spacing), values=(sign * d).reshape(n),
-                         normals=dirn.reshape(tuple(n) + (3,)).astype(np.float64))
+                         normals=dirn.reshape(tuple(n) + (3,)).astype(np.float32),
+                         offsets=v.reshape(tuple(n) + (3,)).astype(np.float32))
 
 
-_SDF_VERSION = "1"
+_SDF_VERSION = "5"
 
 
 def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceField:
@@ -252,7 +288,7 @@ def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceF
         try:
             z = np.load(path)
             return DistanceField(z["origin"], float(z["spacing"]), z["values"].astype(np.float64),
-                                 z["normals"].astype(np.float64))
+                                 z["normals"], z["offsets"])
         except (OSError, KeyError, ValueError):
             pass  # corrupt cache entry: rebuild
     f = build_distance_field(mesh, spacing, margin)
@@ -260,7 +296,7 @@ def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceF
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
         np.savez(tmp, origin=f.origin, spacing=f.spacing, values=f.values.astype(np.float32),
-                 normals=f.normals.astype(np.float32))
+                 normals=f.normals, offsets=f.offsets)
         os.replace(tmp, path)
     except OSError:
         pass  # read-only home: no cache
@@ -396,7 +432,7 @@ class GraspObject:
                 return (b.convex,)
             return (self.coal_bvh,)
         out = []
-        for piece in self.collision_mesh.split(only_watertight=False):
+        for piece in _split_components(self.collision_mesh):
             if len(piece.faces) < 4:
                 continue
             b = _coal_bvh(piece)
@@ -435,14 +471,35 @@ class GraspObject:
         return C, s * d, n
 
     @property
-    def kernel_args(self) -> tuple[F64, F64, F64, float]:
-        """(values, normals, origin, spacing) for :func:`closest_points_kernel` in other numba code."""
+    def kernel_args(self) -> tuple[Any, ...]:
+        """(values, normals, offsets, origin, spacing) for :func:`closest_points_kernel` in other numba code."""
         f = self.distance_field
-        return f.values, f.normals, f.origin, f.spacing
+        return f.values, f.normals, f.offsets, f.origin, f.spacing
 
     def to_world(self, points_object: ArrayLike) -> F64:
         P = np.asarray(points_object, dtype=np.float64)
         return P @ self.T_base_object[:3, :3].T + self.T_base_object[:3, 3]
+
+
+def _split_components(mesh: Any) -> list[Any]:
+    """Connected pieces of a mesh (faces joined by shared edges; scipy, no networkx)."""
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    F = mesh.faces
+    adj = mesh.face_adjacency  # faces sharing an edge
+    nf = len(F)
+    ncomp, flab = connected_components(coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(nf, nf)),
+                                       directed=False)
+    out = []
+    for c in range(ncomp):
+        sel = np.flatnonzero(flab == c)
+        if len(sel):
+            out.append(trimesh.Trimesh(mesh.vertices, F[sel], process=False).copy())
+    for m in out:
+        m.remove_unreferenced_vertices()
+    return out
 
 
 def _coal_bvh(mesh: Any) -> Any:
