@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -54,6 +55,37 @@ def _world_boxes(aabb_local: F64, T: F64) -> tuple[F64, F64]:
     cw = np.einsum("gij,gj->gi", R, c) + T[:, :3, 3]
     hw = np.einsum("gij,gj->gi", np.abs(R), h)
     return cw, hw
+
+
+@nb.njit(cache=True)
+def _overlap_pairs(aabb_local: F64, T: F64, centers: F64, halves: F64, lo: F64, hi: F64) -> NDArray[np.int64]:
+    """(P, 2) (query, body) pairs whose world AABBs overlap; a query outside the world's bounds skips the bodies."""
+    G, M = T.shape[0], centers.shape[0]
+    out = np.empty((G * M, 2), dtype=np.int64)
+    n = 0
+    cw = np.empty(3)
+    hw = np.empty(3)
+    for g in range(G):
+        for a in range(3):
+            c = 0.0
+            h = 0.0
+            for b in range(3):
+                lc = 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
+                lh = 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
+                c += T[g, a, b] * lc
+                h += abs(T[g, a, b]) * lh
+            cw[a] = c + T[g, a, 3]
+            hw[a] = h
+        if (cw[0] + hw[0] < lo[0] or cw[0] - hw[0] > hi[0] or cw[1] + hw[1] < lo[1] or cw[1] - hw[1] > hi[1]
+                or cw[2] + hw[2] < lo[2] or cw[2] - hw[2] > hi[2]):
+            continue
+        for m in range(M):
+            if (abs(cw[0] - centers[m, 0]) <= hw[0] + halves[m, 0] and abs(cw[1] - centers[m, 1]) <= hw[1] + halves[m, 1]
+                    and abs(cw[2] - centers[m, 2]) <= hw[2] + halves[m, 2]):
+                out[n, 0] = g
+                out[n, 1] = m
+                n += 1
+    return out[:n]
 
 
 @dataclass
@@ -126,6 +158,11 @@ class CollisionWorld:
     def _refresh(self) -> None:
         self._centers = np.array([b.center for b in self._bodies]).reshape(-1, 3)
         self._halves = np.array([b.half for b in self._bodies]).reshape(-1, 3)
+        if len(self._bodies):
+            self._lo = (self._centers - self._halves).min(0)
+            self._hi = (self._centers + self._halves).max(0)
+        else:
+            self._lo, self._hi = np.full(3, np.inf), np.full(3, -np.inf)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -139,9 +176,8 @@ class CollisionWorld:
         """(P, 2) pairs (query index, body index) whose world AABBs overlap."""
         if not self._bodies:
             return np.zeros((0, 2), dtype=np.int64)
-        cw, hw = _world_boxes(aabb_local, T)
-        ov = np.all(np.abs(cw[:, None, :] - self._centers[None]) <= hw[:, None, :] + self._halves[None], axis=2)
-        return np.argwhere(ov)
+        return _overlap_pairs(np.ascontiguousarray(aabb_local), np.ascontiguousarray(T), self._centers, self._halves,
+                              self._lo, self._hi)
 
     def _hit(self, g: Any, tf: Any, bi: int) -> bool:
         key = (id(g), bi)
