@@ -466,7 +466,7 @@ def space_for_grid(
     sp = build_reachability(robot, grid, workers=workers, cache_dir=cache_dir, progress=progress)
     if path is not None:
         sp.save(path)
-    return sp, f"built in {sp.build_seconds:.1f} s"
+    return sp, f"build_reachability {sp.build_seconds:.1f} s (chunks cached)"
 
 
 def sweep(
