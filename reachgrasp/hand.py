@@ -414,6 +414,8 @@ class AutograspResult:
     it; ``contact_normals_world`` (M, 3) are the object's **outward** unit surface normals there (the finger
     pushes along -normal, into the object). ``contact_links`` names the hand link of each contact.
     ``in_collision`` is True if the start posture was already in collision (nothing was moved then).
+    ``joint_values`` (J,) are the closed URDF hand joint values (order ``Hand.joint_names``): with breakaway DOFs
+    the coupled joints can stop at different values, which ``dofs`` alone does not show.
     """
 
     dofs: F64
@@ -422,6 +424,7 @@ class AutograspResult:
     in_collision: bool
     contact_links: tuple[str, ...] = ()
     steps: int = 0
+    joint_values: F64 | None = None
 
 
 def _as_robot_config(robot: "str | Path | RobotConfig | Robot") -> "RobotConfig":
@@ -635,6 +638,12 @@ class Hand:
         T = np.asarray(T_world_palm, dtype=np.float64) @ self.geometry_transforms(np.asarray(dofs, dtype=np.float64).reshape(1, -1))[0]
         return world.collides_arrays(self.geometries, T, self.geom_aabb_local)
 
+    def in_collision_joints(self, T_world_palm: ArrayLike, joint_values: ArrayLike, world: "CollisionWorld") -> bool:
+        """As :meth:`in_collision`, from URDF hand joint values (order ``joint_names``), e.g. a closed grasp's."""
+        q = np.asarray(joint_values, dtype=np.float64).reshape(-1)
+        T = np.asarray(T_world_palm, dtype=np.float64) @ self._geometry_transforms_q(q)
+        return world.collides_arrays(self.geometries, T, self.geom_aabb_local)
+
     @cached_property
     def _joint_reach(self) -> F64:
         return _joint_reach(self)
@@ -715,7 +724,7 @@ def autograsp(hand: Hand, T_world_palm: ArrayLike, dofs: ArrayLike, world: "Coll
         return world.colliding_geometries(G, T, aabb)
 
     if collides_q(q):
-        return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True)
+        return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
 
     J = len(kin.joint_names)
     # per joint: DOF, ratio, step; the chain (joint + its ancestors) of every link
@@ -776,7 +785,7 @@ def autograsp(hand: Hand, T_world_palm: ArrayLike, dofs: ArrayLike, world: "Coll
     pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
     if obj is not None:
         pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
-    return AutograspResult(dofs_out, pts, nrm, False, links, steps)
+    return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
 
 
 def _joint_reach(hand: Hand) -> F64:

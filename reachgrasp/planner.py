@@ -319,7 +319,10 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
         cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
         cn_o = cn @ T_ob[:3, :3].T
         q = grasp_quality(cp_o, cn_o, com, float(obj.max_radius))
-        jv = np.asarray(hand.joint_values(closed[None]), dtype=np.float64).ravel()
+        jv = getattr(res, "joint_values", None)
+        if jv is None:
+            jv = hand.joint_values(closed[None])
+        jv = np.asarray(jv, dtype=np.float64).ravel()
         R = float(terms.R[i]) if sdf_ok else None
         grasps.append(
             Grasp(
