@@ -848,3 +848,90 @@ def _apply(mask: NDArray[np.bool_], idx: NDArray[np.int64], hit: NDArray[np.bool
     if hit.shape != idx.shape:
         raise ValueError(f"{name} returned shape {hit.shape}, expected {idx.shape}")
     mask.reshape(-1)[idx[hit]] = False
+
+
+if HAVE_NUMBA:
+
+    @njit(cache=True)
+    def sdf_value_at_transform(vals, shape, mins, steps, a, periodic, T) -> float:
+        """Value of the field at one 4x4 pose ``T_base_ee``, for callers inside numba code (the planner's inner loop).
+
+        Same result as :meth:`ReachabilitySDF.query` (value only); ``vals`` is the flat field, ``a`` the metric steps.
+        """
+        # RPY as reachgrasp.rotations.matrix_to_rpy (pitch in [-pi/2, pi/2], roll = 0 at gimbal lock).
+        sp = -T[2, 0]
+        if sp > 1.0:
+            sp = 1.0
+        elif sp < -1.0:
+            sp = -1.0
+        pitch = math.asin(sp)
+        cp = math.sqrt(T[2, 1] * T[2, 1] + T[2, 2] * T[2, 2])
+        if cp < 1e-9:
+            roll = 0.0
+            yaw = math.atan2(-T[0, 1], T[1, 1])
+        else:
+            roll = math.atan2(T[2, 1], T[2, 2])
+            yaw = math.atan2(T[1, 0], T[0, 0])
+        pose = (T[0, 3], T[1, 3], T[2, 3], roll, pitch, yaw)
+        lo_i = np.empty(6, dtype=np.int64)
+        hi_i = np.empty(6, dtype=np.int64)
+        t = np.empty(6)
+        s = 1
+        strides = np.empty(6, dtype=np.int64)
+        for ax in range(5, -1, -1):
+            strides[ax] = s
+            s *= shape[ax]
+        d2 = 0.0
+        for ax in range(6):
+            n = shape[ax]
+            x = (pose[ax] - mins[ax]) / steps[ax]
+            if periodic[ax]:
+                x = x - math.floor(x / n) * n
+                f = math.floor(x)
+                i0 = int(f)
+                tt = x - f
+                if i0 >= n:
+                    i0 -= n
+                i1 = i0 + 1
+                if i1 >= n:
+                    i1 -= n
+                e = 0.0
+            elif n == 1:
+                i0 = 0
+                i1 = 0
+                tt = 0.0
+                e = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
+            else:
+                xc = min(max(x, 0.0), n - 1.0)
+                i0 = min(int(math.floor(xc)), n - 2)
+                tt = xc - i0
+                i1 = i0 + 1
+                dx = x - xc
+                e = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
+            d2 += e * e
+            lo_i[ax] = i0 * strides[ax]
+            hi_i[ax] = i1 * strides[ax]
+            t[ax] = tt
+        v = 0.0
+        l5 = lo_i[5]
+        h5 = hi_i[5]
+        t5 = t[5]
+        for b0 in range(2):
+            j0 = hi_i[0] if b0 else lo_i[0]
+            w0 = t[0] if b0 else 1.0 - t[0]
+            for b1 in range(2):
+                j1 = j0 + (hi_i[1] if b1 else lo_i[1])
+                w1 = w0 * (t[1] if b1 else 1.0 - t[1])
+                for b2 in range(2):
+                    j2 = j1 + (hi_i[2] if b2 else lo_i[2])
+                    w2 = w1 * (t[2] if b2 else 1.0 - t[2])
+                    for b3 in range(2):
+                        j3 = j2 + (hi_i[3] if b3 else lo_i[3])
+                        w3 = w2 * (t[3] if b3 else 1.0 - t[3])
+                        for b4 in range(2):
+                            j4 = j3 + (hi_i[4] if b4 else lo_i[4])
+                            w4 = w3 * (t[4] if b4 else 1.0 - t[4])
+                            v += w4 * ((1.0 - t5) * vals[j4 + l5] + t5 * vals[j4 + h5])
+        if d2 > 0.0:
+            return min(v, 0.0) - math.sqrt(d2)
+        return v

@@ -417,3 +417,23 @@ def test_cli_bad_input_exits_2_without_traceback(tmp_path, fake_space_module, ar
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 2 and "Traceback" not in r.output
     assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+def test_single_transform_kernel_matches_batched_query(blob_sdf, grid):
+    """The planner's in-loop kernel reads the same field as ReachabilitySDF.query (inside, outside, wrapped)."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(3)
+    lo, hi = np.asarray(grid.mins), np.asarray(grid.maxs)
+    poses = rng.uniform(lo - [0.2, 0.2, 0.2, 0, 0, 0], hi + [0.2, 0.2, 0.2, 0, 0, 0], size=(300, 6))
+    T = pose6_to_matrix(poses)
+    g = blob_sdf.grid
+    args = (
+        np.ascontiguousarray(blob_sdf.values).reshape(-1),
+        np.asarray(g.shape, dtype=np.int64),
+        np.asarray(g.mins, dtype=np.float64),
+        np.asarray(g.steps, dtype=np.float64),
+        np.asarray(blob_sdf.metric_steps, dtype=np.float64),
+        np.asarray(g.periodic, dtype=np.bool_),
+    )
+    one = np.array([S.sdf_value_at_transform(*args, np.ascontiguousarray(t)) for t in T])
+    np.testing.assert_allclose(one, blob_sdf.query(T), atol=1e-5)
