@@ -1,0 +1,156 @@
+"""CLI command: ``reachgrasp eval`` -- the paper's simulated experiments over a scene file (issue 5).
+
+Runs scenes x planners x steps x seeds (parallel with ``--workers``, resumable through ``<out>/runs.jsonl``), then
+writes ``runs.csv``, ``summary.json``, ``summary.md`` and PNG plots in ``--out``. Bad input prints one line on
+stderr naming the option and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, NoReturn, Optional
+
+import typer
+
+QUICK_STEPS = (500, 1000)
+QUICK_SCENES = 2
+FULL_STEPS = (1000, 2000, 5000, 10000, 20000, 40000)
+
+
+def _fail(msg: str) -> NoReturn:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code=2)
+
+
+def _int_list(value: str, option: str, minimum: int) -> list[int]:
+    out: list[int] = []
+    for part in value.replace(" ", "").split(","):
+        if not part:
+            continue
+        try:
+            v = int(float(part[:-1]) * 1000) if part.lower().endswith("k") else int(part)
+        except ValueError:
+            _fail(f"{option}: expected comma-separated integers, got {part!r}")
+        if v < minimum:
+            _fail(f"{option}: values must be >= {minimum}, got {v}")
+        if v not in out:
+            out.append(v)
+    if not out:
+        _fail(f"{option}: empty list")
+    return out
+
+
+def machine_description(workers: int) -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}, {workers} worker(s)"
+
+
+def eval_command(
+    robot: str = typer.Option(..., "--robot", help="Robot name (robots/<name>) or config path, e.g. fetch."),
+    scenes: Path = typer.Option(..., "--scenes", help="Scene file (.toml / .json): a list of scenes, e.g. scenes/fetch.toml."),
+    out: Path = typer.Option(..., "--out", help="Output directory (runs.jsonl, runs.csv, summary.json/.md, PNGs)."),
+    planners: Optional[str] = typer.Option(None, "--planners", help="Comma-separated: sa-cp, sa-ours, sa-ours-embedded, sa-ours-hand, sa-ours-arm (default: the first three)."),
+    steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated annealing step counts (default 1000,2000,5000,10000,20000,40000; --quick 500,1000)."),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1,2; --quick 0)."),
+    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated scene names or glob patterns to run (default: all)."),
+    workers: int = typer.Option(1, "--workers", help="Parallel worker processes (each loads the robot once)."),
+    quick: bool = typer.Option(False, "--quick", help=f"Smoke run: {QUICK_SCENES} scenes (one far, one near), steps {','.join(map(str, QUICK_STEPS))}, seed 0."),
+    report_steps: Optional[int] = typer.Option(None, "--report-steps", help="Step count of the headline table (default: the largest every planner ran)."),
+    max_attempts: Optional[int] = typer.Option(None, "--max-attempts", help="Motion-planning attempts per run before giving up (default: all returned grasps)."),
+    motion_time: float = typer.Option(1.0, "--motion-time", help="RRT-Connect time limit per attempt (s)."),
+    no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar with ETA on stderr."),
+) -> None:
+    """Reproduce the paper's experiments: percent reachable grasps, plan attempts and lift success per planner."""
+    import fnmatch
+
+    from reachgrasp.evaluation.harness import DEFAULT_PLANNERS, PLANNERS, EvalSettings, read_records, run_matrix
+    from reachgrasp.evaluation.scenes import SceneFileError, load_scene_file
+    from reachgrasp.robot import find_robot_config
+
+    try:
+        find_robot_config(robot)
+    except (FileNotFoundError, ValueError) as e:
+        _fail(f"--robot: {e}")
+    robot_name = Path(robot).stem if robot.endswith(".toml") else robot
+    if workers < 1:
+        _fail(f"--workers: must be >= 1, got {workers}")
+    if motion_time <= 0:
+        _fail(f"--motion-time: must be > 0, got {motion_time}")
+    if max_attempts is not None and max_attempts < 1:
+        _fail(f"--max-attempts: must be >= 1, got {max_attempts}")
+    if report_steps is not None and report_steps < 0:
+        _fail(f"--report-steps: must be >= 0, got {report_steps}")
+    plist = [p.strip() for p in (planners or ",".join(DEFAULT_PLANNERS)).split(",") if p.strip()]
+    for p in plist:
+        if p not in PLANNERS:
+            _fail(f"--planners: unknown planner {p!r}; choose from {list(PLANNERS)}")
+    if not plist:
+        _fail("--planners: empty list")
+    plist = list(dict.fromkeys(plist))
+    slist = _int_list(steps, "--steps", 0) if steps is not None else list(QUICK_STEPS if quick else FULL_STEPS)
+    dlist = _int_list(seeds, "--seeds", 0) if seeds is not None else ([0] if quick else [0, 1, 2])
+    if quick and seeds is None:
+        dlist = dlist[:1]
+    if out.exists() and not out.is_dir():
+        _fail(f"--out: not a directory: {out}")
+    try:
+        specs = load_scene_file(scenes, robot=robot_name)
+    except SceneFileError as e:
+        _fail(f"--scenes: {e}")
+    if only:
+        pats = [s.strip() for s in only.split(",") if s.strip()]
+        specs = [s for s in specs if any(fnmatch.fnmatchcase(s.name, p) for p in pats)]
+        if not specs:
+            _fail(f"--only: no scene matches {only!r}")
+    if quick:
+        far = [s for s in specs if s.kind == "far"][:1]
+        near = [s for s in specs if s.kind == "near"][:1]
+        picked = far + near
+        specs = picked if len(picked) == QUICK_SCENES else specs[:QUICK_SCENES]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        _fail(f"--out: cannot create {out} ({e.strerror})")
+    settings = EvalSettings(max_attempts=max_attempts, motion_time_limit=motion_time, lift=not no_lift)
+    stats = run_matrix(specs, robot_name, plist, slist, dlist, out, workers=workers, settings=settings, progress=progress)
+    # Report on the records of this matrix (runs.jsonl may hold more: other options, other scene versions).
+    from reachgrasp.evaluation.harness import matrix_keys
+    from reachgrasp.evaluation.report import write_outputs
+
+    recs = read_records(out)
+    mine = [recs[k.id] for s, k in matrix_keys(specs, plist, slist, dlist) if recs.get(k.id, {}).get("scene_hash") == s.hash]
+    command = "reachgrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if Path(sys.argv[0]).name == "reachgrasp" else None
+    summary = write_outputs(mine, out, robot_name, report_steps, command=command, machine=machine_description(workers))
+    summary["run_stats"] = stats
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(f"{stats['ran']} runs done ({stats['skipped']} already in {out / 'runs.jsonl'}, {stats['errors']} errors) "
+                   f"in {stats['seconds']:.1f} s; wrote runs.csv, summary.json, summary.md and plots to {out}")  # fmt: skip
+        for p, h in summary["headline"].items():
+            if h:
+                typer.echo(f"  {p:18s} reachable {h['reachable_pct']:5.1f} %  attempts {_num(h['plan_attempts'])}  "
+                           f"lift {_num(h['lift_success'])}  plan {h['plan_seconds']:.2f} s")  # fmt: skip
+
+
+def _num(v: Any) -> str:
+    return "  –  " if v is None else f"{v:5.2f}"
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``eval`` to the root app."""
+    app.command("eval")(eval_command)

@@ -1,0 +1,307 @@
+"""Evaluation harness (issue 5): scene files, resumable run matrix, metric aggregation, `reachgrasp eval --quick`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from reachgrasp.cli import app
+from reachgrasp.evaluation.harness import Backends, EvalSettings, RunKey, read_records, run_matrix
+from reachgrasp.evaluation.report import aggregate, markdown, write_outputs
+from reachgrasp.evaluation.scenes import SceneFileError, load_scene_file, parse_scene_list
+
+REPO = Path(__file__).resolve().parents[1]
+SCENES = REPO / "scenes"
+MESH = str(REPO / "objects" / "025_mug" / "mesh.obj")
+
+
+def _scene(**kw):
+    d = {"name": "s0", "robot": "fetch", "object": {"mesh": MESH, "pose": [0.8, 0.0, 0.75, 0, 0, 0, 1]},
+         "obstacles": [{"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0, 0.70, 0, 0, 0, 1]}]}  # fmt: skip
+    d.update(kw)
+    return d
+
+
+# -- scene files --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("robot,top", [("fetch", 0.72), ("staubli_barrett", -0.425)])
+def test_shipped_scene_files(robot, top):
+    """36 scenes (4 targets x 9 poses), unique names, every target resting on the table top."""
+    import trimesh
+
+    from reachgrasp.rotations import pose7_to_matrix
+
+    specs = load_scene_file(SCENES / f"{robot}.toml", robot=robot)
+    assert len(specs) == 36 and len({s.name for s in specs}) == 36
+    assert {s.object_id for s in specs} == {"001_chips_can", "003_cracker_box", "006_mustard_bottle", "021_bleach_cleanser"}
+    assert {s.kind for s in specs} == {"far", "near"}
+    verts = {}
+    for s in specs:
+        assert s.mesh_path.is_file()
+        if s.mesh_path not in verts:
+            verts[s.mesh_path] = np.asarray(trimesh.load(s.mesh_path, force="mesh", process=False).vertices)
+        T = pose7_to_matrix(np.asarray(s.data["object"]["pose"], dtype=float))
+        z = verts[s.mesh_path] @ T[:3, :3].T + T[:3, 3]
+        assert z[:, 2].min() == pytest.approx(top, abs=1.5e-3), s.name
+        assert len(s.data["obstacles"]) == (3 if robot == "fetch" else 2)  # Staubli: table + walls are its environment
+
+
+def test_scene_file_errors(tmp_path):
+    def err(items):
+        with pytest.raises(SceneFileError) as e:
+            parse_scene_list({"scenes": items}, tmp_path)
+        return e.value
+
+    e = err([_scene(), _scene(name="s1", object={"mesh": "missing/mesh.obj", "pose": [0, 0, 0, 0, 0, 0, 1]})])
+    assert (e.index, e.field) == (1, "object.mesh") and "file not found" in str(e) and str(e).startswith("scenes[1].object.mesh")
+    e = err([_scene(object={"mesh": MESH, "pose": [0, 0, 0, 0, 0, 0, 0]})])
+    assert (e.index, e.field) == (0, "object.pose") and "quaternion" in e.reason
+    e = err([_scene(object={"mesh": MESH, "pose": [1, 2, 3]})])
+    assert e.field == "object.pose"
+    e = err([_scene(), _scene(name="s1"), _scene(name="s2", robot="no_such_robot")])
+    assert (e.index, e.field) == (2, "robot") and "no_such_robot" in str(e)
+    e = err([_scene(), _scene()])
+    assert (e.index, e.field) == (1, "name") and "duplicate" in e.reason
+    e = err([_scene(obstacles=[{"type": "box", "size": [1, 1, 1], "pose": [0, 0, 0, 0, 0, 0, 1]}, {"type": "cone", "pose": [0] * 7}])])
+    assert e.field == "obstacles[1]"
+    e = err([_scene(colour="red")])
+    assert "unknown field" in e.reason
+    with pytest.raises(SceneFileError) as ei:
+        parse_scene_list({"scenes": [_scene()]}, tmp_path, robot="staubli_barrett")
+    assert ei.value.field == "robot"
+    with pytest.raises(SceneFileError, match="file not found"):
+        load_scene_file(tmp_path / "none.toml")
+    (tmp_path / "bad.toml").write_text("[[scenes]\nname=")
+    with pytest.raises(SceneFileError, match="cannot parse"):
+        load_scene_file(tmp_path / "bad.toml")
+
+
+def test_scene_file_json_relative_paths(tmp_path):
+    d = tmp_path / "sub"
+    d.mkdir()
+    shutil.copy(MESH, d / "mug.obj")
+    (d / "s.json").write_text(json.dumps([_scene(object={"mesh": "mug.obj", "pose": [0.8, 0, 0.75, 0, 0, 0]})]))
+    (spec,) = load_scene_file(d / "s.json")
+    assert spec.mesh_path == (d / "mug.obj").resolve() and spec.object_id == "mug" and spec.name == "s0"
+
+
+# -- resumable matrix on fake backends ------------------------------------------------------------------------------
+CALLS: list[tuple] = []
+
+
+def _fake_build(spec):
+    return SimpleNamespace(robot=SimpleNamespace(home=np.zeros(2)), sdf="base", obstacles=[], name=spec.name)
+
+
+def _fake_plan(scene, planner, steps, n_grasps, seed, chains):
+    CALLS.append((scene.name, planner, scene.sdf, steps, seed))
+    gs = [SimpleNamespace(R=1.0 if i % 2 == 0 else -1.0, epsilon=0.1, dofs=[0.0]) for i in range(n_grasps)]
+    return SimpleNamespace(grasps=gs, dropped_in_collision=0)
+
+
+def _fake_ik(scene, grasps):
+    # sa-cp (plans on the unembedded "base" field): only the last 5 grasps have IK; others all but rank 0
+    first = len(grasps) - 5 if scene.sdf == "base" and CALLS[-1][1] == "sa-cp" else 1
+    return [SimpleNamespace(success=i >= first, q=np.ones(2) * i, reason="ok" if i >= first else "no_ik") for i in range(len(grasps))]
+
+
+def _fake_motion(scene, grasp, q0, q1, time_limit, seed):
+    return SimpleNamespace(success=bool(q1[0] % 2 == 0))  # odd ranks fail
+
+
+def _fake_lift(scene, grasp, mass, lift_height, hold_seconds, seed):
+    return SimpleNamespace(success=True, object_rise_m=lift_height)
+
+
+def _fake_mass(spec):
+    return 0.2
+
+
+def _fake_embed(scene, mode):
+    return f"embedded-{mode}"
+
+
+FAKES = Backends(build_scene=_fake_build, plan=_fake_plan, grasp_ik=_fake_ik, motion=_fake_motion, lift=_fake_lift,
+                 mass=_fake_mass, embed=_fake_embed)  # fmt: skip
+
+
+def _specs(tmp_path, n=2):
+    return parse_scene_list({"scenes": [_scene(name=f"s{i}") for i in range(n)]}, tmp_path)
+
+
+def test_run_matrix_resumes(tmp_path):
+    specs = _specs(tmp_path)
+    CALLS.clear()
+    kw = dict(backends=FAKES, progress=False)
+    st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200], [0, 1], tmp_path / "out", **kw)
+    assert st["ran"] == 16 and st["errors"] == 0 and len(CALLS) == 16
+    recs = read_records(tmp_path / "out")
+    assert len(recs) == 16
+    r = recs[RunKey("s0", "sa-cp", 100, 0).id]
+    assert r["n_grasps"] == 20 and r["reachable_fraction"] == pytest.approx(0.25)
+    assert r["attempts"] == 17 and r["first_valid_rank"] == 16 and r["motion_failures"] == 1 and r["lift_success"] is True
+    e = recs[RunKey("s1", "sa-ours-embedded", 200, 1).id]
+    assert e["reachable_fraction"] == pytest.approx(0.95) and e["attempts"] == 3 and e["sdf_reachable"] == 0.5
+    assert {c[2] for c in CALLS if c[1] == "sa-ours"} == {"embedded-paper"}  # embedded planner plans on the embedded field
+    # rerun: nothing new
+    CALLS.clear()
+    st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200], [0, 1], tmp_path / "out", **kw)
+    assert st["ran"] == 0 and st["skipped"] == 16 and CALLS == []
+    # delete one line: only that run is redone
+    path = tmp_path / "out" / "runs.jsonl"
+    lines = path.read_text().splitlines()
+    gone = json.loads(lines[5])
+    path.write_text("\n".join(lines[:5] + lines[6:]) + "\n")
+    st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200], [0, 1], tmp_path / "out", **kw)
+    assert st["ran"] == 1 and [c[0::3] for c in CALLS] == [(gone["scene"], gone["steps"])]
+    assert len(read_records(tmp_path / "out")) == 16
+    # a half-written last line (killed run) is ignored and redone; a grown matrix runs only the new runs
+    with open(path, "a") as f:
+        f.write('{"scene": "s0", "plan')
+    CALLS.clear()
+    st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200, 300], [0, 1], tmp_path / "out", **kw)
+    assert st["ran"] == 8 and {c[3] for c in CALLS} == {300}
+
+
+def test_run_matrix_changed_scene_and_errors_rerun(tmp_path):
+    specs = _specs(tmp_path)
+    run_matrix(specs, "fetch", ["sa-ours"], [100], [0], tmp_path / "out", backends=FAKES, progress=False)
+    changed = parse_scene_list({"scenes": [_scene(name="s0"), _scene(name="s1", object={"mesh": MESH, "pose": [0.9, 0, 0.75, 0, 0, 0, 1]})]}, tmp_path)
+    CALLS.clear()
+    st = run_matrix(changed, "fetch", ["sa-ours"], [100], [0], tmp_path / "out", backends=FAKES, progress=False)
+    assert st["ran"] == 1 and CALLS[0][0] == "s1"
+
+    def boom(*a):
+        raise RuntimeError("planner exploded")
+
+    bad = dataclasses.replace(FAKES, plan=boom)
+    st = run_matrix(specs, "fetch", ["sa-cp"], [100], [0], tmp_path / "out2", backends=bad, progress=False)
+    assert st["errors"] == 2
+    assert read_records(tmp_path / "out2")[RunKey("s0", "sa-cp", 100, 0).id]["error"] == "RuntimeError: planner exploded"
+    st = run_matrix(specs, "fetch", ["sa-cp"], [100], [0], tmp_path / "out2", backends=FAKES, progress=False)
+    assert st["ran"] == 2 and st["errors"] == 0  # errored runs are retried
+
+
+def test_run_matrix_parallel_workers(tmp_path):
+    specs = _specs(tmp_path)
+    st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours"], [100], [0, 1], tmp_path / "out", workers=2,
+                    backends=FAKES, progress=False, start_method="fork")  # fmt: skip
+    assert st["ran"] == 8 and st["errors"] == 0
+    serial = tmp_path / "serial"
+    run_matrix(specs, "fetch", ["sa-cp", "sa-ours"], [100], [0, 1], serial, backends=FAKES, progress=False)
+    drop = ("total_seconds", "plan_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "embed_seconds")
+    par = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(tmp_path / "out").items()}
+    ser = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(serial).items()}
+    assert par == ser
+
+
+# -- aggregation ----------------------------------------------------------------------------------------------------
+def _rec(planner, steps, seed, scene, frac, attempts, lift, kind="far", secs=1.0, tried=20):
+    return {"scene": scene, "planner": planner, "steps": steps, "seed": seed, "kind": kind, "reachable_fraction": frac,
+            "n_reachable": round(20 * frac), "attempts": attempts, "attempts_tried": attempts or tried,
+            "plan_found": attempts is not None, "lift_success": lift if attempts is not None else None,
+            "plan_seconds": secs, "error": None, "n_grasps": 20}  # fmt: skip
+
+
+def test_aggregate_metrics():
+    recs = [
+        _rec("sa-cp", 10000, 0, "a", 0.5, 3, True), _rec("sa-cp", 10000, 0, "b", 0.0, None, None, kind="near", tried=20),
+        _rec("sa-cp", 40000, 0, "a", 0.6, 2, False, secs=4.0), _rec("sa-cp", 40000, 0, "b", 0.2, 5, True, secs=4.0),
+        _rec("sa-ours", 10000, 0, "a", 1.0, 1, True), _rec("sa-ours", 10000, 0, "b", 0.9, 2, False, kind="near"),
+        _rec("sa-ours-embedded", 10000, 0, "a", 1.0, 1, True), _rec("sa-ours-embedded", 10000, 0, "b", 0.95, 1, True),
+        {**_rec("sa-ours", 10000, 1, "a", 1.0, 1, True), "error": "RuntimeError: x"},
+    ]  # fmt: skip
+    s = aggregate(recs, "fetch")
+    assert s["runs"] == 9 and s["errors"] == 1 and s["report_steps"] == 10000
+    cp = s["by_planner_steps"]["sa-cp"]["10000"]
+    assert cp["reachable_pct"] == pytest.approx(25.0) and cp["plan_attempts"] == 3 and cp["plan_success"] == 0.5
+    assert cp["plan_attempts_penalised"] == pytest.approx((3 + 21) / 2) and cp["lift_success"] == 1.0 and cp["useful"] == 0.5
+    ours = s["headline"]["sa-ours"]
+    assert ours["runs"] == 2 and ours["plan_attempts"] == 1.5 and ours["lift_success"] == 0.5
+    assert s["by_kind"]["near"]["sa-ours"]["reachable_pct"] == pytest.approx(90.0)
+    emb = s["targets_sa_ours_embedded"]
+    assert emb["reachable_pct"]["value"] == pytest.approx(97.5) and emb["reachable_pct"]["met"] is True
+    assert emb["plan_attempts"]["met"] is True and emb["lift_success"]["met"] is True
+    c = s["crowded"]
+    assert c["sa-ours@10000"]["success_rate"] == 0.5 and c["sa-cp@10000"]["success_rate"] == 0.5
+    assert c["sa-cp@40000"]["success_rate"] == 0.5 and c["sa-cp@40000"]["plan_seconds"] == 4.0
+    assert s["steps"]["sa-cp"] == [10000, 40000]
+    md = markdown(s, command="reachgrasp eval ...", machine="test box")
+    for needle in ("48.2", "84.3", "95.7", "2.75", "1.10", "0.95", "0.93", "33.3%", "66.6%", "32.31", "test box", "| 97.5"):
+        assert needle in md, needle
+    b = aggregate(recs, "staubli_barrett", report_steps=40000)
+    assert b["headline"]["sa-ours"] is None and b["headline"]["sa-cp"]["reachable_pct"] == pytest.approx(40.0)
+    assert "18.8" in markdown(b) and "6.20" in markdown(b)
+    assert json.loads(json.dumps(s, allow_nan=False)) == s
+
+
+def test_write_outputs_from_records(tmp_path):
+    recs = [_rec(p, n, 0, sc, f, 1, True) for p, f in (("sa-cp", 0.3), ("sa-ours", 0.8)) for n in (1000, 2000) for sc in "ab"]
+    s = write_outputs(recs, tmp_path, "fetch")
+    assert s["report_steps"] == 2000
+    for name in ("runs.csv", "summary.json", "summary.md", "reachable_vs_steps.png", "plan_attempts.png", "lift_success.png", "planning_time.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = (tmp_path / "runs.csv").read_text().splitlines()
+    assert len(rows) == 9 and rows[0].startswith("scene,")
+
+
+# -- CLI ------------------------------------------------------------------------------------------------------------
+runner = CliRunner()
+
+
+def _bad(args, option):
+    r = runner.invoke(app, ["eval", *args])
+    assert r.exit_code == 2, r.output
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {option}"), err
+    return err[0]
+
+
+def test_cli_bad_input(tmp_path):
+    base = ["--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(tmp_path / "o")]
+    _bad(["--robot", "nope", *base[2:]], "--robot")
+    _bad([*base, "--planners", "sa-cp,sa-magic"], "--planners")
+    _bad([*base, "--steps", "10,abc"], "--steps")
+    _bad([*base, "--steps", "-5"], "--steps")
+    _bad([*base, "--seeds", "x"], "--seeds")
+    _bad([*base, "--workers", "0"], "--workers")
+    _bad([*base, "--only", "no_such_scene*"], "--only")
+    _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch
+    (tmp_path / "f").write_text("x")
+    _bad([*base[:4], "--out", str(tmp_path / "f")], "--out")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[scenes]]\nname = "x"\nrobot = "fetch"\nobject = { mesh = "gone.obj", pose = [0, 0, 0, 0, 0, 0, 1] }\n')
+    msg = _bad(["--robot", "fetch", "--scenes", str(bad), "--out", str(tmp_path / "o")], "--scenes")
+    assert "scenes[0].object.mesh: file not found" in msg
+    _bad(["--robot", "fetch", "--scenes", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")], "--scenes")
+
+
+def test_cli_quick_writes_everything(tmp_path):
+    """The real pipeline (planner, IK ground truth, RRT-Connect, MuJoCo lift) on 2 scenes x 3 planners x 2 steps."""
+    pytest.importorskip("reachgrasp.evaluation.lift")
+    out = tmp_path / "quick"
+    r = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out),
+                            "--quick", "--json", "--no-progress"])  # fmt: skip
+    assert r.exit_code == 0, r.output + (r.stderr or "")
+    s = json.loads(r.stdout)
+    assert s["runs"] == 12 and s["errors"] == 0, s["error_examples"]
+    assert s["planners"] == ["sa-cp", "sa-ours", "sa-ours-embedded"] and s["report_steps"] == 1000
+    for name in ("runs.jsonl", "runs.csv", "summary.json", "summary.md", "reachable_vs_steps.png", "plan_attempts.png",
+                 "lift_success.png", "planning_time.png"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "reachable_vs_steps.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    recs = list(read_records(out).values())
+    assert all(0.0 <= x["reachable_fraction"] <= 1.0 for x in recs)
+    assert all(x["lift_success"] is None or isinstance(x["lift_success"], bool) for x in recs)
+    assert any(x["plan_found"] for x in recs) and any(x["lift_success"] is not None for x in recs)
+    assert all(math.isfinite(x["plan_seconds"]) and x["plan_seconds"] > 0 for x in recs)
+    # resumable from the CLI too: a rerun does nothing new
+    r2 = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out), "--quick", "--json", "--no-progress"])
+    assert r2.exit_code == 0 and json.loads(r2.stdout)["run_stats"]["ran"] == 0
