@@ -1,0 +1,119 @@
+"""MuJoCo lift test with a free-floating hand: a pinch across a light box lifts it; a one-sided grasp does not."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen snapshots; read when mujoco is first imported
+pytest.importorskip("mujoco", reason="MuJoCo (the 'eval' extra: pip install 'reachgrasp[eval]') runs the lift test")
+
+from reachgrasp.evaluation.ground_truth import grasp_from_palm  # noqa: E402
+from reachgrasp.evaluation.lift import build_lift_model, simulate_lift, ycb_mass  # noqa: E402
+from reachgrasp.objects import GraspObject  # noqa: E402
+from reachgrasp.obstacles import Box  # noqa: E402
+from reachgrasp.robot import load_robot  # noqa: E402
+from reachgrasp.scene import Scene  # noqa: E402
+
+TABLE_TOP = 0.72
+PADS = 0.167  # m from the Fetch palm (wrist_roll_link) to the finger pads' centre along the approach (+x)
+FINGER = 0.014  # m, finger pad thickness
+R_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # palm x (approach) = -z, fingers along y
+
+
+def T(x: float, y: float, z: float) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, 3] = (x, y, z)
+    return M
+
+
+@pytest.fixture(scope="module")
+def fetch_scene():
+    robot = load_robot("fetch")
+    box = GraspObject(trimesh.creation.box((0.05, 0.05, 0.05)))
+    table = Box(size=(0.6, 0.8, 0.04), T_base_obstacle=T(0.8, 0.0, TABLE_TOP - 0.02))
+    return Scene(robot, box, T(0.75, 0.0, TABLE_TOP + 0.025), [table])
+
+
+def _top_down(sc, dy: float = 0.0, dz: float = 0.01):
+    """Fetch top-down pinch over the box centre, pads ``dz`` above it (fingertips clear the table), opened fully."""
+    To = sc.T_base_object
+    Tp = np.eye(4)
+    Tp[:3, :3] = R_DOWN
+    Tp[:3, 3] = To[:3, 3] + np.array([0.0, dy, PADS + dz])
+    return grasp_from_palm(sc.robot, Tp, [0.025], pregrasp_dofs=[0.05], T_base_object=To, hand=sc.hand)
+
+
+def test_pinch_across_a_light_box_lifts_it(fetch_scene, tmp_path):
+    res = simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.1, snapshot=tmp_path / "pinch.png")
+    assert res.success
+    assert res.object_rise_m > 0.09 and res.object_drop_m < 0.01 and res.slip_m < 0.01
+    assert {"g_l_gripper_finger_link", "g_r_gripper_finger_link"} <= set(res.details["contacts_at_end"])
+    assert res.details["free_floating_hand"]
+    # the fingers stopped on the box faces (5 cm apart), not inside it
+    j = res.details["final_joints"]
+    assert 0.045 < j["l_gripper_finger_joint"] + j["r_gripper_finger_joint"] < 0.052
+    if res.details["snapshot"]:  # only with an OpenGL backend (EGL / OSMesa)
+        assert (tmp_path / "pinch.png").stat().st_size > 1000
+
+
+def test_heavier_box_within_the_grip_force_still_lifts(fetch_scene):
+    assert simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.6).success
+
+
+def test_hand_beside_the_box_touching_one_side_fails(fetch_scene):
+    # one finger's outer face rests on the box's +y side; the fingers close away from it, on air
+    g = _top_down(fetch_scene, dy=0.025 + 0.05 + FINGER)
+    res = simulate_lift(fetch_scene, g, mass_kg=0.1)
+    assert not res.success
+    assert res.object_rise_m < 0.01 and res.object_drop_m > 0.09
+    assert res.details["contacts_at_end"] == []
+
+
+def test_fingers_closing_above_the_box_fail(fetch_scene):
+    res = simulate_lift(fetch_scene, _top_down(fetch_scene, dz=0.06), mass_kg=0.1)
+    assert not res.success and res.object_rise_m < 0.01
+
+
+def test_simulation_is_deterministic(fetch_scene):
+    a = simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.2, seed=0)
+    b = simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.2, seed=1)
+    assert a.object_rise_m == b.object_rise_m and a.slip_m == b.slip_m
+
+
+def test_barrett_top_down_grasp_of_a_box_lifts_it():
+    robot = load_robot("staubli_barrett")  # its environment has a work table, top at z = -0.425
+    box = GraspObject(trimesh.creation.box((0.06, 0.06, 0.08)))
+    To = T(-0.6, 0.0, -0.425 + 0.04)
+    sc = Scene(robot, box, To, [])
+    Tp = T(-0.6, 0.0, To[2, 3] + 0.10)
+    Tp[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (palm z) down
+    g = grasp_from_palm(robot, Tp, [0.0, 1.0, 1.0, 1.0], pregrasp_dofs=[0.0, 0.0, 0.0, 0.0], T_base_object=To,
+                        hand=sc.hand)
+    res = simulate_lift(sc, g, mass_kg=0.3)
+    assert res.success and res.object_rise_m > 0.08
+
+
+def test_model_uses_the_objects_convex_pieces_and_mass():
+    import mujoco
+
+    robot = load_robot("fetch")
+    root = os.path.join(os.path.dirname(__file__), "..", "objects", "005_tomato_soup_can")
+    sc = Scene.from_dict({"robot": "fetch", "object": {"mesh": os.path.join(root, "mesh.obj"),
+                                                        "pose": [0.7, 0, 0.8, 0, 0, 0, 1]}, "sdf": None})
+    mass = ycb_mass(root)
+    xml, info = build_lift_model(sc, mass)
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert info["n_object_pieces"] > 1  # collision_vhacd.stl pieces, not one hull
+    assert m.body("object").mass[0] == pytest.approx(mass)
+    assert robot.name == "fetch"
+
+
+def test_ycb_mass_reads_provenance():
+    assert ycb_mass("003_cracker_box") == pytest.approx(0.411)
+    assert ycb_mass("005_tomato_soup_can") == pytest.approx(0.349)
+    with pytest.raises(FileNotFoundError):
+        ycb_mass("999_no_such_object")
