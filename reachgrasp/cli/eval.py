@@ -127,14 +127,21 @@ def eval_command(
         _fail(f"--out: cannot create {out} ({e.strerror})")
     settings = EvalSettings(max_attempts=max_attempts, motion_time_limit=motion_time, lift=not no_lift)
     stats = run_matrix(specs, robot_name, plist, slist, dlist, out, workers=workers, settings=settings, progress=progress)
-    # Report on the records of this matrix (runs.jsonl may hold more: other options, other scene versions).
-    from reachgrasp.evaluation.harness import matrix_keys
+    # Report on every record in runs.jsonl for these scenes (as they are now): earlier invocations into the same
+    # --out (other planners, steps or seeds) add to the summary; stale records of changed scenes do not.
     from reachgrasp.evaluation.report import write_outputs
 
-    recs = read_records(out)
-    mine = [recs[k.id] for s, k in matrix_keys(specs, plist, slist, dlist) if recs.get(k.id, {}).get("scene_hash") == s.hash]
-    command = "reachgrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if Path(sys.argv[0]).name == "reachgrasp" else None
-    summary = write_outputs(mine, out, robot_name, report_steps, command=command, machine=machine_description(workers))
+    current = {s.name: s.hash for s in specs}
+    recs = [r for r in read_records(out).values() if current.get(r.get("scene")) == r.get("scene_hash")]
+    machine = machine_description(workers)
+    argv = sys.argv[1:] if Path(sys.argv[0]).name == "reachgrasp" and sys.argv[1:2] == ["eval"] else None
+    command = "reachgrasp " + " ".join(shlex.quote(a) for a in argv) if argv else None
+    log = out / "commands.log"
+    if command and stats["ran"]:
+        with open(log, "a") as f:
+            f.write(f"{command}  # {stats['ran']} runs, {stats['seconds']:.0f} s, {machine}\n")
+    commands = [c for c in log.read_text().splitlines() if c.strip()] if log.is_file() else ([command] if command else [])
+    summary = write_outputs(recs, out, robot_name, report_steps, command=commands or None, machine=machine)
     summary["run_stats"] = stats
     if as_json:
         typer.echo(json.dumps(summary))

@@ -191,13 +191,15 @@ def _f(v: Any, fmt: str, none: str = "–") -> str:
     return none if v is None else format(v, fmt)
 
 
-def markdown(summary: dict[str, Any], command: str | None = None, machine: str | None = None) -> str:
+def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None, machine: str | None = None) -> str:
     robot = summary["robot"]
     paper = summary.get("paper", {})
     S = summary.get("report_steps")
     L: list[str] = [f"# Evaluation: {robot}", ""]
-    if command:
+    if isinstance(command, str):
         L += [f"Command: `{command}`", ""]
+    elif command:
+        L += ["Commands (in order; each adds the runs missing from `runs.jsonl`):", ""] + [f"    {c}" for c in command] + [""]
     if machine:
         L += [f"Machine: {machine}", ""]
     L += [f"{summary['runs']} runs ({summary['errors']} with errors), {summary['scenes']} scenes. "
@@ -349,7 +351,7 @@ def plot_all(summary: dict[str, Any], out: Path) -> list[Path]:
 
 
 def write_outputs(records: Iterable[dict[str, Any]], out_dir: str | Path, robot: str, report_steps: int | None = None,
-                  command: str | None = None, machine: str | None = None, plots: bool = True) -> dict[str, Any]:  # fmt: skip
+                  command: str | Sequence[str] | None = None, machine: str | None = None, plots: bool = True) -> dict[str, Any]:  # fmt: skip
     """runs.csv, summary.json, summary.md and the PNGs in ``out_dir``; returns the summary."""
     out = Path(out_dir)
     recs = list(records)
