@@ -157,21 +157,33 @@ class RobotWorld:
         pairs["hand_object"] = [(i, j) for i in moving if is_hand[i] for j in obj_ids]
         self.pairs = pairs
 
-        # One geometry model per category (they share the coal geometries), so each check is one C++ call.
-        self._models: dict[str, tuple[Any, Any]] = {}
-        for c, ps in pairs.items():
+        # One geometry model per category (they share the coal geometries), so each check is one C++ call; plus
+        # "always" = self + env + arm_object in one model, the fast path of motion validity checks.
+        self._models: dict[str, tuple[Any, Any, Any]] = {}
+        groups = dict(pairs)
+        groups["always"] = pairs["self"] + pairs["env"] + pairs["arm_object"]
+        for c, ps in groups.items():
             if not ps:
                 continue
+            used = sorted({i for p in ps for i in p})
             g = pin.GeometryModel()
-            for o in gm.geometryObjects:
-                g.addGeometryObject(o)
+            local = {}
+            for i in used:  # only the geometries of this category: cheaper placement and broadphase updates
+                local[i] = g.addGeometryObject(gm.geometryObjects[i])
             for a, b in ps:
-                g.addCollisionPair(pin.CollisionPair(a, b))
+                g.addCollisionPair(pin.CollisionPair(local[a], local[b]))
             gd = g.createData()
             # AABB-tree broadphase over the category's pairs (~4x faster than the plain pair loop on the Fetch,
             # whose base and torso are concave BVH meshes)
             bp = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(m, g, gd)
             self._models[c] = (g, gd, bp)
+        # angles -> Pinocchio q without a Python loop per joint
+        cont = robot.continuous
+        self._lin_src = np.flatnonzero(~cont)
+        self._lin_dst = robot.idx_q[~cont]
+        self._cont_src = np.flatnonzero(cont)
+        self._cont_dst = robot.idx_q[cont]
+        self._q = np.zeros(m.nq)
         self.geometry_model = gm
         self.n_dof = robot.n_dof
         self.hits = {c: 0 for c in CATEGORIES}  # collisions found per category (diagnostics)
@@ -180,9 +192,15 @@ class RobotWorld:
     def _fk(self, theta: NDArray[np.float64]) -> None:
         import pinocchio as pin
 
-        pin.forwardKinematics(self.model, self.data, self.robot.to_pin_q(theta)[0])
+        th = theta.reshape(-1)
+        q = self._q
+        q[self._lin_dst] = th[self._lin_src]
+        a = th[self._cont_src]
+        q[self._cont_dst] = np.cos(a)
+        q[self._cont_dst + 1] = np.sin(a)
+        pin.forwardKinematics(self.model, self.data, q)
 
-    def _hit(self, category: str) -> bool:
+    def _hit(self, category: str, count: bool = True) -> bool:
         import pinocchio as pin
 
         mg = self._models.get(category)
@@ -192,9 +210,14 @@ class RobotWorld:
         pin.updateGeometryPlacements(self.model, self.data, g, gd)
         bp.update(False)
         hit = bool(pin.computeCollisions(bp, True))
-        if hit:
+        if hit and count:
             self.hits[category] += 1
         return hit
+
+    def collides(self, theta: ArrayLike, hand_object: bool = True) -> bool:
+        """Fast verdict for one configuration: self, env, arm-object and (if ``hand_object``) hand-object."""
+        self._fk(np.asarray(theta, dtype=np.float64))
+        return self._hit("always", count=False) or (hand_object and self._hit("hand_object"))
 
     def first_collision(self, theta: ArrayLike, categories: Sequence[str] = CATEGORIES) -> str | None:
         """The first colliding category of one configuration (n_dof,), in the order given; None if free."""

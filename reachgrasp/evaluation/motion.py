@@ -17,8 +17,10 @@ state validity checker is a plain Python function over :class:`~reachgrasp.evalu
 State space: ``RealVectorStateSpace(n_dof)`` with the URDF limits; continuous joints (Fetch upper-arm, forearm and
 wrist roll) are bounded to ``[-pi, pi]`` (no wrap-around: a path never crosses +-pi, which only costs path length;
 start and goal are wrapped into that range). Motions are validated by OMPL's discrete motion validator every
-``resolution`` rad (L2 joint-space distance, default 0.02 rad). The path is simplified with
-``PathSimplifier.simplifyMax`` (every simplified segment is re-validated at the same resolution).
+``resolution`` rad (L2 joint-space distance, default 0.02 rad). The path is shortened with OMPL's
+``PathSimplifier.reduceVertices`` + ``collapseCloseVertices`` (``simplify="max"``: ``simplifyMax``, which costs about
+as much again as the planning; ``simplify=False``: the raw RRT-Connect path); every shortened segment is
+re-validated at the same resolution.
 
 Determinism: OMPL's seed generator is re-seeded (``ompl.util.RNG.setSeed(seed + 1)``; OMPL rejects 0) before the
 planner's samplers are created, so equal inputs give equal paths as long as the planner finishes before
@@ -80,22 +82,32 @@ class MotionChecker:
         self.goal_palm = self.travel.palm_position(q_goal)
         self.n_checks = 0
 
-    def first_collision(self, theta: NDArray[np.float64]) -> str | None:
-        """Colliding category of one configuration under the rule, or None if valid."""
-        self.n_checks += 1
+    def _world(self, theta: NDArray[np.float64]) -> tuple[RobotWorld, bool]:
+        """(world to check, in the approach region) after FK of ``theta`` in that world."""
         t = self.travel
-        t._fk(theta[None])
+        t._fk(theta)
         near = float(np.linalg.norm(t.palm_position_after_fk() - self.goal_palm)) <= self.approach_radius
         w = self.goal if near else t
         if w is not t:
-            w._fk(theta[None])
+            w._fk(theta)
+        return w, near
+
+    def first_collision(self, theta: ArrayLike) -> str | None:
+        """Colliding category of one configuration under the rule, or None if valid (diagnostics)."""
+        th = np.asarray(theta, dtype=np.float64)
+        self.n_checks += 1
+        w, near = self._world(th)
         for c in ("self", "env", "arm_object") + (() if near else ("hand_object",)):
             if w._hit(c):
                 return c
         return None
 
     def valid(self, theta: ArrayLike) -> bool:
-        return self.first_collision(np.asarray(theta, dtype=np.float64)) is None
+        """The validity checker's verdict (one broadphase call for self + env + arm-object, one for the hand)."""
+        th = np.asarray(theta, dtype=np.float64)
+        self.n_checks += 1
+        w, near = self._world(th)
+        return not (w._hit("always", count=False) or (not near and w._hit("hand_object", count=False)))
 
 
 def plan_arm_motion(
@@ -111,7 +123,7 @@ def plan_arm_motion(
     goal_hand_dofs: ArrayLike | None = None,
     approach_radius: float = 0.05,
     resolution: float = 0.02,
-    simplify: bool = True,
+    simplify: bool | str = True,
     hand: Any | None = None,
 ) -> MotionResult:
     """Plan a collision-free joint path with RRT-Connect (see the module docstring for the collision rule).
@@ -168,8 +180,12 @@ def plan_arm_motion(
         path = None
         if exact:
             p = ss.getSolutionPath()
-            if simplify:
+            if simplify == "max":
                 ss.getPathSimplifier().simplifyMax(p)
+            elif simplify:
+                ps = ss.getPathSimplifier()
+                ps.reduceVertices(p)  # straight-line shortcuts between vertices (~10 % of the planning cost)
+                ps.collapseCloseVertices(p)
             path = np.array([[p.getState(k)[i] for i in range(n)] for k in range(p.getStateCount())])
         ss.clear()
         del ss, si, space, bounds, start, goal
