@@ -104,7 +104,8 @@ def plot_cross_sections(
                 ax.scatter(X[sel], Y[sel], c=colour, s=14, marker="v" if d[2] < 0 else "^")
             elif np.any(sel):
                 ax.quiver(X[sel], Y[sel], u[sel], v[sel], color=colour, angles="xy", scale_units="xy",
-                          scale=1.0 / (0.8 * min(grid.steps[0], grid.steps[1])), pivot="middle", width=0.006)
+                          scale=1.0 / (0.6 * min(grid.steps[0], grid.steps[1])), pivot="middle", width=0.012,
+                          headwidth=3.0, headlength=3.5, headaxislength=3.0)
         ax.set_xlim(extent[0], extent[1])
         ax.set_ylim(extent[2], extent[3])
         ax.set_aspect("equal")
@@ -130,7 +131,10 @@ def plot_cross_sections(
             ax2.set_title("SDF (zero contour black)", fontsize=8)
             images.append((ax2, im))
     if images:
-        fig.colorbar(images[-1][1], ax=[a for a, _ in images], shrink=0.85, label="SDF [units of res_lin]")
+        cb = fig.colorbar(images[-1][1], ax=[a for a, _ in images], shrink=0.85, label="SDF [units of res_lin]")
+        vmin, vmax = norm.vmin, norm.vmax  # type: ignore[union-attr]
+        ticks = np.unique(np.round(np.r_[np.linspace(vmin, 0.0, 4), np.linspace(0.0, vmax, 3)], 1))
+        cb.set_ticks(ticks[(ticks >= vmin) & (ticks <= vmax)])  # label both halves of the two-slope scale
     path = Path(path)
     fig.savefig(path, format="png")
     return path
