@@ -2,9 +2,10 @@
 
 :func:`plan` runs GraspIt!'s simulated annealing (:mod:`reachgrasp.annealing`) over the axis-angle + eigengrasp
 space (:mod:`reachgrasp.search_space`) with the chosen energy (:mod:`reachgrasp.energy`), optionally as several
-independent chains in parallel processes, merges the best lists, closes the hand on every listed state
-(``hand.autograsp``, spec §8), scores the closed grasp (6-D L1 Ferrari–Canny epsilon and GWS volume from the real
-contacts) and returns the collision-free grasps sorted by their annealing energy.
+independent chains in parallel processes, merges the best lists, closes the hand on the listed states
+(``hand.autograsp``, spec §8) in selection order (SA-Ours: SDF-reachable first, then energy), scores the closed
+grasp (6-D L1 Ferrari–Canny epsilon and GWS volume from the real contacts) and returns the first ``n_grasps``
+collision-free ones.
 
 :func:`rank` scores a list of given grasps (palm pose in the object frame + hand dofs) with the same energy,
 batched, optionally keeping only reachable ones (R > 0).
@@ -141,7 +142,7 @@ class PlanResult:
     stats: list[dict[str, Any]] = field(default_factory=list)
     """Per-chain annealing counters (:class:`reachgrasp.annealing.AnnealStats`)."""
     dropped_in_collision: int = 0
-    """Best-list states whose closed hand collided (not returned)."""
+    """Candidates whose closed hand collided (not returned), among those closed."""
 
     def to_dict(self) -> dict[str, Any]:
         return _jsonable(
@@ -288,7 +289,13 @@ class _GridClosest:
         return C, D, Nn
 
 
-def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[np.float64], energy: GraspEnergy) -> tuple[list[Grasp], int]:
+def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[np.float64], energy: GraspEnergy,
+                     n_grasps: int | None = None, reachable_first: bool = False) -> tuple[list[Grasp], int]:  # fmt: skip
+    """Close the hand on candidate states in selection order until ``n_grasps`` are collision-free.
+
+    Selection order: annealing energy ascending; with ``reachable_first`` (SA-Ours) the candidates the SDF calls
+    reachable (R > 0) come first, each group by energy. Returns (grasps in that order, candidates dropped because
+    the closed hand collided)."""
     hand = scene.hand
     if len(states) == 0:
         return [], 0
@@ -305,7 +312,13 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
     joint_names = list(getattr(hand, "joint_names", []))
     grasps: list[Grasp] = []
     dropped = 0
-    for i in range(len(states)):
+    order = np.argsort(energies, kind="stable")
+    if reachable_first and sdf_ok:
+        order = order[np.argsort(~(terms.R[order] > 0.0), kind="stable")]
+    limit = len(states) if n_grasps is None else int(n_grasps)
+    for i in order:
+        if len(grasps) >= limit:
+            break
         T_bp = T_bo @ T_op[i]
         res = hand.autograsp(T_bp, pre[i], scene.world, grasp_obj)
         if bool(res.in_collision):
@@ -343,7 +356,6 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
                 potential_energy=None if math.isnan(terms.potential[i]) else float(terms.potential[i]),
             )
         )
-    grasps.sort(key=lambda g: g.energy)
     for r, g in enumerate(grasps):
         g.rank = r
     return grasps, dropped
@@ -358,23 +370,34 @@ def plan(
     chains: int = 1,
     progress: bool = False,
     params: AnnealParams = ANNEAL_DEFAULT,
+    candidates: int | None = None,
+    reachable_first: bool = True,
 ) -> PlanResult:
     """Plan grasps on ``scene`` with ``planner`` ("sa-ours" or "sa-cp").
 
-    ``steps`` SA iterations per chain (the paper's 10K / 40K); ``n_grasps`` = best-list size (GraspIt: 20);
+    ``steps`` SA iterations per chain (the paper's 10K / 40K); ``n_grasps`` = grasps returned (GraspIt: 20);
     ``chains`` independent chains in parallel processes with seeds derived from ``seed``
     (``SeedSequence(seed).spawn(chains)``), merged into one list. Deterministic for given inputs.
-    Returned grasps are closed (autograsp), collision-free, sorted by energy ascending.
+
+    The annealer keeps a best list of ``candidates`` distinct states (default ``3 * n_grasps``; GraspIt keeps
+    exactly ``n_grasps``, pass ``candidates=n_grasps`` for that). The hand is closed on them in selection order
+    until ``n_grasps`` are collision-free, so a closed hand that collides does not shorten the list. Selection
+    order is the annealing energy; for SA-Ours with ``reachable_first`` the states the SDF calls reachable
+    (R > 0) go first, each group by energy. Returned grasps are closed (autograsp), collision-free, in that order.
     """
     energy = _check_args(planner, steps, n_grasps, chains)
+    if candidates is None:
+        candidates = 3 * int(n_grasps)
+    if not isinstance(candidates, (int, np.integer)) or candidates < n_grasps:
+        raise ValueError(f"candidates: expected an integer >= n_grasps ({n_grasps}), got {candidates!r}")
     if energy.needs_sdf and scene.sdf is None:
         raise ValueError("planner: 'sa-ours' needs a reachability SDF (the scene has none)")
     t0 = time.perf_counter()
     seeds = np.random.SeedSequence(int(seed)).spawn(int(chains))
-    results = _run_chains(scene, energy, int(steps), seeds, int(n_grasps), params, progress)
+    results = _run_chains(scene, energy, int(steps), seeds, int(candidates), params, progress)
     space = SearchSpace.axis_angle(scene.hand.amp_lower, scene.hand.amp_upper)
-    X, E = _merge(results, space.n_vars, _r_obj_mm(scene), int(n_grasps))
-    grasps, dropped = _close_and_score(scene, X, E, energy)
+    X, E = _merge(results, space.n_vars, _r_obj_mm(scene), int(candidates))
+    grasps, dropped = _close_and_score(scene, X, E, energy, int(n_grasps), reachable_first and energy.needs_sdf)
     return PlanResult(
         grasps=grasps,
         planner=planner,

@@ -46,7 +46,14 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
     for res in (ours, cp):
         assert 0 < len(res.grasps) <= 20
         E = [g.energy for g in res.grasps]
-        assert E == sorted(E)
+        if res is cp:
+            assert E == sorted(E)
+        else:  # SA-Ours: SDF-reachable first, each group by energy
+            reach = [g.R > 0 for g in res.grasps]
+            assert reach == sorted(reach, reverse=True)
+            for grp in (True, False):
+                Eg = [e for e, r in zip(E, reach) if r == grp]
+                assert Eg == sorted(Eg)
         assert [g.rank for g in res.grasps] == list(range(len(res.grasps)))
         for g in res.grasps:
             assert g.in_collision is False
@@ -116,6 +123,18 @@ def test_parallel_chains_merge_into_one_distinct_list(scene):
     assert [g.energy for g in res.grasps] == sorted(g.energy for g in res.grasps)
     again = plan(scene, "sa-cp", steps=300, seed=1, chains=2, n_grasps=10)
     assert [g.to_dict() for g in again.grasps] == [g.to_dict() for g in res.grasps]
+
+
+def test_candidates_fill_the_list_and_graspit_mode_keeps_energy_order(scene):
+    # A best list larger than n_grasps: the hand is closed on candidates until n_grasps are collision-free.
+    big = plan(scene, "sa-ours", steps=STEPS, seed=5, n_grasps=8, candidates=40)
+    graspit = plan(scene, "sa-ours", steps=STEPS, seed=5, n_grasps=8, candidates=8, reachable_first=False)
+    assert len(big.grasps) == 8
+    assert len(graspit.grasps) + graspit.dropped_in_collision <= 8
+    assert [g.energy for g in graspit.grasps] == sorted(g.energy for g in graspit.grasps)
+    assert sum(g.R > 0 for g in big.grasps) >= sum(g.R > 0 for g in graspit.grasps)
+    with pytest.raises(ValueError, match="candidates"):
+        plan(scene, "sa-cp", steps=10, n_grasps=5, candidates=4)
 
 
 def test_bad_arguments_are_rejected(scene):

@@ -69,7 +69,7 @@ def eval_command(
     quick: bool = typer.Option(False, "--quick", help=f"Smoke run: {QUICK_SCENES} scenes (one far, one near), steps {','.join(map(str, QUICK_STEPS))}, seed 0."),
     report_steps: Optional[int] = typer.Option(None, "--report-steps", help="Step count of the headline table (default: the largest every planner ran)."),
     max_attempts: Optional[int] = typer.Option(None, "--max-attempts", help="Motion-planning attempts per run before giving up (default: all returned grasps)."),
-    motion_time: float = typer.Option(1.0, "--motion-time", help="RRT-Connect time limit per attempt (s)."),
+    motion_time: float = typer.Option(3.0, "--motion-time", help="RRT-Connect time limit per attempt (s; at 1 s about 1 in 10 feasible motions timed out)."),
     no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar with ETA on stderr."),

@@ -78,11 +78,13 @@ def plan_command(
     steps: int = typer.Option(10000, "--steps", help="Annealing iterations per chain (the paper: 10000 or 40000)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same inputs + seed = same grasps)."),
     chains: int = typer.Option(1, "--chains", help="Independent annealing chains, run in parallel processes."),
-    n_grasps: int = typer.Option(20, "--n-grasps", help="Size of the best list (GraspIt: 20)."),
+    n_grasps: int = typer.Option(20, "--n-grasps", help="Grasps returned (GraspIt: 20)."),
+    candidates: Optional[int] = typer.Option(None, "--candidates", help="Best-list size the hand is closed from (default 3 x --n-grasps; GraspIt: = --n-grasps)."),
+    reachable_first: bool = typer.Option(True, "--reachable-first/--energy-order", help="sa-ours: return the SDF-reachable candidates (R > 0) first, or pure energy order."),
     as_json: bool = typer.Option(False, "--json", help="Print the ranked grasps as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
 ) -> None:
-    """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them ranked by energy."""
+    """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (sa-ours: SDF-reachable first, then energy)."""
     if planner not in PLANNERS:
         _fail(f"--planner: unknown planner {planner!r}; choose one of {list(PLANNERS)}")
     if steps < 0:
@@ -91,11 +93,14 @@ def plan_command(
         _fail(f"--chains: must be >= 1, got {chains}")
     if n_grasps < 1:
         _fail(f"--n-grasps: must be >= 1, got {n_grasps}")
+    if candidates is not None and candidates < n_grasps:
+        _fail(f"--candidates: must be >= --n-grasps ({n_grasps}), got {candidates}")
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours")
     from reachgrasp.planner import plan
 
     try:
-        res = plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains, progress=progress)
+        res = plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains, progress=progress,
+                   candidates=candidates, reachable_first=reachable_first)
     except ValueError as e:
         _fail(str(e))
     lines = [f"{len(res.grasps)} grasps ({planner}, {steps} steps, seed {seed}, {res.seconds:.2f} s)",

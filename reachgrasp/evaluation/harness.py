@@ -76,7 +76,7 @@ class EvalSettings:
     n_grasps: int = 20
     max_attempts: int | None = None
     """Motion-planning attempts per run before giving up (None: every returned grasp)."""
-    motion_time_limit: float = 1.0
+    motion_time_limit: float = 3.0
     """RRT-Connect time limit per attempt (s)."""
     lift: bool = True
     lift_height: float = 0.10
