@@ -290,12 +290,14 @@ class _GridClosest:
 
 
 def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[np.float64], energy: GraspEnergy,
-                     n_grasps: int | None = None, reachable_first: bool = False) -> tuple[list[Grasp], int]:  # fmt: skip
+                     n_grasps: int | None = None, reachable_first: bool = False,
+                     closure_first: bool = False) -> tuple[list[Grasp], int]:  # fmt: skip
     """Close the hand on candidate states in selection order until ``n_grasps`` are collision-free.
 
     Selection order: annealing energy ascending; with ``reachable_first`` (SA-Ours) the candidates the SDF calls
-    reachable (R > 0) come first, each group by energy. Returns (grasps in that order, candidates dropped because
-    the closed hand collided)."""
+    reachable (R > 0) come first, each group by energy. With ``closure_first`` the selected grasps are then
+    reordered (stably) so that closed grasps with force closure (epsilon > 0) lead inside each reachability group.
+    Returns (grasps in that order, candidates dropped because the closed hand collided)."""
     hand = scene.hand
     if len(states) == 0:
         return [], 0
@@ -356,6 +358,8 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
                 potential_energy=None if math.isnan(terms.potential[i]) else float(terms.potential[i]),
             )
         )
+    if closure_first:  # stable: keeps the reachable-first groups and the energy order inside each
+        grasps.sort(key=lambda g: (bool(reachable_first and sdf_ok and not (g.R is not None and g.R > 0.0)), g.epsilon <= 0.0))
     for r, g in enumerate(grasps):
         g.rank = r
     return grasps, dropped
@@ -372,6 +376,7 @@ def plan(
     params: AnnealParams = ANNEAL_DEFAULT,
     candidates: int | None = None,
     reachable_first: bool = True,
+    closure_first: bool = True,
 ) -> PlanResult:
     """Plan grasps on ``scene`` with ``planner`` ("sa-ours" or "sa-cp").
 
@@ -383,7 +388,11 @@ def plan(
     exactly ``n_grasps``, pass ``candidates=n_grasps`` for that). The hand is closed on them in selection order
     until ``n_grasps`` are collision-free, so a closed hand that collides does not shorten the list. Selection
     order is the annealing energy; for SA-Ours with ``reachable_first`` the states the SDF calls reachable
-    (R > 0) go first, each group by energy. Returned grasps are closed (autograsp), collision-free, in that order.
+    (R > 0) go first, each group by energy. With ``closure_first`` the returned grasps whose closed hand has force
+    closure (6-D epsilon > 0) then lead inside each group (the energy rates the pre-grasp posture; closing decides
+    whether the real contacts hold). ``candidates=n_grasps, reachable_first=False, closure_first=False`` is
+    GraspIt!'s behaviour: the 20-state best list by energy. Returned grasps are closed (autograsp) and
+    collision-free, ``rank`` = position in the list.
     """
     energy = _check_args(planner, steps, n_grasps, chains)
     if candidates is None:
@@ -397,7 +406,7 @@ def plan(
     results = _run_chains(scene, energy, int(steps), seeds, int(candidates), params, progress)
     space = SearchSpace.axis_angle(scene.hand.amp_lower, scene.hand.amp_upper)
     X, E = _merge(results, space.n_vars, _r_obj_mm(scene), int(candidates))
-    grasps, dropped = _close_and_score(scene, X, E, energy, int(n_grasps), reachable_first and energy.needs_sdf)
+    grasps, dropped = _close_and_score(scene, X, E, energy, int(n_grasps), reachable_first and energy.needs_sdf, closure_first)
     return PlanResult(
         grasps=grasps,
         planner=planner,

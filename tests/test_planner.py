@@ -46,14 +46,14 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
     for res in (ours, cp):
         assert 0 < len(res.grasps) <= 20
         E = [g.energy for g in res.grasps]
-        if res is cp:
-            assert E == sorted(E)
-        else:  # SA-Ours: SDF-reachable first, each group by energy
-            reach = [g.R > 0 for g in res.grasps]
-            assert reach == sorted(reach, reverse=True)
-            for grp in (True, False):
-                Eg = [e for e, r in zip(E, reach) if r == grp]
-                assert Eg == sorted(Eg)
+        # SA-Ours: SDF-reachable first; inside that, closed force closure first; then energy. SA-C&P: no R group.
+        reach = [res is cp or g.R > 0 for g in res.grasps]
+        fc = [g.epsilon > 0 for g in res.grasps]
+        keys = [(not r, not f) for r, f in zip(reach, fc)]
+        assert keys == sorted(keys)
+        for k in set(keys):
+            Eg = [e for e, kk in zip(E, keys) if kk == k]
+            assert Eg == sorted(Eg)
         assert [g.rank for g in res.grasps] == list(range(len(res.grasps)))
         for g in res.grasps:
             assert g.in_collision is False
@@ -120,7 +120,8 @@ def test_parallel_chains_merge_into_one_distinct_list(scene):
     res = plan(scene, "sa-cp", steps=300, seed=1, chains=2, n_grasps=10)
     assert res.chains == 2 and len(res.stats) == 2
     assert len(res.grasps) <= 10
-    assert [g.energy for g in res.grasps] == sorted(g.energy for g in res.grasps)
+    keys = [(g.epsilon <= 0, g.energy) for g in res.grasps]
+    assert keys == sorted(keys)
     again = plan(scene, "sa-cp", steps=300, seed=1, chains=2, n_grasps=10)
     assert [g.to_dict() for g in again.grasps] == [g.to_dict() for g in res.grasps]
 
@@ -128,7 +129,8 @@ def test_parallel_chains_merge_into_one_distinct_list(scene):
 def test_candidates_fill_the_list_and_graspit_mode_keeps_energy_order(scene):
     # A best list larger than n_grasps: the hand is closed on candidates until n_grasps are collision-free.
     big = plan(scene, "sa-ours", steps=STEPS, seed=5, n_grasps=8, candidates=40)
-    graspit = plan(scene, "sa-ours", steps=STEPS, seed=5, n_grasps=8, candidates=8, reachable_first=False)
+    graspit = plan(scene, "sa-ours", steps=STEPS, seed=5, n_grasps=8, candidates=8, reachable_first=False,
+                   closure_first=False)
     assert len(big.grasps) == 8
     assert len(graspit.grasps) + graspit.dropped_in_collision <= 8
     assert [g.energy for g in graspit.grasps] == sorted(g.energy for g in graspit.grasps)

@@ -61,7 +61,8 @@ PLANNER_LABELS = {
 PLANNER_COLOURS = {"sa-cp": "tab:red", "sa-ours": "tab:blue", "sa-ours-embedded": "tab:green",
                    "sa-ours-hand": "tab:purple", "sa-ours-arm": "tab:orange"}  # fmt: skip
 PLANNER_ORDER = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm")
-CROWDED = (("sa-ours", 10000), ("sa-cp", 10000), ("sa-cp", 40000))
+CROWDED = (("sa-ours", 10000), ("sa-ours-embedded", 10000), ("sa-cp", 10000), ("sa-cp", 40000))
+"""Rows of the crowded-scene table; an SA-Ours row is shown beside the paper's SA-Ours figure."""
 CSV_FIELDS = (
     "scene", "scene_index", "kind", "object", "robot", "planner", "steps", "seed", "n_grasps", "n_reachable",
     "reachable_fraction", "sdf_reachable", "force_closure", "mean_epsilon", "attempts", "attempts_tried",
@@ -256,7 +257,8 @@ def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None
           "| planner | steps | trials | success rate | paper | mean planning time (s) | paper |", "|---|---|---|---|---|---|---|"]  # fmt: skip
     for key, c in summary.get("crowded", {}).items():
         p, n = key.split("@")
-        ps, pt = paper.get("crowded", {}).get(key), paper.get("crowded_seconds", {}).get(key)
+        pkey = f"sa-ours@{n}" if p.startswith("sa-ours") else key
+        ps, pt = paper.get("crowded", {}).get(pkey), paper.get("crowded_seconds", {}).get(pkey)
         if c is None:
             L.append(f"| {PLANNER_LABELS.get(p, p)} | {int(n) // 1000}K | not run | – | {_f(ps, '.1%')} | – | {_f(pt, '.2f')} |")
         else:
