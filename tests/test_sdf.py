@@ -233,6 +233,21 @@ def test_numba_and_numpy_lookup_agree(blob_sdf):
     np.testing.assert_allclose(g1, g2, atol=1e-10)
 
 
+@pytest.mark.skipif(not S.HAVE_NUMBA, reason="numba not installed")
+def test_cell_ordered_batch_lookup_gives_the_same_values(blob_sdf, monkeypatch):
+    # Large batches on large fields are evaluated in (x, y, z)-cell order; force that path on the small field.
+    rng = np.random.default_rng(3)
+    p = rng.uniform([-0.3, -0.6, -0.3, -7, -7, -7], [1.0, 0.6, 0.7, 7, 7, 7], (5000, 6))
+    v0, g0 = blob_sdf.query(p, True, backend="numba")
+    monkeypatch.setattr(S, "SORT_MIN_QUERIES", 1)
+    monkeypatch.setattr(S, "SORT_MIN_FIELD_BYTES", 0)
+    order = S._xyz_bucket_order(p, np.asarray(blob_sdf.grid.mins), np.asarray(blob_sdf.grid.steps), np.asarray(blob_sdf.grid.shape, dtype=np.int64))
+    assert sorted(order) == list(range(len(p))) and not np.array_equal(order, np.arange(len(p)))
+    v1, g1 = blob_sdf.query(p, True, backend="numba")
+    np.testing.assert_array_equal(v1, v0)
+    np.testing.assert_array_equal(g1, g0)
+
+
 def test_query_rejects_bad_poses(blob_sdf):
     with pytest.raises(ValueError):
         blob_sdf.query(np.zeros((3, 5)))
