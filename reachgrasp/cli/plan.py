@@ -80,7 +80,7 @@ def plan_command(
     chains: int = typer.Option(1, "--chains", help="Independent annealing chains, run in parallel processes."),
     n_grasps: int = typer.Option(20, "--n-grasps", help="Grasps returned (GraspIt: 20)."),
     candidates: Optional[int] = typer.Option(None, "--candidates", help="Best-list size the hand is closed from (default 3 x --n-grasps; GraspIt: = --n-grasps)."),
-    reachable_first: bool = typer.Option(True, "--reachable-first/--energy-order", help="sa-ours: return the SDF-reachable candidates (R > 0) first, or pure energy order."),
+    reachable_first: bool = typer.Option(True, "--reachable-first/--energy-order", help="Return SDF-reachable candidates (R > 0, sa-ours) and closed force-closure grasps first, or pure annealing-energy order (GraspIt!)."),
     as_json: bool = typer.Option(False, "--json", help="Print the ranked grasps as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
 ) -> None:
@@ -100,7 +100,7 @@ def plan_command(
 
     try:
         res = plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains, progress=progress,
-                   candidates=candidates, reachable_first=reachable_first)
+                   candidates=candidates, reachable_first=reachable_first, closure_first=reachable_first)
     except ValueError as e:
         _fail(str(e))
     lines = [f"{len(res.grasps)} grasps ({planner}, {steps} steps, seed {seed}, {res.seconds:.2f} s)",

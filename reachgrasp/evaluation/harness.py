@@ -15,7 +15,8 @@ One **run** = one scene, planner, number of annealing steps and seed:
    free-floating hand, the object's YCB mass); None when no grasp was valid.
 
 Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF), ``sa-ours-embedded`` (the
-scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle, not grown), ``sa-ours-hand`` / ``sa-ours-arm`` (hand-aware / arm-aware embeddings of
+scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle grown by
+``robot.config.hand_radius``), ``sa-ours-hand`` / ``sa-ours-arm`` (hand-aware / arm-aware embeddings of
 :func:`reachgrasp.sdf.embed_obstacles`). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
 table and walls are the robot's static environment, already in its shipped space).
 
@@ -167,11 +168,10 @@ def embedded_sdf(scene: Any, mode: str) -> Any:
     robot = scene.robot
     obstacles = list(scene.obstacles)
     if mode == "paper":
-        # The paper's masking as written: grid positions inside an obstacle, not grown by the hand radius. The
-        # planner checks the hand against obstacles itself; growing them by robot.config.hand_radius (0.10 m
-        # Fetch) also masked the wrist positions of most side grasps near the table top (measured on 8 far Fetch
-        # scenes at 10K steps: 62 -> 80 IK-reachable of 160 grasps without growing).
-        return base.with_obstacles(obstacles, 0.0, mode="paper")
+        # Grid positions inside an obstacle grown by robot.config.hand_radius. Without growing (the paper's text
+        # read literally) the full Fetch matrix at 10K steps was worse: 78.3 % reachable, 1.33 plan attempts,
+        # lift 0.89 vs 81.9 %, 1.00, 0.94 grown; the grown mask keeps the wrist off the table top.
+        return base.with_obstacles(obstacles, robot.config.hand_radius, mode="paper")
     if mode == "hand":
         from ..sdf_eval import hand_geometry_ee
 
