@@ -273,6 +273,7 @@ def test_cli_bad_input(tmp_path):
     _bad([*base, "--seeds", "x"], "--seeds")
     _bad([*base, "--workers", "0"], "--workers")
     _bad([*base, "--only", "no_such_scene*"], "--only")
+    _bad([*base, "--sdf", str(tmp_path / "no_such_sdf.npz")], "--sdf")
     _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch
     (tmp_path / "f").write_text("x")
     _bad([*base[:4], "--out", str(tmp_path / "f")], "--out")

@@ -64,6 +64,7 @@ def eval_command(
     planners: Optional[str] = typer.Option(None, "--planners", help="Comma-separated: sa-cp, sa-ours, sa-ours-embedded, sa-ours-hand, sa-ours-arm (default: the first three)."),
     steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated annealing step counts (default 1000,2000,5000,10000,20000,40000; --quick 500,1000)."),
     seeds: Optional[str] = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1,2; --quick 0)."),
+    sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz for every scene instead of each scene's own 'sdf' (e.g. one built on the dense grid); use its own --out."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated scene names or glob patterns to run (default: all)."),
     workers: int = typer.Option(1, "--workers", help="Parallel worker processes (each loads the robot once)."),
     quick: bool = typer.Option(False, "--quick", help=f"Smoke run: {QUICK_SCENES} scenes (one far, one near), steps {','.join(map(str, QUICK_STEPS))}, seed 0."),
@@ -111,6 +112,12 @@ def eval_command(
         specs = load_scene_file(scenes, robot=robot_name)
     except SceneFileError as e:
         _fail(f"--scenes: {e}")
+    if sdf is not None:
+        if not sdf.is_file():
+            _fail(f"--sdf: file not found: {sdf}")
+        import dataclasses
+
+        specs = [dataclasses.replace(s, data={**s.data, "sdf": str(sdf.resolve())}) for s in specs]
     if only:
         pats = [s.strip() for s in only.split(",") if s.strip()]
         specs = [s for s in specs if any(fnmatch.fnmatchcase(s.name, p) for p in pats)]
