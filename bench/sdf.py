@@ -177,6 +177,15 @@ def main() -> None:
                 f"({sd.values.nbytes / 2**20:.0f} MiB), float64 {R['lookup_dense_float64_queries_per_s'] / 1e6:.2f} M/s "
                 f"({sd64.values.nbytes / 2**20:.0f} MiB)")
             del sd64
+            keep = S.SORT_MIN_FIELD_BYTES
+            S.SORT_MIN_FIELD_BYTES = 1 << 62  # baseline: the same queries in input order (no cell sort)
+            try:
+                R["lookup_dense_unsorted_queries_per_s"] = lookup_rate(sd, n, "numba", False, args.repeats)
+            finally:
+                S.SORT_MIN_FIELD_BYTES = keep
+            R["lookup_dense_sorted_over_unsorted"] = R["lookup_dense_queries_per_s"] / R["lookup_dense_unsorted_queries_per_s"]
+            say(f"  same queries in input order (no cell sort): {R['lookup_dense_unsorted_queries_per_s'] / 1e6:.2f} M/s "
+                f"-> cell order {R['lookup_dense_sorted_over_unsorted']:.1f}x")
         if args.dense_fmm:
             R["fmm_dense_seconds"], fmm_d = timed(
                 lambda: signed_distance_grid(md, gd, 0.05, math.pi / 8, 1.0, method="fmm", order=1), 1

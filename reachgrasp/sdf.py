@@ -318,9 +318,8 @@ def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
 if HAVE_NUMBA:
 
     @njit(parallel=True, cache=True, fastmath=False)
-    def _query_numba(vals, shape, mins, steps, a, periodic, poses, want_grad, out, grad, order):  # pragma: no cover
+    def _query_numba(vals, shape, mins, steps, a, periodic, poses, want_grad, out, grad):  # pragma: no cover
         N = poses.shape[0]
-        use_order = order.shape[0] == N and N > 0
         strides = np.empty(6, dtype=np.int64)
         s = 1
         for ax in range(5, -1, -1):
@@ -335,8 +334,7 @@ if HAVE_NUMBA:
             ex = np.empty(6)
             gv = np.empty(6)
             dw = np.empty((4, 4))
-            for qi in range(c * chunk, min((c + 1) * chunk, N)):
-                q = order[qi] if use_order else qi
+            for q in range(c * chunk, min((c + 1) * chunk, N)):
                 d2 = 0.0
                 for ax in range(6):
                     n = shape[ax]
@@ -473,6 +471,20 @@ if HAVE_NUMBA:
             order[cnt[key[i]]] = i
             cnt[key[i]] += 1
         return order
+
+    @njit(parallel=True, cache=True)
+    def _gather_rows(x, order):  # pragma: no cover
+        out = np.empty((order.shape[0], x.shape[1]))
+        for i in prange(order.shape[0]):
+            for j in range(x.shape[1]):
+                out[i, j] = x[order[i], j]
+        return out
+
+    @njit(parallel=True, cache=True)
+    def _scatter_rows(src, order, dst):  # pragma: no cover
+        for i in prange(order.shape[0]):
+            for j in range(src.shape[1]):
+                dst[order[i], j] = src[i, j]
 
 
 SORT_MIN_QUERIES = 16384
@@ -657,10 +669,15 @@ class ReachabilitySDF:
         if use_numba:
             out = np.empty(len(p))
             grad = np.empty((len(p), 6)) if return_gradient else np.empty((0, 6))
-            order = np.empty(0, dtype=np.int64)
             if len(p) >= SORT_MIN_QUERIES and self._flat.nbytes >= SORT_MIN_FIELD_BYTES:
                 order = _xyz_bucket_order(p, mins, steps, shape)
-            _query_numba(self._flat, shape, mins, steps, self._a, per, p, return_gradient, out, grad, order)
+                o_out, o_grad = np.empty(len(p)), np.empty_like(grad)
+                _query_numba(self._flat, shape, mins, steps, self._a, per, _gather_rows(p, order), return_gradient, o_out, o_grad)
+                _scatter_rows(o_out[:, None], order, out[:, None])
+                if return_gradient:
+                    _scatter_rows(o_grad, order, grad)
+            else:
+                _query_numba(self._flat, shape, mins, steps, self._a, per, p, return_gradient, out, grad)
         else:
             out, grad = _query_numpy(self._flat, shape, mins, steps, self._a, per, p, return_gradient)
         return (out, grad) if return_gradient else out
