@@ -6,7 +6,7 @@ One **run** = one scene, planner, number of annealing steps and seed:
    obstacle embedding is timed separately as ``embed_seconds`` and done once per scene and mode);
 2. **reachable fraction**: the fraction of the returned grasps with a collision-free IK solution in the full scene
    (:func:`reachgrasp.evaluation.ground_truth.grasp_ik`; 0 if the planner returned no grasp);
-3. **plan attempts**: the grasps in the planner's order (annealing energy, as returned) are tried one by one: a
+3. **plan attempts**: the grasps in the planner's order (as returned: SDF-reachable first for SA-Ours, closed force closure first, then annealing energy) are tried one by one: a
    grasp without IK is a failed attempt; otherwise an arm motion from ``robot.home`` to its IK solution is planned
    (:func:`reachgrasp.evaluation.motion.plan_arm_motion`, RRT-Connect, per-attempt time limit). ``attempts`` =
    number tried up to and including the first success; None if none succeeded within ``max_attempts`` (all the
