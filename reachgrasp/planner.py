@@ -314,9 +314,10 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
     joint_names = list(getattr(hand, "joint_names", []))
     grasps: list[Grasp] = []
     dropped = 0
+    by_reach = reachable_first and sdf_ok
     order = np.argsort(energies, kind="stable")
-    if reachable_first and sdf_ok:
-        order = order[np.argsort(~(terms.R[order] > 0.0), kind="stable")]
+    if by_reach:
+        order = order[np.argsort(~terms.reachable[order], kind="stable")]
     limit = len(states) if n_grasps is None else int(n_grasps)
     for i in order:
         if len(grasps) >= limit:
@@ -359,7 +360,7 @@ def _close_and_score(scene: Any, states: NDArray[np.float64], energies: NDArray[
             )
         )
     if closure_first:  # stable: keeps the reachable-first groups and the energy order inside each
-        grasps.sort(key=lambda g: (bool(reachable_first and sdf_ok and not (g.R is not None and g.R > 0.0)), g.epsilon <= 0.0))
+        grasps.sort(key=lambda g: (by_reach and not g.reachable, g.epsilon <= 0.0))
     for r, g in enumerate(grasps):
         g.rank = r
     return grasps, dropped

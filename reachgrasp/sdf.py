@@ -444,9 +444,6 @@ if HAVE_NUMBA:
                         for ax in range(6):
                             grad[q, ax] = gv[ax] / steps[ax]
 
-
-if HAVE_NUMBA:
-
     @njit(cache=True)
     def _xyz_bucket_order(poses, mins, steps, shape):  # pragma: no cover
         """Permutation grouping poses by their (x, y, z) grid cell (counting sort, O(N))."""

@@ -84,7 +84,7 @@ def plan_command(
     as_json: bool = typer.Option(False, "--json", help="Print the ranked grasps as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
 ) -> None:
-    """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (sa-ours: SDF-reachable first, then energy)."""
+    """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (SDF-reachable first for sa-ours, then closed force closure, then energy)."""
     if planner not in PLANNERS:
         _fail(f"--planner: unknown planner {planner!r}; choose one of {list(PLANNERS)}")
     if steps < 0:
