@@ -41,7 +41,7 @@ def main() -> None:
     from reachgrasp.evaluation.lift import simulate_lift, ycb_mass
     from reachgrasp.evaluation.motion import plan_arm_motion
     from reachgrasp.evaluation.scenes import build_scene, load_scene_file
-    from reachgrasp.planner import plan
+    from reachgrasp.grasping.planner import plan
 
     specs = load_scene_file(a.scenes or ROOT / "scenes" / f"{a.robot}.toml")
     spec = specs[a.scene]

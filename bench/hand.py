@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from reachgrasp.collision_world import CollisionWorld
-from reachgrasp.hand import Hand
-from reachgrasp.objects import GraspObject, closest_points_kernel
+from reachgrasp.kinematics.collision_world import CollisionWorld
+from reachgrasp.grasping.hand import Hand
+from reachgrasp.grasping.objects import GraspObject, closest_points_kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -64,8 +64,8 @@ def _scene(robot: str, mesh: Path):
 
 
 def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
-    from reachgrasp.energy import GraspEnergy
-    from reachgrasp.planner import plan, run_chain
+    from reachgrasp.grasping.energy import GraspEnergy
+    from reachgrasp.grasping.planner import plan, run_chain
 
     en = GraspEnergy.for_planner(planner)
     run_chain(scene, en, min(steps, 500), seed, 20)  # warm-up

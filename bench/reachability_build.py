@@ -28,7 +28,7 @@ def _tracik_solver(robot, timeout: float):
     """
     import pytracik
 
-    from reachgrasp.kinematics import chain_of
+    from reachgrasp.kinematics.chain import chain_of
 
     urdf = robot.config.urdf.read_text()
     root = ET.fromstring(urdf)
@@ -48,7 +48,7 @@ def run_tracik(robot, T: np.ndarray, timeout: float = 0.005):
     """TRAC-IK + the same collision check; returns (labels, q, seconds)."""
     import pytracik
 
-    from reachgrasp.collision import checker_for
+    from reachgrasp.kinematics.collision import checker_for
     from reachgrasp.rotations import matrix_to_quat
 
     s, T_root_base, order = _tracik_solver(robot, timeout)
@@ -75,7 +75,7 @@ def run_pin_dls(robot, T: np.ndarray, max_iter: int = 100, restarts: int = 10, s
     """The per-pose Pinocchio DLS loop (tutorial style, clipping, random restarts) + collision check."""
     import pinocchio as pin
 
-    from reachgrasp.collision import checker_for
+    from reachgrasp.kinematics.collision import checker_for
 
     m = robot.model
     d = m.createData()
@@ -117,7 +117,7 @@ def confirm(robot, q: np.ndarray, T: np.ndarray) -> np.ndarray:
     self- and environment-collision checks. True where confirmed."""
     import pinocchio as pin
 
-    from reachgrasp.collision import _env_model
+    from reachgrasp.kinematics.collision import _env_model
     from reachgrasp.rotations import matrix_to_pose6
 
     if len(q) == 0:
@@ -148,9 +148,9 @@ def main(
     seed: int = typer.Option(0, help="Sample seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object as the last line."),
 ) -> None:
-    from reachgrasp.ik import IKSettings, IKSolver
-    from reachgrasp.reachability import DEFAULT_BUILD_SETTINGS, build_reachability
-    from reachgrasp.robot import load_robot
+    from reachgrasp.kinematics.ik import IKSettings, IKSolver
+    from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
+    from reachgrasp.kinematics.robot import load_robot
     from reachgrasp.rotations import as_transforms
 
     rb = load_robot(robot, group)

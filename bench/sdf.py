@@ -24,11 +24,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from reachgrasp.grid import GRID_PRESETS, GridSpec  # noqa: E402
+from reachgrasp.reachability.grid import GRID_PRESETS, GridSpec  # noqa: E402
 from reachgrasp.obstacles import Box  # noqa: E402
 from reachgrasp.rotations import pose6_to_matrix  # noqa: E402
-from reachgrasp import sdf as S  # noqa: E402
-from reachgrasp.sdf import ReachabilitySDF, embed_obstacles, signed_distance_grid  # noqa: E402
+from reachgrasp.reachability import sdf as S  # noqa: E402
+from reachgrasp.reachability.sdf import ReachabilitySDF, embed_obstacles, signed_distance_grid  # noqa: E402
 
 
 def blobby_mask(grid: GridSpec, n_blobs: int = 6, seed: int = 0) -> np.ndarray:

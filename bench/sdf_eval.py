@@ -4,8 +4,8 @@ Run:  /work/venv/bin/python bench/sdf_eval.py [--robot fetch] [--full] [--out re
       [--seed 0] [--modes none,paper,hand,arm,arm_ik] [--workers 1] [--json]
 
 1. Default evaluation: 10 cm / pi/4 / r = 1 (EDT) on the robot's shipped space, 10,000 random poses labelled by
-   collision-free IK (reachgrasp.sdf_eval.GT_SETTINGS).
-2. The parameter sweep (reachgrasp.sdf_eval.sweep): the grids of <= 1.5 M poses, or all nine with --full
+   collision-free IK (reachgrasp.evaluation.sdf_eval.GT_SETTINGS).
+2. The parameter sweep (reachgrasp.evaluation.sdf_eval.sweep): the grids of <= 1.5 M poses, or all nine with --full
    (missing reachability spaces are built and chunk-cached; the 5 cm / pi/8 grid is 21.6 M poses).
 3. The obstacle comparison in scenes/sdf_obstacles_<robot>.toml (table + two boxes) for the embedding modes.
 
@@ -25,10 +25,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from reachgrasp import sdf_eval as ev  # noqa: E402
+from reachgrasp.evaluation import sdf_eval as ev  # noqa: E402
 from reachgrasp.obstacles import load_obstacles  # noqa: E402
-from reachgrasp.reachability import ReachabilitySpace  # noqa: E402
-from reachgrasp.robot import load_robot  # noqa: E402
+from reachgrasp.reachability.space import ReachabilitySpace  # noqa: E402
+from reachgrasp.kinematics.robot import load_robot  # noqa: E402
 
 
 def _f(v: object) -> str:

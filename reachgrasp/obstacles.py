@@ -28,7 +28,7 @@ from typing import Any, ClassVar, Sequence, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .rotations import invert_transform, matrix_to_pose7, pose6_to_matrix, pose7_to_matrix
+from reachgrasp.rotations import invert_transform, matrix_to_pose7, pose6_to_matrix, pose7_to_matrix
 
 try:  # optional: mesh containment/distance kernels (numpy fallback below)
     from numba import njit, prange

@@ -15,7 +15,7 @@ Dict / JSON / TOML form (shared with the evaluation harness and the HTTP service
     }
 
 ``pose`` is ``[x, y, z, qx, qy, qz, qw]`` (m, quaternion scalar last) or ``[x, y, z, roll, pitch, yaw]`` (rad).
-``sdf`` is a path to a saved :class:`~reachgrasp.sdf.ReachabilitySDF`, ``"default"`` (the robot's shipped
+``sdf`` is a path to a saved :class:`~reachgrasp.reachability.sdf.ReachabilitySDF`, ``"default"`` (the robot's shipped
 reachability space, converted once per process) or ``null`` (no reachability term; SA-C&P only). Relative paths
 are resolved against ``base_dir`` (the file's directory). Errors are :class:`SceneError` naming the field.
 """
@@ -52,7 +52,7 @@ class SceneError(ValueError):
 def parse_pose(value: Any, field_name: str = "pose") -> NDArray[np.float64]:
     """7 values (x y z qx qy qz qw), 6 values (x y z roll pitch yaw), a 4x4 matrix, or a string of 6/7 numbers
     -> (4, 4) rigid transform. Raises :class:`SceneError` naming ``field_name``."""
-    from .rotations import pose6_to_matrix, pose7_to_matrix
+    from reachgrasp.rotations import pose6_to_matrix, pose7_to_matrix
 
     if isinstance(value, str):
         parts = value.replace(",", " ").split()
@@ -90,8 +90,8 @@ def default_sdf(robot: Any) -> Any:
     if key not in _SDF_CACHE:
         if not path.is_file():
             raise SceneError("sdf", f"robot {robot.name!r} ships no reachability space ({path} not found); pass an SDF file")
-        from .reachability import ReachabilitySpace
-        from .sdf import ReachabilitySDF
+        from reachgrasp.reachability.space import ReachabilitySpace
+        from reachgrasp.reachability.sdf import ReachabilitySDF
 
         _SDF_CACHE[key] = ReachabilitySDF.from_space(ReachabilitySpace.load(path))
     return _SDF_CACHE[key]
@@ -109,7 +109,7 @@ def _load_sdf(value: Any, robot: Any, base_dir: Path | None) -> Any:
         p = base_dir / p
     if not p.is_file():
         raise SceneError("sdf", f"file not found: {p}")
-    from .sdf import ReachabilitySDF
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     try:
         return ReachabilitySDF.load(p)
@@ -134,7 +134,7 @@ class Scene:
     object_path: str | None = None
     """Mesh file the object was loaded from (for :meth:`to_dict`)."""
     world_factory: Callable[[], Any] | None = field(default=None, repr=False)
-    """Makes an empty collision world (default: :class:`reachgrasp.collision_world.CollisionWorld`)."""
+    """Makes an empty collision world (default: :class:`reachgrasp.kinematics.collision_world.CollisionWorld`)."""
     object_collision: tuple | None = field(default=None, repr=False)
     """Convex pieces (coal geometries, object frame) standing in for the object in collision checks; None = the
     object's own collision geometry (its exact mesh BVH unless it has a collision mesh)."""
@@ -149,7 +149,7 @@ class Scene:
             self.object = copy.copy(self.object)
             self.object.T_base_object = self.T_base_object.copy()
         if self.hand is None:
-            from .hand import Hand
+            from reachgrasp.grasping.hand import Hand
 
             self.hand = Hand.load(self.robot)
 
@@ -158,7 +158,7 @@ class Scene:
     def world(self) -> Any:
         """CollisionWorld in the base frame: "object", "obstacle_<i>", "env_<i>"."""
         if self.world_factory is None:
-            from .collision_world import CollisionWorld
+            from reachgrasp.kinematics.collision_world import CollisionWorld
 
             w = CollisionWorld()
         else:
@@ -244,7 +244,7 @@ class Scene:
 
     def to_dict(self) -> dict[str, Any]:
         """The dict form; the SDF is not serialised (``sdf`` is ``"default"`` if one is set, else None)."""
-        from .rotations import matrix_to_pose7
+        from reachgrasp.rotations import matrix_to_pose7
 
         return {
             "robot": self.robot.name,
@@ -256,7 +256,7 @@ class Scene:
 
 
 def _load_robot(name: str) -> Any:
-    from .robot import load_robot
+    from reachgrasp.kinematics.robot import load_robot
 
     try:
         return load_robot(name)
@@ -274,7 +274,7 @@ def _load_object(mesh: Any, base_dir: Path | None) -> tuple[Any, Path]:
         p = base_dir / p
     if not p.is_file():
         raise SceneError("object.mesh", f"file not found: {p}")
-    from .objects import GraspObject
+    from reachgrasp.grasping.objects import GraspObject
 
     try:
         return GraspObject.from_file(p), p
@@ -335,7 +335,7 @@ def convex_pieces(path: str | Path) -> tuple:
 
 
 def _load_obstacles(items: Any, base_dir: Path | None) -> list:
-    from .obstacles import obstacles_from_config
+    from reachgrasp.obstacles import obstacles_from_config
 
     try:
         return obstacles_from_config(items, base_dir=base_dir)

@@ -6,7 +6,7 @@ script finds T_urdflink_graspitlink from the two kinematic models and *checks* i
 
 1. GraspIt FK (scripts/graspit_model.py) gives T_palm_glink(d) at GraspIt DOF values d (GraspIt palm frame =
    the URDF palm frame, ``[hand] palm``; the palm meshes are compared to confirm it).
-2. URDF FK (reachgrasp.hand) at the congruent joint values ``[hand.dofs] graspit_joint_map`` gives T_palm_ulink.
+2. URDF FK (reachgrasp.grasping.hand) at the congruent joint values ``[hand.dofs] graspit_joint_map`` gives T_palm_ulink.
 3. The URDF link is the one whose collision mesh the GraspIt link mesh lies on (mean vertex distance); the
    finger assignment is therefore geometric, not by name (the Fetch's GraspIt "l" finger is the URDF "r").
 4. T_ulink_glink = T_palm_ulink^-1 T_palm_glink must be the same at several d (checks the DOF mapping).
@@ -57,7 +57,7 @@ def surface_distance(mesh, points: np.ndarray) -> np.ndarray:
 
 
 def convert(robot: str, check_only: bool = False) -> dict:
-    from reachgrasp.hand import Hand
+    from reachgrasp.grasping.hand import Hand
 
     hand = Hand.load(robot, with_contacts=False)
     cfg = hand.robot_config

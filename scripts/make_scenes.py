@@ -91,9 +91,9 @@ def load_vertices(obj_id: str) -> np.ndarray:
 
 def grasp_cells(setup: Setup) -> tuple[np.ndarray, np.ndarray]:
     """(hand point, ee position) of every reachable cell of the shipped space whose ee is above the table."""
-    from reachgrasp.hand import Hand
-    from reachgrasp.reachability import ReachabilitySpace
-    from reachgrasp.robot import load_robot
+    from reachgrasp.grasping.hand import Hand
+    from reachgrasp.reachability.space import ReachabilitySpace
+    from reachgrasp.kinematics.robot import load_robot
     from reachgrasp.rotations import pose6_to_matrix
 
     robot = load_robot(setup.robot)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
-from reachgrasp.quality import point_contact_edges
+from reachgrasp.grasping.quality import point_contact_edges
 
 
 @dataclass
@@ -217,9 +217,9 @@ def half_facing_sdf():
     if "sdf" not in _SDF_CACHE:
         import math
 
-        from reachgrasp.grid import GridSpec
+        from reachgrasp.reachability.grid import GridSpec
         from reachgrasp.rotations import rpy_to_matrix
-        from reachgrasp.sdf import ReachabilitySDF
+        from reachgrasp.reachability.sdf import ReachabilitySDF
 
         pi = math.pi
         g = GridSpec((0.2, -0.6, 0.3, -pi, -pi, -pi), (1.2, 0.6, 1.3, pi, pi, pi), (0.1, 0.1, 0.1, pi / 2, pi / 4, pi / 4))

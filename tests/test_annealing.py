@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from reachgrasp.annealing import (
+from reachgrasp.grasping.annealing import (
     ANNEAL_DEFAULT,
     BestList,
     anneal,
@@ -13,7 +13,7 @@ from reachgrasp.annealing import (
     neighbour,
     temperature,
 )
-from reachgrasp.search_space import (
+from reachgrasp.grasping.search_space import (
     SearchSpace,
     pose_to_state,
     state_distance,

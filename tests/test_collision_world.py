@@ -7,7 +7,7 @@ import pytest
 
 coal = pytest.importorskip("coal")
 
-from reachgrasp.collision_world import CollisionWorld  # noqa: E402
+from reachgrasp.kinematics.collision_world import CollisionWorld  # noqa: E402
 
 
 def _T(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> np.ndarray:

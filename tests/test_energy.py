@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planner_fakes import make_scene, pinch_pose
-from reachgrasp.energy import (
+from reachgrasp.grasping.energy import (
     SA_CP,
     SA_OURS,
     GraspEnergy,
@@ -19,7 +19,7 @@ from reachgrasp.energy import (
     state_energy,
 )
 from reachgrasp.rotations import pose6_to_matrix
-from reachgrasp.search_space import pose_to_state
+from reachgrasp.grasping.search_space import pose_to_state
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ pytest.importorskip("mujoco", reason="MuJoCo (the 'eval' extra: pip install 'rea
 
 from reachgrasp.evaluation.ground_truth import grasp_from_palm  # noqa: E402
 from reachgrasp.evaluation.lift import build_lift_model, simulate_lift, ycb_mass  # noqa: E402
-from reachgrasp.objects import GraspObject  # noqa: E402
+from reachgrasp.grasping.objects import GraspObject  # noqa: E402
 from reachgrasp.obstacles import Box  # noqa: E402
-from reachgrasp.robot import load_robot  # noqa: E402
+from reachgrasp.kinematics.robot import load_robot  # noqa: E402
 from reachgrasp.scene import Scene  # noqa: E402
 
 TABLE_TOP = 0.72

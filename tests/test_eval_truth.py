@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from reachgrasp.collision_world import CollisionWorld
+from reachgrasp.kinematics.collision_world import CollisionWorld
 from reachgrasp.evaluation._robot_world import RobotWorld, object_pieces
 from reachgrasp.evaluation.ground_truth import grasp_from_palm, grasp_ik
-from reachgrasp.ik import pose_errors
-from reachgrasp.objects import GraspObject
+from reachgrasp.kinematics.ik import pose_errors
+from reachgrasp.grasping.objects import GraspObject
 from reachgrasp.obstacles import Box
-from reachgrasp.robot import load_robot
+from reachgrasp.kinematics.robot import load_robot
 from reachgrasp.scene import Scene
 
 PALM_TO_PADS = 0.167  # m along the Fetch palm's +x (approach) from wrist_roll_link to the finger pads' centre

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from reachgrasp.collision_world import CollisionWorld
-from reachgrasp.hand import Hand, approach_frame
-from reachgrasp.objects import GraspObject
+from reachgrasp.kinematics.collision_world import CollisionWorld
+from reachgrasp.grasping.hand import Hand, approach_frame
+from reachgrasp.grasping.objects import GraspObject
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -167,7 +167,7 @@ def test_coupling_matches_urdf_mimic(hand: Hand) -> None:
 def test_fk_matches_pinocchio(hand: Hand) -> None:
     import pinocchio as pin
 
-    from reachgrasp.hand import build_hand_kinematics
+    from reachgrasp.grasping.hand import build_hand_kinematics
 
     cfg = hand.robot_config
     _, model, _, T_world_palm = build_hand_kinematics(cfg, hand.joint_names, hand.link_names)
@@ -242,8 +242,8 @@ def test_barrett_autograsp_cylinder(barrett: Hand) -> None:
 
 
 def test_bad_hand_config(tmp_path: Path) -> None:
-    from reachgrasp.hand import HandConfigError
-    from reachgrasp.robot import RobotConfig
+    from reachgrasp.grasping.hand import HandConfigError
+    from reachgrasp.kinematics.robot import RobotConfig
 
     cfg = RobotConfig.load("fetch")
     raw = {**cfg.raw, "hand": {**cfg.raw["hand"], "eigengrasps": [[1.0, 2.0]]}}

@@ -8,11 +8,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from reachgrasp.collision import checker_for
-from reachgrasp.ik import IKSettings, IKSolver, Reason, arm_collides, ik_one, pose_errors, solve_ik
-from reachgrasp.kinematics import fk
+from reachgrasp.kinematics.collision import checker_for
+from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason, arm_collides, ik_one, pose_errors, solve_ik
+from reachgrasp.kinematics.chain import fk
 from reachgrasp.obstacles import Box
-from reachgrasp.robot import load_robot
+from reachgrasp.kinematics.robot import load_robot
 from reachgrasp.rotations import pose6_to_matrix
 
 

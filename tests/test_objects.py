@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from reachgrasp.objects import GraspObject, closest_points_kernel
+from reachgrasp.grasping.objects import GraspObject, closest_points_kernel
 
 OBJ = Path(__file__).resolve().parents[1] / "objects"
 

@@ -7,7 +7,7 @@ import pytest
 
 from planner_fakes import make_scene, pinch_pose
 from reachgrasp.obstacles import Box
-from reachgrasp.planner import Grasp, Pose, plan, rank
+from reachgrasp.grasping.planner import Grasp, Pose, plan, rank
 from reachgrasp.rotations import pose6_to_matrix
 from reachgrasp.scene import SceneError, parse_pose
 
@@ -109,7 +109,7 @@ def test_rank_is_batched_for_many_grasps(scene):
     r = rank(scene, (T, q))
     assert len(r) == N
     assert [x.energy for x in r] == sorted(x.energy for x in r)
-    from reachgrasp.energy import grasp_energy_terms
+    from reachgrasp.grasping.energy import grasp_energy_terms
 
     t = grasp_energy_terms(T[:5], q[:5], scene)
     by_index = {x.index: x.energy for x in r}
@@ -225,8 +225,8 @@ def real_scenes():
 
 @pytest.mark.parametrize("robot", list(REAL))
 def test_fast_collider_agrees_with_hand_in_collision(real_scenes, robot):
-    from reachgrasp.hand_collider import HandCollider
-    from reachgrasp.search_space import SearchSpace, states_to_poses
+    from reachgrasp.grasping.hand_collider import HandCollider
+    from reachgrasp.grasping.search_space import SearchSpace, states_to_poses
 
     sc = real_scenes[robot]
     h = sc.hand

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from reachgrasp.quality import (
+from reachgrasp.grasping.quality import (
     FRICTION_EDGES_PCWF,
     contact_tangents,
     edge_wrenches,

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from reachgrasp import reachability as rmod
+from reachgrasp.reachability import space as rmod
 from reachgrasp.cli import app
-from reachgrasp.collision import checker_for
-from reachgrasp.grid import GridSpec
-from reachgrasp.ik import IKSettings, Reason, pose_errors
-from reachgrasp.reachability import (
+from reachgrasp.kinematics.collision import checker_for
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.kinematics.ik import IKSettings, Reason, pose_errors
+from reachgrasp.reachability.space import (
     ChunkResult,
     ReachabilityFileError,
     ReachabilitySpace,
@@ -23,7 +23,7 @@ from reachgrasp.reachability import (
     build_reachability,
     chunk_key,
 )
-from reachgrasp.robot import load_robot
+from reachgrasp.kinematics.robot import load_robot
 
 PI = math.pi
 SMALL = GridSpec((0.3, -0.3, 0.5, -PI, -PI, -PI), (0.9, 0.3, 1.1, PI, PI, PI), (0.2, 0.2, 0.2, PI, PI / 2, PI / 2))

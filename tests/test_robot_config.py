@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from reachgrasp.robot import Robot, RobotConfig, RobotConfigError
+from reachgrasp.kinematics.robot import Robot, RobotConfig, RobotConfigError
 
 SRC = Path(__file__).resolve().parents[1] / "robots" / "fetch"
 

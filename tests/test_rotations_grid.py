@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from reachgrasp.grid import GRID_PRESETS, GridSpec
+from reachgrasp.reachability.grid import GRID_PRESETS, GridSpec
 from reachgrasp.rotations import (
     as_pose6,
     as_transforms,

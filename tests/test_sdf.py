@@ -10,11 +10,11 @@ import warnings
 import numpy as np
 import pytest
 
-from reachgrasp import sdf as S
-from reachgrasp.grid import GridSpec
+from reachgrasp.reachability import sdf as S
+from reachgrasp.reachability.grid import GridSpec
 from reachgrasp.obstacles import Box, Sphere
 from reachgrasp.rotations import pose6_to_matrix
-from reachgrasp.sdf import ReachabilitySDF, classify, embed_obstacles, metric_steps, signed_distance_grid
+from reachgrasp.reachability.sdf import ReachabilitySDF, classify, embed_obstacles, metric_steps, signed_distance_grid
 
 PI = math.pi
 
@@ -354,13 +354,13 @@ def test_module_imports_without_numba():
     import subprocess
     import sys
 
-    code = "import sys; sys.modules['numba'] = None; import reachgrasp.sdf as s; assert not s.HAVE_NUMBA"
+    code = "import sys; sys.modules['numba'] = None; import reachgrasp.reachability.sdf as s; assert not s.HAVE_NUMBA"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 # -- plotting and CLI -----------------------------------------------------------------------------------------
 def test_plot_cross_sections_writes_a_png(tmp_path, grid, blob, blob_sdf):
-    from reachgrasp.plotting import orientation_indices, plot_cross_sections
+    from reachgrasp.reachability.plotting import orientation_indices, plot_cross_sections
 
     out = plot_cross_sections(blob, grid, blob_sdf, 0.15, [(1, 2, 0), (0.0, 0.0, PI / 2)], tmp_path / "x.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -371,7 +371,7 @@ def test_plot_cross_sections_writes_a_png(tmp_path, grid, blob, blob_sdf):
 
 @pytest.fixture
 def fake_space_module(monkeypatch, grid, blob):
-    """Stand-in for reachgrasp.reachability (written elsewhere): ReachabilitySpace.load(path) -> .mask, .grid."""
+    """Stand-in for reachgrasp.reachability.space (written elsewhere): ReachabilitySpace.load(path) -> .mask, .grid."""
     import json as _json
     import sys
 
@@ -384,9 +384,9 @@ def fake_space_module(monkeypatch, grid, blob):
             z = np.load(path)
             return cls(z["mask"], GridSpec.from_dict(_json.loads(str(z["grid"]))))
 
-    mod = types.ModuleType("reachgrasp.reachability")
+    mod = types.ModuleType("reachgrasp.reachability.space")
     mod.ReachabilitySpace = ReachabilitySpace
-    monkeypatch.setitem(sys.modules, "reachgrasp.reachability", mod)
+    monkeypatch.setitem(sys.modules, "reachgrasp.reachability.space", mod)
     return lambda path: np.savez(path, mask=blob, grid=_json.dumps(grid.to_dict()))
 
 

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from reachgrasp import sdf_eval as ev
+from reachgrasp.evaluation import sdf_eval as ev
 from reachgrasp.cli import app
-from reachgrasp.grid import GridSpec
-from reachgrasp.ik import IKSettings
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.kinematics.ik import IKSettings
 from reachgrasp.obstacles import Box, load_obstacles
-from reachgrasp.reachability import build_reachability
-from reachgrasp.robot import load_robot
+from reachgrasp.reachability.space import build_reachability
+from reachgrasp.kinematics.robot import load_robot
 
 PI = math.pi
 # In front of Fetch's shoulder: a mix of reachable and unreachable cells (3 x 3 x 3 x 2 x 4 x 4 = 864 cells).
@@ -128,7 +128,7 @@ def test_evaluate_tiny_grid(fetch, tiny_space, tmp_path):
 def test_ground_truth_labels_are_verified(fetch, tiny_space):
     P = ev.sample_poses(TINY, 100, seed=2)
     gt = ev.ground_truth(fetch, P, tiny_space, settings=FAST_GT)
-    from reachgrasp.ik import pose_errors
+    from reachgrasp.kinematics.ik import pose_errors
 
     q = gt.q[gt.reachable]
     pe, re = pose_errors(fetch, q, P[gt.reachable])

@@ -80,7 +80,7 @@ def eval_command(
 
     from reachgrasp.evaluation.harness import DEFAULT_PLANNERS, PLANNERS, EvalSettings, read_records, run_matrix
     from reachgrasp.evaluation.scenes import SceneFileError, load_scene_file
-    from reachgrasp.robot import find_robot_config
+    from reachgrasp.kinematics.robot import find_robot_config
 
     try:
         find_robot_config(robot)

@@ -96,7 +96,7 @@ def plan_command(
     if candidates is not None and candidates < n_grasps:
         _fail(f"--candidates: must be >= --n-grasps ({n_grasps}), got {candidates}")
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours")
-    from reachgrasp.planner import plan
+    from reachgrasp.grasping.planner import plan
 
     try:
         res = plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains, progress=progress,
@@ -136,7 +136,7 @@ def rank_command(
     if not isinstance(items, list):
         _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=energy == "sa-ours" or reachable_only)
-    from reachgrasp.planner import rank
+    from reachgrasp.grasping.planner import rank
 
     try:
         ranked = rank(scene, items, reachable_only=reachable_only, energy=energy)

@@ -21,7 +21,7 @@ def _fail(msg: str) -> None:
 
 def _parse_rpy(text: str) -> tuple[float, float, float]:
     """'roll pitch yaw' (spaces or commas; expressions of pi allowed) -> 3 floats (rad)."""
-    from reachgrasp.grid import _parse_number
+    from reachgrasp.reachability.grid import _parse_number
 
     parts = text.replace(",", " ").split()
     if len(parts) != 3:
@@ -67,8 +67,8 @@ def plot(
     import numpy as np
 
     from reachgrasp.cli.sdf import _load_robot, _number, _robot_space
-    from reachgrasp.plotting import plot_cross_sections
-    from reachgrasp.sdf import ReachabilitySDF
+    from reachgrasp.reachability.plotting import plot_cross_sections
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     if not math.isfinite(z):
         _fail("--z must be finite")
@@ -103,6 +103,6 @@ def plot(
 
 def register(app: typer.Typer) -> None:
     """Attach ``plot`` to the existing ``reachability`` sub-app (the root ``app`` is not changed)."""
-    from .reachability import reach_app
+    from reachgrasp.cli.reachability import reach_app
 
     reach_app.command("plot")(plot)

@@ -33,7 +33,7 @@ def _emit(data: dict[str, Any], as_json: bool) -> None:
 
 def _parse_pose(text: str, option: str = "--pose") -> list[float]:
     """'x y z roll pitch yaw' (commas allowed; angles may be expressions of pi) -> 6 floats."""
-    from reachgrasp.grid import _parse_number
+    from reachgrasp.reachability.grid import _parse_number
 
     parts = text.replace(",", " ").split()
     if len(parts) != 6:
@@ -48,7 +48,7 @@ def _parse_pose(text: str, option: str = "--pose") -> list[float]:
 
 
 def _load_robot(robot: str, group: Optional[str]) -> Any:
-    from reachgrasp.robot import RobotConfigError, load_robot
+    from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
     try:
         return load_robot(robot, group=group)
@@ -59,7 +59,7 @@ def _load_robot(robot: str, group: Optional[str]) -> Any:
 
 
 def _load_space(path: Path) -> Any:
-    from reachgrasp.reachability import ReachabilitySpace
+    from reachgrasp.reachability.space import ReachabilitySpace
 
     try:
         return ReachabilitySpace.load(path)
@@ -101,7 +101,7 @@ def build(
         _fail(f"--grid: {e.args[0]}")
     from dataclasses import replace
 
-    from reachgrasp.reachability import DEFAULT_BUILD_SETTINGS, build_reachability
+    from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
 
     settings = DEFAULT_BUILD_SETTINGS if restarts is None else replace(DEFAULT_BUILD_SETTINGS, restarts=restarts)
     try:
@@ -162,7 +162,7 @@ def query(
     flat, inside = space.cells(allp)
     reach = space.is_reachable(allp)
     q = space.joint_solution(allp)
-    from reachgrasp.ik import Reason
+    from reachgrasp.kinematics.ik import Reason
 
     out = []
     for i in range(len(allp)):
@@ -194,7 +194,7 @@ def ik(
     """Solve collision-free IK for one pose now, with the failure reason."""
     p = _parse_pose(pose)
     rb = _load_robot(robot, group)
-    from reachgrasp.ik import ik_one
+    from reachgrasp.kinematics.ik import ik_one
 
     r = ik_one(rb, p)
     data = {

@@ -23,7 +23,7 @@ def _fail(msg: str) -> None:
 
 
 def _number(text: str, name: str, positive: bool = True) -> float:
-    from reachgrasp.grid import _parse_number
+    from reachgrasp.reachability.grid import _parse_number
 
     try:
         value = _parse_number(text, name)
@@ -38,9 +38,9 @@ def _load_space(path: Path) -> Any:
     if not path.is_file():
         _fail(f"reachability space not found: {path}")
     try:
-        from reachgrasp.reachability import ReachabilitySpace
+        from reachgrasp.reachability.space import ReachabilitySpace
     except ImportError as e:
-        _fail(f"cannot load reachability spaces: reachgrasp.reachability is not available ({e})")
+        _fail(f"cannot load reachability spaces: reachgrasp.reachability.space is not available ({e})")
     try:
         return ReachabilitySpace.load(path)
     except (ValueError, OSError, KeyError) as e:
@@ -48,7 +48,7 @@ def _load_space(path: Path) -> Any:
 
 
 def _load_sdf(path: Path) -> Any:
-    from reachgrasp.sdf import ReachabilitySDF
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     try:
         return ReachabilitySDF.load(path)
@@ -82,7 +82,7 @@ def build(
 
     import numpy as np
 
-    from reachgrasp.sdf import ReachabilitySDF, embed_obstacles
+    from reachgrasp.reachability.sdf import ReachabilitySDF, embed_obstacles
 
     if method not in ("edt", "fmm"):
         _fail(f"--method must be 'edt' or 'fmm', got {method!r}")
@@ -154,7 +154,7 @@ def plot(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Cross-section figure: reachable/unreachable approach arrows and the SDF with its zero contour."""
-    from reachgrasp.plotting import plot_cross_sections
+    from reachgrasp.reachability.plotting import plot_cross_sections
 
     sdf = _load_sdf(path)
     slices: list[tuple[Any, ...]] = []
@@ -174,7 +174,7 @@ def plot(
 
 
 def _load_robot(name: str) -> Any:
-    from reachgrasp.robot import RobotConfigError, load_robot
+    from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
     try:
         return load_robot(name)
@@ -186,7 +186,7 @@ def _load_robot(name: str) -> Any:
 
 def _robot_space(rb: Any, path: Optional[Path]) -> Any:
     """The given space file, or the robot's shipped one (``robots/<name>/reachability/paper.npz``); must match the robot."""
-    from reachgrasp.reachability import ReachabilityFileError, ReachabilitySpace
+    from reachgrasp.reachability.space import ReachabilityFileError, ReachabilitySpace
     from reachgrasp.scene import DEFAULT_SPACE_NAME
 
     if path is None:
@@ -229,7 +229,7 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """The paper's SDF test: random poses in the grid box, collision-free IK labels, classified by the SDF's sign."""
-    from reachgrasp import sdf_eval as ev
+    from reachgrasp.evaluation import sdf_eval as ev
 
     if n < 1:
         _fail(f"--n must be >= 1, got {n}")
@@ -319,7 +319,7 @@ def sweep(
     """The paper's parameter sweep: res_lin {5,10,20} cm x res_rot {pi/8,pi/4,pi/2} x r {0.1,1,2,5,10}.
 
     Default run: the grids of <= 1.5 M poses (Fetch: 20 cm x all three res_rot, 10 cm x {pi/4, pi/2}, 5 cm x pi/2)."""
-    from reachgrasp import sdf_eval as ev
+    from reachgrasp.evaluation import sdf_eval as ev
 
     if n < 1:
         _fail(f"--n must be >= 1, got {n}")

@@ -11,7 +11,7 @@ categories checked separately (one Pinocchio AABB-tree broadphase call per categ
 
 The hand links are those of ``[hand] links`` in ``robot.toml``. In the reduced planning model the finger joints are
 fixed at ``fixed_joints`` (the open hand). With ``hand_dofs`` given, the hand links are re-posed from the
-:class:`~reachgrasp.hand.Hand` model at those DOFs (e.g. a grasp's closed fingers), on the same parent joint as the
+:class:`~reachgrasp.grasping.hand.Hand` model at those DOFs (e.g. a grasp's closed fingers), on the same parent joint as the
 palm, so the checks see the hand as it actually is at the grasp. Hand-hand pairs and hand-wrist pairs are rigid in
 the planning model and not checked (as in the planner's own hand collision test).
 
@@ -115,7 +115,7 @@ class RobotWorld:
         hand_by_link: dict[str, list[int]] = {}
         if repose:
             if hand is None:
-                from ..hand import Hand
+                from reachgrasp.grasping.hand import Hand
 
                 hand = Hand.load(robot, with_contacts=False)
             d = hand.clamp(np.asarray(hand_dofs, dtype=np.float64).reshape(-1))
@@ -242,7 +242,7 @@ class RobotWorld:
     # -- the IKSolver checker interface (duck-typed CollisionChecker.classify) -------------------------------
     def classify(self, theta: ArrayLike, allow_hand_object: bool = True) -> NDArray[np.int8]:
         """(N, n_dof) -> FREE (0), SELF (1) or ENV (2; environment, obstacles or target object)."""
-        from ..collision import ENV, FREE, SELF
+        from reachgrasp.kinematics.collision import ENV, FREE, SELF
 
         th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
         cats = ("self", "env", "arm_object") + (() if allow_hand_object else ("hand_object",))

@@ -1,7 +1,7 @@
 """Grasp reachability ground truth: collision-free IK of each grasp's end-effector pose with the full robot.
 
 For every grasp, :func:`grasp_ik` solves IK for ``grasp.ee_pose`` (``T_base_ee``) with the batched LM solver of
-:mod:`reachgrasp.ik` (more effort than the offline reachability build: ``IKSettings(restarts=30, max_iter=200)``
+:mod:`reachgrasp.kinematics.ik` (more effort than the offline reachability build: ``IKSettings(restarts=30, max_iter=200)``
 by default, and the robot's home configuration tried as a first seed) and accepts a solution only if it is
 collision-free in the full collision world (:class:`~reachgrasp.evaluation._robot_world.RobotWorld`):
 
@@ -13,7 +13,7 @@ collision-free in the full collision world (:class:`~reachgrasp.evaluation._robo
 
 The hand is posed at the grasp's closed DOFs (``grasp.dofs``): the reduced planning model fixes the finger joints
 at ``robot.toml`` ``fixed_joints`` (the open hand), so the hand links are re-posed from the
-:class:`~reachgrasp.hand.Hand` model at the grasp's DOFs on the palm's parent joint. The collision checks run
+:class:`~reachgrasp.grasping.hand.Hand` model at the grasp's DOFs on the palm's parent joint. The collision checks run
 inside the IK's restart loop (the solver's checker is replaced by the scene's), so a solution that collides with
 the scene is discarded and the next start is tried: collision-aware restarts, not a post-hoc filter.
 """
@@ -28,8 +28,8 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..ik import IKSettings, IKSolver, Reason
-from ._robot_world import RobotWorld, object_pieces
+from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason
+from reachgrasp.evaluation._robot_world import RobotWorld, object_pieces
 
 __all__ = ["GroundTruthIK", "grasp_ik", "grasp_from_palm", "GROUND_TRUTH_SETTINGS"]
 
@@ -67,7 +67,7 @@ def grasp_ik(scene: Any, grasps: Sequence[Any], settings: IKSettings | None = No
              seed_home: bool = True) -> list[GroundTruthIK]:
     """Collision-free IK ground truth for each grasp of ``scene`` (see the module docstring).
 
-    ``grasps``: :class:`reachgrasp.planner.Grasp` objects (uses ``ee_pose`` and ``dofs``). ``settings``: IK effort
+    ``grasps``: :class:`reachgrasp.grasping.planner.Grasp` objects (uses ``ee_pose`` and ``dofs``). ``settings``: IK effort
     (default :data:`GROUND_TRUTH_SETTINGS`). Deterministic for given settings (``settings.seed``).
     """
     robot = scene.robot
@@ -105,18 +105,18 @@ def grasp_ik(scene: Any, grasps: Sequence[Any], settings: IKSettings | None = No
 
 def grasp_from_palm(robot: Any, T_base_palm: Any, dofs: Sequence[float], pregrasp_dofs: Sequence[float] | None = None,
                     T_base_object: Any | None = None, hand: Any | None = None, energy: float = 0.0) -> Any:
-    """A :class:`reachgrasp.planner.Grasp` from a palm pose (``T_base_palm`` 4x4) and closed hand DOFs, for tests and
+    """A :class:`reachgrasp.grasping.planner.Grasp` from a palm pose (``T_base_palm`` 4x4) and closed hand DOFs, for tests and
     hand-made evaluations: ``ee_pose = T_base_palm @ inv(T_ee_palm)``; ``pose_in_object`` from ``T_base_object``
     (identity if None); ``pregrasp_dofs`` default to the closed DOFs; epsilon/volume unknown (-1 / 0)."""
-    from ..planner import Grasp, Pose
-    from ..rotations import invert_transform
+    from reachgrasp.grasping.planner import Grasp, Pose
+    from reachgrasp.rotations import invert_transform
 
     T_bp = np.asarray(T_base_palm, dtype=np.float64)
     T_bo = np.eye(4) if T_base_object is None else np.asarray(T_base_object, dtype=np.float64)
     d = [float(v) for v in np.asarray(dofs, dtype=np.float64).reshape(-1)]
     joint_values: dict[str, float] = {}
     if hand is None:
-        from ..hand import Hand
+        from reachgrasp.grasping.hand import Hand
 
         hand = Hand.load(robot, with_contacts=False)
     q = hand.joint_values(np.asarray(d))[0]

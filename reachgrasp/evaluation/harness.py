@@ -2,7 +2,7 @@
 
 One **run** = one scene, planner, number of annealing steps and seed:
 
-1. plan 20 grasps (:func:`reachgrasp.planner.plan`) and time it (``plan_seconds``; for the embedded planners the
+1. plan 20 grasps (:func:`reachgrasp.grasping.planner.plan`) and time it (``plan_seconds``; for the embedded planners the
    obstacle embedding is timed separately as ``embed_seconds`` and done once per scene and mode);
 2. **reachable fraction**: the fraction of the returned grasps with a collision-free IK solution in the full scene
    (:func:`reachgrasp.evaluation.ground_truth.grasp_ik`; 0 if the planner returned no grasp);
@@ -17,7 +17,7 @@ One **run** = one scene, planner, number of annealing steps and seed:
 Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF), ``sa-ours-embedded`` (the
 scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle grown by
 ``robot.config.hand_radius``), ``sa-ours-hand`` / ``sa-ours-arm`` (hand-aware / arm-aware embeddings of
-:func:`reachgrasp.sdf.embed_obstacles`). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
+:func:`reachgrasp.reachability.sdf.embed_obstacles`). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
 table and walls are the robot's static environment, already in its shipped space).
 
 Records go to ``<out>/runs.jsonl``, one JSON line per finished run, written by the parent process as runs finish;
@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .scenes import SceneSpec
+from reachgrasp.evaluation.scenes import SceneSpec
 
 __all__ = [
     "PLANNERS",
@@ -59,7 +59,7 @@ __all__ = [
 PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm")
 DEFAULT_PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded")
 EMBED_MODES = {"sa-ours-embedded": "paper", "sa-ours-hand": "hand", "sa-ours-arm": "arm"}
-"""Planner name -> :func:`reachgrasp.sdf.embed_obstacles` mode."""
+"""Planner name -> :func:`reachgrasp.reachability.sdf.embed_obstacles` mode."""
 RUNS_FILE = "runs.jsonl"
 RECORD_VERSION = 1
 
@@ -105,19 +105,19 @@ class RunKey:
 
 # -- backends (real ones imported lazily; tests pass fakes) -------------------------------------------------------
 def _real_build_scene(spec: SceneSpec) -> Any:
-    from .scenes import build_scene
+    from reachgrasp.evaluation.scenes import build_scene
 
     return build_scene(spec)
 
 
 def _real_plan(scene: Any, planner: str, steps: int, n_grasps: int, seed: int, chains: int) -> Any:
-    from ..planner import plan
+    from reachgrasp.grasping.planner import plan
 
     return plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains)
 
 
 def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
-    from .ground_truth import grasp_ik
+    from reachgrasp.evaluation.ground_truth import grasp_ik
 
     return grasp_ik(scene, grasps)
 
@@ -125,8 +125,8 @@ def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
 def _real_motion(scene: Any, grasp: Any, q_start: Any, q_goal: Any, time_limit: float, seed: int) -> Any:
     """Home -> the grasp's IK solution; the hand travels open and may touch the object only near the goal, where
     it is checked closed at the grasp's DOFs (as in the ground truth)."""
-    from ._robot_world import object_pieces
-    from .motion import plan_arm_motion
+    from reachgrasp.evaluation._robot_world import object_pieces
+    from reachgrasp.evaluation.motion import plan_arm_motion
 
     return plan_arm_motion(scene.robot, q_start, q_goal, scene.obstacles, object_geometry=object_pieces(scene),
                            time_limit=time_limit, seed=seed, goal_hand_dofs=np.asarray(grasp.dofs, dtype=np.float64),
@@ -134,13 +134,13 @@ def _real_motion(scene: Any, grasp: Any, q_start: Any, q_goal: Any, time_limit: 
 
 
 def _real_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float, hold_seconds: float, seed: int) -> Any:
-    from .lift import simulate_lift
+    from reachgrasp.evaluation.lift import simulate_lift
 
     return simulate_lift(scene, grasp, mass_kg, lift_height=lift_height, hold_seconds=hold_seconds, seed=seed)
 
 
 def _real_mass(spec: SceneSpec) -> float:
-    from .lift import ycb_mass
+    from reachgrasp.evaluation.lift import ycb_mass
 
     return float(ycb_mass(spec.mesh_path))
 
@@ -173,12 +173,12 @@ def embedded_sdf(scene: Any, mode: str) -> Any:
         # lift 0.89 vs 81.9 %, 1.00, 0.94 grown; the grown mask keeps the wrist off the table top.
         return base.with_obstacles(obstacles, robot.config.hand_radius, mode="paper")
     if mode == "hand":
-        from ..sdf_eval import hand_geometry_ee
+        from reachgrasp.evaluation.sdf_eval import hand_geometry_ee
 
         return base.with_obstacles(obstacles, mode="hand", hand_geometry=hand_geometry_ee(robot))
     if mode == "arm":
-        from ..collision import CollisionChecker
-        from ..scene import DEFAULT_SPACE_NAME
+        from reachgrasp.kinematics.collision import CollisionChecker
+        from reachgrasp.scene import DEFAULT_SPACE_NAME
 
         space = _space(Path(robot.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz")
         if space.grid != base.grid:
@@ -196,7 +196,7 @@ _SPACES: dict[str, Any] = {}
 
 
 def _space(path: Path) -> Any:
-    from ..reachability import ReachabilitySpace
+    from reachgrasp.reachability.space import ReachabilitySpace
 
     key = str(path.resolve())
     if key not in _SPACES:
@@ -402,7 +402,7 @@ def _init_worker(robot_name: str, backends: Backends) -> None:
     # One robot model per worker process (load_robot caches it; scenes reuse it).
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if backends.build_scene is _real_build_scene:
-        from ..robot import load_robot
+        from reachgrasp.kinematics.robot import load_robot
 
         load_robot(robot_name)
     _WORKER["cache"] = SceneCache(backends)

@@ -104,7 +104,7 @@ def ycb_mass(object_id_or_path: str | Path) -> float:
 # MJCF
 # ----------------------------------------------------------------------------------------------------------
 def _quat_wxyz(R: F64) -> F64:
-    from ..rotations import matrix_to_quat
+    from reachgrasp.rotations import matrix_to_quat
 
     q = matrix_to_quat(np.asarray(R, dtype=np.float64))  # (x, y, z, w)
     return np.array([q[3], q[0], q[1], q[2]])
@@ -135,7 +135,7 @@ def _object_meshes(scene: Any) -> list[Any]:
     """Convex pieces of the object (trimesh, object frame)."""
     import trimesh
 
-    from ..objects import _split_components
+    from reachgrasp.grasping.objects import _split_components
 
     obj = scene.object
     coll = getattr(obj, "collision_mesh", None)
@@ -150,7 +150,7 @@ def _object_meshes(scene: Any) -> list[Any]:
 
 def _obstacle_geom(ob: Any, name: str, fr: str) -> tuple[str, str]:
     """(asset xml, geom xml) of a static obstacle."""
-    from ..obstacles import Box, Cylinder, Sphere
+    from reachgrasp.obstacles import Box, Cylinder, Sphere
 
     T = np.asarray(ob.T_base_obstacle, dtype=np.float64)
     if isinstance(ob, Box):

@@ -37,7 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._robot_world import RobotWorld
+from reachgrasp.evaluation._robot_world import RobotWorld
 
 __all__ = ["MotionResult", "plan_arm_motion", "MotionChecker"]
 

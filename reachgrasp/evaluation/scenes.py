@@ -101,7 +101,7 @@ def load_scene_file(path: str | Path, robot: str | None = None) -> list[SceneSpe
 
 def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) -> list[SceneSpec]:
     """Validate an already-parsed scene list (``{"scenes": [...]}`` or a list)."""
-    from ..robot import find_robot_config
+    from reachgrasp.kinematics.robot import find_robot_config
 
     base = Path(base_dir)
     items = data.get("scenes") if isinstance(data, dict) else data
@@ -131,8 +131,8 @@ def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) 
 
 
 def _validate(i: int, d: dict, base: Path, robot: str | None, robot_ok: dict, find_robot_config: Any) -> None:
-    from ..obstacles import obstacle_from_dict
-    from ..scene import SceneError, parse_pose
+    from reachgrasp.obstacles import obstacle_from_dict
+    from reachgrasp.scene import SceneError, parse_pose
 
     known = {"robot", "object", "obstacles", "sdf", "mesh", "object_pose"}
     unknown = sorted(set(d) - known)
@@ -196,7 +196,7 @@ def _validate(i: int, d: dict, base: Path, robot: str | None, robot_ok: dict, fi
 
 def build_scene(spec: SceneSpec, sdf: Any = "from-dict") -> Any:
     """The planner's :class:`~reachgrasp.scene.Scene` for a spec (the robot model is loaded once per process)."""
-    from ..scene import Scene, SceneError
+    from reachgrasp.scene import Scene, SceneError
 
     try:
         return Scene.from_dict(spec.data, base_dir=spec.base_dir, sdf=sdf)

@@ -11,7 +11,7 @@ classifies correctly (positive = reachable). This module does the same:
   grid itself samples them. This is NOT the uniform (Haar) distribution on SO(3): it over-weights orientations near
   pitch = +-pi/2. ``rotations="so3"`` draws Haar-uniform rotations instead (converted to RPY with pitch in
   [-pi/2, pi/2], so only half of the grid's pitch range is visited).
-* :func:`ground_truth`: batched collision-free IK (:class:`reachgrasp.ik.IKSolver`) with more effort than the
+* :func:`ground_truth`: batched collision-free IK (:class:`reachgrasp.kinematics.ik.IKSolver`) with more effort than the
   offline build (``GT_SETTINGS``: 100 LM iterations per start and 50 random restarts, vs 40 / 6), seeded first by
   the stored joint solutions of the 64 grid cells around each pose (when a space is given) and by caller seeds.
   Seeds only help the solver find solutions; every solution is verified (FK within 1 mm / 0.01 rad, joint limits,
@@ -24,7 +24,7 @@ classifies correctly (positive = reachable). This module does the same:
 * :func:`sweep`: the paper's parameter sweep over ``res_lin`` x ``res_rot`` x ``r``; each (res_lin, res_rot) pair
   needs a reachability space on that grid (same bounds as the robot's paper grid, position steps ``res_lin``,
   pitch/yaw steps ``res_rot``, roll step kept from the paper grid: pi for Fetch), built with
-  :func:`reachgrasp.reachability.build_reachability` (chunk-cached). ``r`` only changes the metric of the field.
+  :func:`reachgrasp.reachability.space.build_reachability` (chunk-cached). ``r`` only changes the metric of the field.
 * :func:`evaluate_obstacles`: the same test in a scene with obstacles, for no embedding, the paper's embedding
   (grid positions inside obstacles grown by the robot's ``hand_radius``), hand-aware (the hand's collision
   geometry at each cell's pose) and arm-aware (stored joint solutions re-checked against the obstacles).
@@ -46,13 +46,13 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .grid import GridSpec
-from .ik import IKSettings, IKSolver, Reason
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .reachability import ReachabilitySpace
-    from .robot import Robot
-    from .sdf import ReachabilitySDF
+    from reachgrasp.reachability.space import ReachabilitySpace
+    from reachgrasp.kinematics.robot import Robot
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
 __all__ = [
     "GT_SETTINGS",
@@ -177,7 +177,7 @@ def sample_poses(grid: GridSpec, n: int, seed: int = 0, rotations: str = "rpy") 
     lo, hi = np.asarray(grid.mins), np.asarray(grid.maxs)
     P = lo + (hi - lo) * rng.random((n, 6))
     if rotations == "so3":
-        from .rotations import matrix_to_rpy, quat_to_matrix
+        from reachgrasp.rotations import matrix_to_rpy, quat_to_matrix
 
         q = rng.normal(size=(n, 4))
         q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -259,7 +259,7 @@ class GroundTruth:
 def gt_key(robot: "Robot", grid: GridSpec, n: int, seed: int, rotations: str, settings: IKSettings,
            obstacles: Sequence[Any] | None, seeded_by: str | None) -> dict[str, Any]:  # fmt: skip
     """What decides a ground-truth set (a cache is reused only if its key is equal)."""
-    from .reachability import robot_hash
+    from reachgrasp.reachability.space import robot_hash
 
     return {
         "robot": robot.name,
@@ -335,7 +335,7 @@ def cached_ground_truth(path: Path | None, key: dict[str, Any], compute: Callabl
 # =============================================================================================================
 def _warm_up() -> None:
     """Compile the numba EDT/lookup kernels once so generation times exclude JIT compilation."""
-    from .sdf import ReachabilitySDF
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     g = GridSpec((0, 0, 0, -math.pi, -math.pi, -math.pi), (0.3, 0.3, 0.3, math.pi, math.pi, math.pi),
                  (0.1, 0.1, 0.1, math.pi, math.pi / 2, math.pi / 2))  # fmt: skip
@@ -352,7 +352,7 @@ def _warm_up() -> None:
 
 def timed_sdf(mask: NDArray[np.bool_], grid: GridSpec, **params: Any) -> tuple["ReachabilitySDF", float]:
     """(field, generation seconds) from a boolean mask."""
-    from .sdf import ReachabilitySDF
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -452,7 +452,7 @@ def space_for_grid(
 ) -> tuple["ReachabilitySpace", str]:
     """A reachability space of ``robot`` on ``grid``: one of ``known`` with that grid, a saved one in
     ``spaces_dir``, or a (chunk-cached) build, saved to ``spaces_dir``. Returns (space, where it came from)."""
-    from .reachability import ReachabilityFileError, ReachabilitySpace, build_reachability, robot_hash
+    from reachgrasp.reachability.space import ReachabilityFileError, ReachabilitySpace, build_reachability, robot_hash
 
     for sp in known:
         if sp.grid.hash == grid.hash and sp.robot_hash == robot_hash(robot):
@@ -601,17 +601,17 @@ def _json_default(o: Any) -> Any:
 # =============================================================================================================
 def scene_path(robot_name: str, scene: str) -> Path:
     """``scenes/sdf_<scene>_<robot>.toml`` of the repository (e.g. scene "obstacles")."""
-    return Path(__file__).resolve().parents[1] / "scenes" / f"sdf_{scene}_{robot_name}.toml"
+    return Path(__file__).resolve().parents[2] / "scenes" / f"sdf_{scene}_{robot_name}.toml"
 
 
 def hand_geometry_ee(robot: "Robot") -> list[tuple[Any, _F]]:
     """The hand's collision geometry as [(coal geometry, T_ee_geom)] in the robot's ee frame.
 
-    From :class:`reachgrasp.hand.Hand` (convex hulls of the hand links' URDF collision meshes, in the palm frame),
+    From :class:`reachgrasp.grasping.hand.Hand` (convex hulls of the hand links' URDF collision meshes, in the palm frame),
     with the hand open as in the robot's ``fixed_joints`` (else fully open), moved into the ee frame (the
     reachability space's frame; identity for Fetch, where palm = ee = wrist_roll_link).
     """
-    from .hand import Hand
+    from reachgrasp.grasping.hand import Hand
 
     hand = Hand.load(robot.config, with_contacts=False)
     fixed = robot.config.fixed_joints
@@ -651,13 +651,13 @@ def neighbour_cells(grid: GridSpec, flat: ArrayLike) -> NDArray[np.int64]:
 
 def arm_resolver(robot: "Robot", space: "ReachabilitySpace", obstacles: Sequence[Any],
                  settings: IKSettings | None = None) -> Callable[[NDArray[np.int64]], NDArray[np.bool_]]:  # fmt: skip
-    """``arm_collides`` callable for :func:`reachgrasp.sdf.embed_obstacles` (mode "arm") that re-checks each cell's
+    """``arm_collides`` callable for :func:`reachgrasp.reachability.sdf.embed_obstacles` (mode "arm") that re-checks each cell's
     stored solution against ``obstacles`` and re-solves the colliding cells (IK with the robot environment plus
     the obstacles; seeds: the 12 neighbouring cells' stored solutions; then the settings' random restarts).
     A cell counts as colliding only if no collision-free solution is found."""
-    from .collision import CollisionChecker
-    from .reachability import DEFAULT_BUILD_SETTINGS
-    from .rotations import as_transforms
+    from reachgrasp.kinematics.collision import CollisionChecker
+    from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS
+    from reachgrasp.rotations import as_transforms
 
     checker = CollisionChecker(robot, obstacles)
     solver = IKSolver(robot, settings or DEFAULT_BUILD_SETTINGS, obstacles=list(robot.environment) + list(obstacles))
@@ -698,8 +698,8 @@ def evaluate_obstacles(
     Per mode: metrics on all poses and on the poses the obstacles affect (reachable without them, unreachable
     with them), cells blocked, embedding and SDF generation seconds.
     """
-    from .collision import CollisionChecker
-    from .sdf import embed_obstacles
+    from reachgrasp.kinematics.collision import CollisionChecker
+    from reachgrasp.reachability.sdf import embed_obstacles
 
     obstacles = list(obstacles)
     grid = space.grid

@@ -141,7 +141,7 @@ class CollisionWorld:
         self.add(name or getattr(obstacle, "name", None) or f"obstacle{len(self._bodies)}", g, T)
 
     def add_object(self, obj: Any, name: str = "object", T_world_object: ArrayLike | None = None) -> None:
-        """Add a :class:`reachgrasp.objects.GraspObject` at ``T_world_object`` (default ``obj.T_base_object``)."""
+        """Add a :class:`reachgrasp.grasping.objects.GraspObject` at ``T_world_object`` (default ``obj.T_base_object``)."""
         T = obj.T_base_object if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
         for i, g in enumerate(obj.collision_geometries):
             self.add(name if i == 0 else f"{name}#{i}", g, T)

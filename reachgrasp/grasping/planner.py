@@ -1,7 +1,7 @@
 """Grasp planning (SA-Ours / SA-C&P) and ranking of given grasps.
 
-:func:`plan` runs GraspIt!'s simulated annealing (:mod:`reachgrasp.annealing`) over the axis-angle + eigengrasp
-space (:mod:`reachgrasp.search_space`) with the chosen energy (:mod:`reachgrasp.energy`), optionally as several
+:func:`plan` runs GraspIt!'s simulated annealing (:mod:`reachgrasp.grasping.annealing`) over the axis-angle + eigengrasp
+space (:mod:`reachgrasp.grasping.search_space`) with the chosen energy (:mod:`reachgrasp.grasping.energy`), optionally as several
 independent chains in parallel processes, merges the best lists, closes the hand on the listed states
 (``hand.autograsp``, spec §8) in selection order (SA-Ours: SDF-reachable first, then energy), scores the closed
 grasp (6-D L1 Ferrari–Canny epsilon and GWS volume from the real contacts) and returns the first ``n_grasps``
@@ -27,11 +27,11 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
-from .energy import GraspEnergy, SearchEvaluator, SDFTable, ee_poses, grasp_energy_terms
-from .quality import grasp_quality
-from .rotations import invert_transform, matrix_to_pose7, pose7_to_matrix
-from .search_space import SearchSpace, states_to_poses
+from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
+from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator, SDFTable, ee_poses, grasp_energy_terms
+from reachgrasp.grasping.quality import grasp_quality
+from reachgrasp.rotations import invert_transform, matrix_to_pose7, pose7_to_matrix
+from reachgrasp.grasping.search_space import SearchSpace, states_to_poses
 
 __all__ = ["PLANNERS", "Pose", "Grasp", "PlanResult", "RankedGrasp", "plan", "rank", "run_chain"]
 
@@ -59,7 +59,7 @@ class Pose:
     @classmethod
     def from_dict(cls, d: Any, field_name: str = "pose") -> "Pose":
         """From ``{"position": [...], "quaternion": [...]}`` or 7 values (x y z qx qy qz qw)."""
-        from .scene import parse_pose
+        from reachgrasp.scene import parse_pose
 
         if isinstance(d, dict):
             if "position" not in d or "quaternion" not in d:
@@ -140,7 +140,7 @@ class PlanResult:
     chains: int
     seconds: float
     stats: list[dict[str, Any]] = field(default_factory=list)
-    """Per-chain annealing counters (:class:`reachgrasp.annealing.AnnealStats`)."""
+    """Per-chain annealing counters (:class:`reachgrasp.grasping.annealing.AnnealStats`)."""
     dropped_in_collision: int = 0
     """Candidates whose closed hand collided (not returned), among those closed."""
 
@@ -270,7 +270,7 @@ class _GridClosest:
     well inside the grid, so the result is the same."""
 
     def __init__(self, obj: Any) -> None:
-        from .energy import _Closest
+        from reachgrasp.grasping.energy import _Closest
 
         self._obj = obj
         self._closest = _Closest(obj)
@@ -282,7 +282,7 @@ class _GridClosest:
         if self._closest.args is None:
             return self._obj.closest_points(points_object)
         P = np.ascontiguousarray(np.asarray(points_object, dtype=np.float64).reshape(-1, 3))
-        from .objects import closest_points_kernel
+        from reachgrasp.grasping.objects import closest_points_kernel
 
         C, D, Nn, ok = np.empty_like(P), np.empty(len(P)), np.empty_like(P), np.empty(len(P), dtype=np.bool_)
         closest_points_kernel(*self._closest.args, P, C, D, Nn, ok)

@@ -29,9 +29,9 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .sdf import sdf_value_at_transform as _sdf_value
-from .quality import ForceEdges, force_edges, potential_epsilon_kernel
-from .search_space import SearchSpace, amplitudes_to_dofs_into, state_to_pose_into
+from reachgrasp.reachability.sdf import sdf_value_at_transform as _sdf_value
+from reachgrasp.grasping.quality import ForceEdges, force_edges, potential_epsilon_kernel
+from reachgrasp.grasping.search_space import SearchSpace, amplitudes_to_dofs_into, state_to_pose_into
 
 __all__ = [
     "EnergyKind",
@@ -166,7 +166,7 @@ def reachable_energy(
 
 def ee_poses(T_base_object: ArrayLike, T_object_palm: ArrayLike, T_ee_palm: ArrayLike) -> NDArray[np.float64]:
     """``T_base_ee = T_base_object . T_object_palm . inv(T_ee_palm)`` for (N, 4, 4) palm poses (metres)."""
-    from .rotations import invert_transform
+    from reachgrasp.rotations import invert_transform
 
     return np.asarray(T_base_object) @ np.asarray(T_object_palm) @ invert_transform(T_ee_palm)
 
@@ -174,7 +174,7 @@ def ee_poses(T_base_object: ArrayLike, T_object_palm: ArrayLike, T_ee_palm: Arra
 # -- serial SDF lookup (one pose per call, no thread pool) ---------------------------------------------------------
 @dataclass(frozen=True)
 class SDFTable:
-    """The arrays of a :class:`reachgrasp.sdf.ReachabilitySDF` in the form the numba kernels take.
+    """The arrays of a :class:`reachgrasp.reachability.sdf.ReachabilitySDF` in the form the numba kernels take.
 
     Same semantics as ``ReachabilitySDF.query`` (multilinear, periodic angles wrap, outside-grid decay), but serial:
     the library kernel is parallel, and its thread hand-off costs more than the lookup for a single pose.
@@ -349,7 +349,7 @@ class _Closest:
         args = getattr(obj, "kernel_args", None)
         self.args = args
         if args is not None:
-            from .objects import closest_points_kernel
+            from reachgrasp.grasping.objects import closest_points_kernel
 
             self.kernel = closest_points_kernel
         self._buf: dict[int, tuple] = {}
@@ -427,11 +427,11 @@ def grasp_energy_terms(
 def state_energy(
     state: ArrayLike, scene: Any, hand: Any | None = None, sdf: Any | None = "scene", energy: GraspEnergy = SA_OURS
 ) -> float:
-    """Energy of one SA state ``(Tx, Ty, Tz, theta, phi, alpha, a...)`` (see :mod:`reachgrasp.search_space`).
+    """Energy of one SA state ``(Tx, Ty, Tz, theta, phi, alpha, a...)`` (see :mod:`reachgrasp.grasping.search_space`).
 
     Collision is not checked here (the annealer rejects colliding states before asking for their energy).
     """
-    from .search_space import state_to_pose
+    from reachgrasp.grasping.search_space import state_to_pose
 
     hand = scene.hand if hand is None else hand
     x = np.asarray(state, dtype=np.float64)
@@ -445,7 +445,7 @@ _TIMERS = ("prepare", "collision", "contacts", "closest", "sdf", "quality")
 
 
 class SearchEvaluator:
-    """``evaluate(x) -> energy | None`` for :func:`reachgrasp.annealing.anneal`: None if the hand collides.
+    """``evaluate(x) -> energy | None`` for :func:`reachgrasp.grasping.annealing.anneal`: None if the hand collides.
 
     Per call: one numba pass state -> poses + dofs, the hand collision check, the hand's virtual contacts, the
     object's closest points and one numba pass for SDF lookup + energy. Buffers are reused; the value equals
@@ -455,7 +455,7 @@ class SearchEvaluator:
     """
 
     def __init__(self, scene: Any, energy: GraspEnergy, hand: Any | None = None, sdf: Any | None = "scene", profile: bool = False):
-        from .rotations import invert_transform
+        from reachgrasp.rotations import invert_transform
 
         self.scene = scene
         self.hand = hand = scene.hand if hand is None else hand
@@ -475,7 +475,7 @@ class SearchEvaluator:
         self.world = scene.world
         self.collider = None
         if hasattr(hand, "geometries") and hasattr(hand, "geometry_transforms"):
-            from .hand_collider import HandCollider
+            from reachgrasp.grasping.hand_collider import HandCollider
 
             self.collider = HandCollider.from_scene(scene)  # same test as hand.in_collision(world), less overhead
         self.obj = scene.object

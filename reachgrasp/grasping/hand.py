@@ -36,9 +36,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .collision_world import CollisionWorld
-    from .objects import GraspObject
-    from .robot import Robot, RobotConfig
+    from reachgrasp.kinematics.collision_world import CollisionWorld
+    from reachgrasp.grasping.objects import GraspObject
+    from reachgrasp.kinematics.robot import Robot, RobotConfig
 
 __all__ = ["Hand", "HandConfig", "DofSpec", "HandContact", "AutograspResult", "HandConfigError"]
 
@@ -428,7 +428,7 @@ class AutograspResult:
 
 
 def _as_robot_config(robot: "str | Path | RobotConfig | Robot") -> "RobotConfig":
-    from .robot import Robot, RobotConfig
+    from reachgrasp.kinematics.robot import Robot, RobotConfig
 
     if isinstance(robot, Robot):
         return robot.config
@@ -674,7 +674,7 @@ class Hand:
     # -- closing ------------------------------------------------------------------------------------------
     def autograsp(self, T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld",
                   obj: "GraspObject | None" = None, **kw: Any) -> AutograspResult:
-        """Close the hand as GraspIt's static autoGrasp does; see :func:`reachgrasp.hand.autograsp`."""
+        """Close the hand as GraspIt's static autoGrasp does; see :func:`reachgrasp.grasping.hand.autograsp`."""
         return autograsp(self, T_world_palm, dofs, world, obj, **kw)
 
 
@@ -692,7 +692,7 @@ def _config_no_contacts(cfg: "RobotConfig") -> HandConfig:
     h = dict(raw.get("hand", {}))
     h["contacts"] = str(cfg.path.name)  # any existing file: ignored
     raw["hand"] = h
-    from .robot import RobotConfig
+    from reachgrasp.kinematics.robot import RobotConfig
 
     c2 = RobotConfig.from_dict(raw, cfg.path)
     hc = HandConfig.from_robot_config(c2)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .robot import Robot
+    from reachgrasp.kinematics.robot import Robot
 
 __all__ = ["Chain", "chain_of", "fk", "fk_jacobian", "reach_bounds"]
 

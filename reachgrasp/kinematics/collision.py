@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .robot import Robot
+    from reachgrasp.kinematics.robot import Robot
 
 __all__ = ["CollisionChecker", "checker_for", "SELF", "ENV", "FREE"]
 

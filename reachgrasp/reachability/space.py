@@ -26,13 +26,13 @@ from typing import TYPE_CHECKING, Any, Iterable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import __version__
-from .grid import GridSpec
-from .ik import IKResult, IKSettings, IKSolver, Reason
-from .rotations import as_pose6, as_transforms
+from reachgrasp import __version__
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.kinematics.ik import IKResult, IKSettings, IKSolver, Reason
+from reachgrasp.rotations import as_pose6, as_transforms
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .robot import Robot
+    from reachgrasp.kinematics.robot import Robot
 
 __all__ = [
     "FORMAT_VERSION",
@@ -218,7 +218,7 @@ def solve_cells(
 
 
 def _robot(robot_or_name: "Robot | str", group: str | None) -> "Robot":
-    from .robot import load_robot
+    from reachgrasp.kinematics.robot import load_robot
 
     if not isinstance(robot_or_name, str):
         return robot_or_name
@@ -266,7 +266,7 @@ def float32_within_limits(q: NDArray[np.float64], lower: NDArray[np.float64], up
 
 
 def _solver(robot: "Robot", settings: IKSettings) -> IKSolver:
-    from .ik import _solver as ik_solver
+    from reachgrasp.kinematics.ik import _solver as ik_solver
 
     return ik_solver(robot, settings)
 

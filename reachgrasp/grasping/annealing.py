@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .search_space import SearchSpace, state_distance_kernel
+from reachgrasp.grasping.search_space import SearchSpace, state_distance_kernel
 
 __all__ = [
     "AnnealParams",

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .grid import GridSpec
-from .rotations import pose6_to_matrix, pose7_to_matrix
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.rotations import pose6_to_matrix, pose7_to_matrix
 
 __all__ = ["RobotConfig", "RobotConfigError", "Robot", "find_robot_config", "robots_dirs", "load_robot"]
 
@@ -42,7 +42,7 @@ class RobotConfigError(ValueError):
 def robots_dirs() -> list[Path]:
     """Where robots are looked up by name: ``$REACHGRASP_ROBOTS`` (os.pathsep-separated), then the bundled ``robots/``."""
     dirs = [Path(p) for p in os.environ.get("REACHGRASP_ROBOTS", "").split(os.pathsep) if p]
-    dirs.append(Path(__file__).resolve().parents[1] / "robots")
+    dirs.append(Path(__file__).resolve().parents[2] / "robots")
     return dirs
 
 
@@ -351,7 +351,7 @@ class Robot:
     @cached_property
     def environment(self) -> list:
         """Static obstacles of the robot's cell (in the base frame), as :mod:`reachgrasp.obstacles` objects."""
-        from .obstacles import obstacle_from_dict
+        from reachgrasp.obstacles import obstacle_from_dict
 
         out = []
         for i, d in enumerate(self.config.environment):
@@ -390,7 +390,7 @@ class Robot:
         theta = np.atleast_2d(theta)
         return np.all((theta >= self.lower - tol) & (theta <= self.upper + tol), axis=1)
 
-    # -- kinematics (reference implementation; fast batched code lives in reachgrasp.kinematics) ---
+    # -- kinematics (reference implementation; fast batched code lives in reachgrasp.kinematics.chain) ---
     def fk(self, theta: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
         """(N, n_dof) joint values -> (N, 4, 4) ``T_base_frame`` (default frame: ee_frame), via Pinocchio."""
         import pinocchio as pin

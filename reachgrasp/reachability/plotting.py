@@ -13,8 +13,8 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .grid import GridSpec
-from .rotations import rpy_to_matrix
+from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.rotations import rpy_to_matrix
 
 __all__ = ["plot_cross_sections", "orientation_indices"]
 
@@ -63,7 +63,7 @@ def plot_cross_sections(
     Top row: an arrow per x-y cell along the end effector's approach direction (its local axis ``approach_axis``,
     0 = x, projected on the x-y plane), green if reachable, red if not; a near-vertical approach is drawn as a
     triangle pointing up or down. Bottom row (if ``sdf`` is given, a
-    :class:`~reachgrasp.sdf.ReachabilitySDF`): the field on the same slice, sampled ``upsample`` times finer by
+    :class:`~reachgrasp.reachability.sdf.ReachabilitySDF`): the field on the same slice, sampled ``upsample`` times finer by
     its own interpolation, with the zero contour in black. Returns the path written.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -47,7 +47,7 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .grid import GridSpec
+from reachgrasp.reachability.grid import GridSpec
 
 try:  # numba is optional: without it the numpy routes below are used (slower, same results).
     import numba
@@ -72,7 +72,7 @@ Method = Literal["edt", "fmm"]
 _BIG = 1e30  # "no feature yet" in squared-distance arrays
 _BRUTE_MAX_N = 8  # lines this short use a direct O(n^2) minimum (less overhead than the envelope)
 _EDGE_TOL = 1e-9  # grid-index units: a pose this close to the box counts as on it (float noise in poses())
-_FORMAT = "reachgrasp.sdf/1"
+_FORMAT = "reachgrasp.reachability.sdf/1"
 _warned_no_numba = False
 
 
@@ -647,7 +647,7 @@ class ReachabilitySDF:
         and per radian (roll, pitch, yaw). 4x4 / quaternion inputs are converted to RPY with pitch in
         [-pi/2, pi/2].
         """
-        from .rotations import as_pose6
+        from reachgrasp.rotations import as_pose6
 
         p = np.ascontiguousarray(as_pose6(poses), dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 6:
@@ -874,7 +874,7 @@ def embed_obstacles(
         # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
         mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
         cand = _candidates(mask, grid, obstacles, reach)
-        from .rotations import pose6_to_matrix
+        from reachgrasp.rotations import pose6_to_matrix
 
         for s in range(0, len(cand), chunk):
             idx = cand[s : s + chunk]

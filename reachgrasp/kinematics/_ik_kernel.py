@@ -1,6 +1,6 @@
 """Compiled (numba) per-target Levenberg-Marquardt loop: the same algorithm as ``IKSolver.lm_numpy``.
 
-Per target and iteration: FK + geometric Jacobian of the aligned chain (see :mod:`reachgrasp.kinematics`),
+Per target and iteration: FK + geometric Jacobian of the aligned chain (see :mod:`reachgrasp.kinematics.chain`),
 error ``[p_t - p; log3(R_t R^T)]`` in the base frame, ``dq = J^T (J J^T + lambda I)^-1 e`` by a 6x6
 Cholesky solve, limit-aware step (joints pushed past a limit stop there, the others re-solve the
 rest), step acceptance with adaptive ``mu``. Loops over targets serially (processes give parallelism).

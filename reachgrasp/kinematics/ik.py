@@ -32,12 +32,12 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .collision import ENV, SELF, CollisionChecker, checker_for
-from .kinematics import Chain, chain_of, fk_jacobian, reach_bounds
-from .rotations import as_transforms
+from reachgrasp.kinematics.collision import ENV, SELF, CollisionChecker, checker_for
+from reachgrasp.kinematics.chain import Chain, chain_of, fk_jacobian, reach_bounds
+from reachgrasp.rotations import as_transforms
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .robot import Robot
+    from reachgrasp.kinematics.robot import Robot
 
 __all__ = [
     "Reason",
@@ -237,7 +237,7 @@ class IKSolver:
         """Run LM from ``q0`` (N, n_dof) towards ``T`` (N, 4, 4). Returns (q, converged, pose-iterations)."""
         if self.settings.backend == "numpy":
             return self.lm_numpy(T, q0)
-        from ._ik_kernel import lm_batch
+        from reachgrasp.kinematics._ik_kernel import lm_batch
 
         s, ch = self.settings, self.chain
         q, conv, n_it = lm_batch(
