@@ -32,6 +32,8 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reachgrasp.errors import ReachgraspError
+
 __all__ = ["Scene", "SceneError", "parse_pose", "default_sdf", "convex_pieces", "DEFAULT_SPACE_NAME", "COLLISION_MESH_NAME"]
 
 COLLISION_MESH_NAME = "collision_vhacd.stl"
@@ -41,12 +43,8 @@ DEFAULT_SPACE_NAME = "paper"
 """File stem of a robot's shipped reachability space: ``robots/<name>/reachability/paper.npz``."""
 
 
-class SceneError(ValueError):
+class SceneError(ReachgraspError):
     """A scene description is invalid; ``field`` names the offending entry."""
-
-    def __init__(self, field_name: str, reason: str) -> None:
-        self.field, self.reason = field_name, reason
-        super().__init__(f"{field_name}: {reason}")
 
 
 def parse_pose(value: Any, field_name: str = "pose") -> NDArray[np.float64]:

@@ -30,19 +30,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from reachgrasp.errors import ReachgraspError
+
 __all__ = ["SceneSpec", "SceneFileError", "load_scene_file", "parse_scene_list", "build_scene", "META_FIELDS"]
 
 META_FIELDS = ("name", "kind")
 """Evaluation-only fields of a scene entry; stripped before :meth:`Scene.from_dict`."""
 
 
-class SceneFileError(ValueError):
+class SceneFileError(ReachgraspError):
     """A scene file is invalid. ``index`` is the scene's position in the list (None: the file itself)."""
 
     def __init__(self, index: int | None, field_name: str, reason: str) -> None:
-        self.index, self.field, self.reason = index, field_name, reason
+        self.index = index
         where = "scenes" if index is None else f"scenes[{index}]"
-        super().__init__(f"{where}.{field_name}: {reason}" if field_name else f"{where}: {reason}")
+        super().__init__(field_name, reason, f"{where}.{field_name}: {reason}" if field_name else f"{where}: {reason}")
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numba as nb
 import numpy as np
+
+from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -45,11 +47,12 @@ __all__ = ["Hand", "HandConfig", "DofSpec", "HandContact", "AutograspResult", "H
 F64 = NDArray[np.float64]
 
 
-class HandConfigError(ValueError):
+class HandConfigError(ReachgraspError):
     """The ``[hand]`` section or the contacts file is malformed. The message names file, field and reason."""
 
     def __init__(self, path: Path | str, field_name: str, reason: str) -> None:
-        super().__init__(f"{path}: field 'hand.{field_name}': {reason}")
+        self.path = str(path)
+        super().__init__(f"hand.{field_name}", reason, f"{path}: field 'hand.{field_name}': {reason}")
 
 
 # ----------------------------------------------------------------------------------------------------------

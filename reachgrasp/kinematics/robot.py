@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.reachability.grid import GridSpec
@@ -31,12 +33,12 @@ __all__ = ["RobotConfig", "RobotConfigError", "Robot", "find_robot_config", "rob
 CONFIG_NAME = "robot.toml"
 
 
-class RobotConfigError(ValueError):
+class RobotConfigError(ReachgraspError):
     """A robot config is malformed or inconsistent with its URDF. The message names file, field and reason."""
 
     def __init__(self, path: Path | str, field_name: str, reason: str) -> None:
-        self.path, self.field, self.reason = str(path), field_name, reason
-        super().__init__(f"{path}: field '{field_name}': {reason}")
+        self.path = str(path)
+        super().__init__(field_name, reason, f"{path}: field '{field_name}': {reason}")
 
 
 def robots_dirs() -> list[Path]:

@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
+
+from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp import __version__
@@ -59,8 +61,11 @@ def _chmod_default(path: str) -> None:
     os.chmod(path, 0o666 & ~umask)
 
 
-class ReachabilityFileError(ValueError):
+class ReachabilityFileError(ReachgraspError):
     """A reachability file is unreadable, of an unknown format version, or does not match the robot/grid."""
+
+    def __init__(self, message: str, field: str = "space") -> None:
+        super().__init__(field, message, message)
 
 
 def robot_hash(robot: "Robot") -> str:
