@@ -144,17 +144,10 @@ class GridSpec:
 
 
 def _parse_number(x: Any, field: str) -> float:
-    """Numbers or simple expressions of pi in config files, e.g. ``"-pi"``, ``"pi/4"``."""
-    if isinstance(x, (int, float)):
-        return float(x)
-    if isinstance(x, str):
-        s = x.strip().replace(" ", "")
-        if s and all(c in "0123456789.+-*/()epi" for c in s):
-            try:
-                return float(eval(s, {"__builtins__": {}}, {"pi": math.pi}))  # noqa: S307 (restricted)
-            except Exception:
-                pass
-    raise ValueError(f"{field}: expected a number or an expression of pi (e.g. 'pi/4'), got {x!r}")
+    """Numbers or simple expressions of pi in config files (:func:`reachgrasp.numbers.parse_number`)."""
+    from reachgrasp.numbers import parse_number
+
+    return parse_number(x, field)
 
 
 _PI = math.pi
