@@ -1,0 +1,283 @@
+"""The embedded job backend: a process pool on this machine, job records in memory mirrored to the data directory.
+
+Runner processes are started with the ``spawn`` context (never ``fork`` after the API's threads exist), each holds
+its own :class:`reachgrasp.Resources` and runs :func:`reachgrasp.warmup` in its initializer; one warm-up task per
+runner is submitted at start so ``/readyz`` can tell when they are warm. A job record is written to
+``jobs/<id>.json`` on every state change, so a restarted server answers for finished jobs and re-runs the ones
+it was running or holding when it stopped (up to ``max_attempts`` runs in all).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing
+import threading
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from reachgrasp.models import PlanRequest, PlanResult
+
+from ..metrics import Metrics
+from ..schemas import FINISHED, Job, JobTimings, Progress
+from ..settings import Settings
+from ..storage import Storage
+from . import runner
+from .backend import new_job_id
+
+__all__ = ["EmbeddedBackend"]
+
+log = logging.getLogger("service.jobs")
+
+PHASES = ("queue_wait", "mesh_preparation", "sdf", "annealing", "closing", "total")
+
+
+class EmbeddedBackend:
+    """:class:`service.jobs.JobBackend` over a ``ProcessPoolExecutor`` of ``settings.workers`` processes."""
+
+    def __init__(self, settings: Settings, storage: Storage, metrics: Metrics) -> None:
+        self.settings, self.storage, self.metrics = settings, storage, metrics
+        self._lock = threading.RLock()
+        self._jobs: dict[str, Job] = {}
+        self._futures: dict[str, Future] = {}
+        self._specs: dict[str, dict[str, Any]] = {}
+        self._preparing: dict[str, Future] = {}
+        self._warm_pids: set[int] = set()
+        self._executor: ProcessPoolExecutor | None = None
+        self._closed = False
+        metrics.queue_depth.set_function(self._queue_depth)
+
+    # -- lifecycle --------------------------------------------------------------------------------------------
+    def _new_executor(self) -> ProcessPoolExecutor:
+        ex = ProcessPoolExecutor(
+            max_workers=self.settings.workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=runner.init_runner, initargs=(str(self.storage.root), list(self.settings.warmup_robots)))
+        for _ in range(self.settings.workers):
+            ex.submit(runner.warm).add_done_callback(self._warmed)
+        return ex
+
+    def _warmed(self, fut: Future) -> None:
+        try:
+            info = fut.result()
+        except BaseException as e:  # noqa: BLE001 - a runner that cannot warm up is reported by /readyz
+            log.error("runner warm-up failed: %r", e)
+            return
+        with self._lock:
+            self._warm_pids.add(int(info["pid"]))
+        log.info("runner %s warm in %.1f s (robots %s)", info["pid"], info["seconds"], info["robots"])
+
+    def start(self) -> None:
+        with self._lock:
+            self._executor = self._new_executor()
+            for d in self.storage.jobs():
+                try:
+                    job = Job.model_validate(d)
+                except ValueError:
+                    log.warning("skipping unreadable job record %s", d.get("id"))
+                    continue
+                self._jobs[job.id] = job
+                if job.status in FINISHED:
+                    continue
+                spec = self.storage.scene(job.scene_id)
+                if spec is None or job.attempts >= self.settings.max_attempts:
+                    self._finish(job, "failed", error=self._interrupted(job))
+                    continue
+                log.info("re-running job %s interrupted by a restart", job.id)
+                job.status, job.progress = "queued", Progress()
+                self._dispatch(job, spec)
+
+    def stop(self) -> None:
+        with self._lock:
+            self._closed = True
+            ex, self._executor = self._executor, None
+        if ex is not None:
+            for jid, fut in list(self._futures.items()):
+                if not fut.done():
+                    self.storage.request_stop(jid)  # running plans stop at their next check
+            ex.shutdown(wait=True, cancel_futures=True)
+
+    def ready(self) -> dict[str, Any]:
+        with self._lock:
+            return {"backend_reachable": self._executor is not None and not self._closed,
+                    "runners_warm": len(self._warm_pids)}
+
+    # -- jobs -------------------------------------------------------------------------------------------------
+    def submit(self, scene_id: str, spec_json: dict[str, Any], request: PlanRequest) -> Job:
+        job = Job(id=new_job_id(), status="queued", scene_id=scene_id, request=request, created_at=time.time())
+        with self._lock:
+            self._jobs[job.id] = job
+            self._dispatch(job, spec_json)
+        return job.model_copy()
+
+    def _dispatch(self, job: Job, spec_json: dict[str, Any]) -> None:
+        """Hand a queued job to the pool (lock held)."""
+        assert self._executor is not None, "backend not started"
+        job.attempts += 1
+        self.storage.clear_run(job.id)
+        self._save(job)
+        self._specs[job.id] = spec_json
+        timeout = min(job.request.timeout_s or self.settings.max_timeout_s, self.settings.max_timeout_s)
+        fut = self._executor.submit(runner.run_plan, job.id, spec_json, job.request.model_dump(mode="json"),
+                                    job.created_at if job.attempts == 1 else time.time(), timeout)
+        self._futures[job.id] = fut
+        fut.add_done_callback(lambda f, jid=job.id: self._done(jid, f))
+
+    def _done(self, job_id: str, fut: Future) -> None:
+        with self._lock:
+            job = self._jobs.get(job_id)
+            self._futures.pop(job_id, None)
+            if job is None or job.status in FINISHED:
+                return
+            if fut.cancelled():
+                self._finish(job, "cancelled")
+                return
+            exc = fut.exception()
+            if exc is not None:
+                self._runner_died(job, exc)
+                return
+            out = fut.result()
+            job.started_at = out.get("started_at")
+            job.timings = JobTimings.model_validate({k: v for k, v in out.get("timings", {}).items()
+                                                     if k in JobTimings.model_fields})
+            if out["status"] == "succeeded":
+                self.storage.put_result(job.id, out["result_json"])
+            self._finish(job, out["status"], error=out.get("error"), finished_at=out.get("finished_at"))
+
+    def _runner_died(self, job: Job, exc: BaseException) -> None:
+        """A runner process died under the job (lock held): new pool, re-run or fail the job."""
+        log.error("runner failed on job %s: %r", job.id, exc)
+        if isinstance(exc, BrokenProcessPool) and not self._closed:
+            old, self._executor = self._executor, None
+            if old is not None:
+                old.shutdown(wait=False, cancel_futures=True)
+            self._warm_pids.clear()
+            self._executor = self._new_executor()
+        spec = self._specs.get(job.id)
+        if not self._closed and spec is not None and job.attempts < self.settings.max_attempts:
+            job.status, job.progress = "queued", Progress()
+            self._dispatch(job, spec)
+        else:
+            self._finish(job, "failed", error={
+                "type": "https://reachgrasp.dev/problems/runner", "title": "Runner failed", "status": 500,
+                "detail": f"the runner process running this job died ({type(exc).__name__}) after "
+                          f"{job.attempts} attempt(s)"})
+
+    def _interrupted(self, job: Job) -> dict[str, Any]:
+        return {"type": "https://reachgrasp.dev/problems/interrupted", "title": "Interrupted", "status": 500,
+                "detail": f"the server stopped while the job ran ({job.attempts} attempt(s)); submit it again"}
+
+    def _finish(self, job: Job, status: str, error: dict[str, Any] | None = None,
+                finished_at: float | None = None) -> None:
+        """Record a final state (lock held), mirror it to disk, count it."""
+        job.status = status  # type: ignore[assignment]
+        job.finished_at = finished_at or time.time()
+        job.progress = Progress(phase="done", fraction=1.0) if status == "succeeded" else job.progress
+        job.error = error  # type: ignore[assignment]
+        if job.timings.total is None:
+            job.timings.total = job.finished_at - job.created_at
+        self._specs.pop(job.id, None)
+        self._save(job)
+        self.storage.clear_run(job.id)
+        self.metrics.job_finished(status, job.timings)
+
+    def _save(self, job: Job) -> None:
+        self.storage.put_job(job.id, job.model_dump(mode="json", exclude={"result"}))
+
+    def _live(self, job: Job) -> Job:
+        """A copy of the record with the runner's progress merged in (lock held)."""
+        j = job.model_copy(deep=True)
+        if j.status in ("queued", "running"):
+            p = self.storage.progress(j.id)
+            if p is not None:
+                j.status = "running"
+                j.started_at = p.get("started_at")
+                j.timings.queue_wait = (j.started_at - j.created_at) if j.started_at else None
+                try:
+                    j.progress = Progress(phase=p["phase"], fraction=p["fraction"])
+                except (KeyError, ValueError):
+                    pass
+        return j
+
+    def get(self, job_id: str) -> Job | None:
+        with self._lock:
+            job = self._jobs.get(job_id)
+            if job is None:
+                return None
+            j = self._live(job)
+        if j.status == "succeeded":
+            r = self.storage.result(j.id)
+            j.result = PlanResult.model_validate(r) if r is not None else None
+        return j
+
+    def list(self, cursor: str | None, limit: int, status: str | None = None) -> tuple[list[Job], str | None]:
+        with self._lock:
+            ids = sorted(self._jobs, reverse=True)
+            if cursor is not None:
+                ids = [i for i in ids if i < cursor]
+            page: list[Job] = []
+            for i in ids:
+                j = self._live(self._jobs[i])
+                if status is None or j.status == status:
+                    page.append(j)
+                    if len(page) > limit:
+                        break
+        more = len(page) > limit
+        page = page[:limit]
+        return page, (page[-1].id if more and page else None)
+
+    def cancel(self, job_id: str) -> Job | None:
+        with self._lock:
+            job = self._jobs.get(job_id)
+            if job is None:
+                return None
+            if job.status in FINISHED:
+                return self._live(job)
+            fut = self._futures.get(job_id)
+            if fut is not None and fut.cancel():  # still queued: cancel() ran _done, which finished the job
+                self._futures.pop(job_id, None)
+                if job.status not in FINISHED:
+                    self._finish(job, "cancelled")
+            else:
+                self.storage.request_stop(job_id)  # the runner stops at its next should_stop check
+            return self._live(job)
+
+    def progress(self, job_id: str) -> Progress | None:
+        j = self.get(job_id)
+        return None if j is None else j.progress
+
+    def result(self, job_id: str) -> dict[str, Any] | None:
+        with self._lock:
+            job = self._jobs.get(job_id)
+            if job is None or job.status != "succeeded":
+                return None
+        return self.storage.result(job_id)
+
+    def _queue_depth(self) -> float:
+        with self._lock:
+            return float(sum(1 for j in self._jobs.values() if j.status == "queued"
+                             and self.storage.progress(j.id) is None))
+
+    # -- other work on the runners ----------------------------------------------------------------------------
+    async def call(self, fn: str, *args: Any) -> Any:
+        with self._lock:
+            if self._executor is None:
+                raise RuntimeError("job backend stopped")
+            fut = self._executor.submit(getattr(runner, fn), *args)
+        return await asyncio.wrap_future(fut)
+
+    def prepare_mesh(self, mesh_id: str) -> None:
+        with self._lock:
+            if self._executor is None or mesh_id in self._preparing:
+                return
+            fut = self._executor.submit(runner.prepare_mesh, mesh_id)
+            self._preparing[mesh_id] = fut
+
+        def done(f: Future) -> None:
+            with self._lock:
+                self._preparing.pop(mesh_id, None)
+            if not f.cancelled() and f.exception() is None and f.result().get("error"):
+                log.error("preparing mesh %s failed: %s", mesh_id, f.result()["error"]["detail"])
+
+        fut.add_done_callback(done)

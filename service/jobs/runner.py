@@ -1,0 +1,267 @@
+"""What runs inside a runner process: warm-up, plan jobs, mesh preparation, ranking, slice images.
+
+Each runner process holds one :class:`reachgrasp.Resources` (robots, base SDFs, prepared objects) for its life.
+Progress and the stop request cross the process boundary as two small files in ``run/<job_id>/`` of the data
+directory (:class:`service.storage.Storage`): the runner writes ``progress.json`` atomically (at most every
+0.2 s and on each phase change) and ``should_stop`` is one ``stat`` of ``stop``. That needs no extra server
+process (as a ``multiprocessing.Manager`` would), survives a runner crash without leaving a lock, and works the
+same under ``spawn`` and ``forkserver``. Every function returns plain data (never raises across the boundary:
+the core's exception classes do not all pickle).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+from ..storage import Storage, atomic_write
+
+__all__ = ["init_runner", "warm", "run_plan", "prepare_mesh", "rank", "reachability_png"]
+
+log = logging.getLogger("service.runner")
+
+_STATE: dict[str, Any] = {}
+PROGRESS_EVERY_S = 0.2
+
+
+def init_runner(data_dir: str, robots: list[str]) -> None:
+    """Process initializer: open the data directory, load robots and compile the kernels once."""
+    import reachgrasp
+
+    _STATE["storage"] = Storage(data_dir)
+    _STATE["resources"] = reachgrasp.Resources()
+    t = time.perf_counter()
+    try:
+        info = reachgrasp.warmup(robots, resources=_STATE["resources"])
+    except TypeError:  # a warmup without the resources argument
+        info = reachgrasp.warmup(robots)
+    for name in robots:  # the base fields the jobs plan with
+        _STATE["resources"].base_sdf(_STATE["resources"].robot(name))
+    _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t,
+                        "robots": list(info.get("robots", robots)) if isinstance(info, dict) else list(robots)}
+
+
+def warm() -> dict[str, Any]:
+    """A no-op task: returns once this process's initializer finished (its warm-up report)."""
+    return dict(_STATE["warmup"])
+
+
+def _storage() -> Storage:
+    return _STATE["storage"]
+
+
+def _problem(status: int, detail: str, field: str | None = None, slug: str = "error",
+             title: str = "Error") -> dict[str, Any]:
+    from ..problems import PROBLEM_TYPE
+
+    d: dict[str, Any] = {"type": PROBLEM_TYPE + slug, "title": title, "status": status, "detail": detail}
+    if field:
+        d["field"] = field
+    return d
+
+
+def _core_problem(e: Exception) -> dict[str, Any]:
+    field = getattr(e, "field", "") or None
+    reason = getattr(e, "reason", None) or str(e)
+    return _problem(422, f"{field}: {reason}" if field else reason, field, "validation", "Invalid input")
+
+
+def _internal(e: BaseException) -> dict[str, Any]:
+    log.error("runner task failed:\n%s", "".join(traceback.format_exception(e)))
+    return _problem(500, f"internal error in the runner ({type(e).__name__}: {e})", None, "internal",
+                    "Internal server error")
+
+
+# -- meshes -----------------------------------------------------------------------------------------------------
+def _mesh_source(mesh_id: str) -> Any:
+    """A stored mesh as the core's resolver answers it: ``(bytes, file_type)``, scaled to metres if needed."""
+    st = _storage()
+    meta = st.mesh_meta(mesh_id)
+    if meta is None:
+        from reachgrasp.errors import ReachgraspError
+
+        raise ReachgraspError("mesh", f"unknown mesh id {mesh_id}")
+    data = st.mesh_bytes(mesh_id)
+    if float(meta.get("scale", 1.0)) == 1.0:
+        return (data, meta["format"])
+    import trimesh
+
+    m = trimesh.load(io.BytesIO(data), file_type=meta["format"], force="mesh")
+    m.apply_scale(float(meta["scale"]))
+    return m
+
+
+def _prepared_object(mesh_id: str) -> Any:
+    """The GraspObject of a stored mesh with its distance field, from the runner's memory, the disk cache, or
+    built (and written to the cache)."""
+    from reachgrasp.grasping.objects import GraspObject
+
+    st = _storage()
+
+    def build() -> Any:
+        src = _mesh_source(mesh_id)
+        meta = st.mesh_meta(mesh_id) or {}
+        obj = (GraspObject.from_bytes(src[0], src[1]) if isinstance(src, tuple)
+               else GraspObject.from_trimesh(src))  # scaled meshes arrive as a Trimesh
+        path = st.object_field_path(mesh_id)
+        if path.is_file():
+            return obj.with_distance_field_bytes(path.read_bytes())
+        atomic_write(path, obj.distance_field_bytes())
+        del meta
+        return obj
+
+    return _STATE["resources"].object(mesh_id, build)
+
+
+def prepare_mesh(mesh_id: str) -> dict[str, Any]:
+    """Build (or load) a mesh's distance field; ``{"seconds": .., "error": problem | None}``."""
+    t = time.perf_counter()
+    try:
+        _prepared_object(mesh_id)
+        return {"seconds": time.perf_counter() - t, "error": None}
+    except Exception as e:  # noqa: BLE001 - reported, never raised across the process boundary
+        return {"seconds": time.perf_counter() - t, "error": _internal(e)}
+
+
+def _resolver(spec: Any) -> Callable[[str], Any]:
+    target = spec.object.mesh
+
+    def resolve(ref: str) -> Any:
+        return _prepared_object(ref) if ref == target else _mesh_source(ref)
+
+    return resolve
+
+
+# -- scenes and fields ------------------------------------------------------------------------------------------
+def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
+    """Build the Scene. Its field comes from this runner's memory, else from the disk cache (``cache/sdf``), else
+    the core builds it (obstacles embedded) and it is written to the disk cache. Returns the scene and timings."""
+    import reachgrasp
+    from reachgrasp.reachability.sdf import ReachabilitySDF
+
+    res, st = _STATE["resources"], _storage()
+    timings: dict[str, Any] = {}
+    t = time.perf_counter()
+    resolve = _resolver(spec)
+    resolve(spec.object.mesh)  # the target's distance field first, so its time counts as mesh preparation
+    timings["mesh_preparation"] = time.perf_counter() - t
+    t = time.perf_counter()
+    key, hit, path = None, None, None
+    if spec.sdf is not None and spec.embedding != "none" and spec.obstacles:
+        robot = res.robot(spec.robot)
+        key = reachgrasp.sdf_cache_key(spec, res.base_sdf(robot), robot)
+        path = st.sdf_path(key)
+        hit = ("key", key) in res.sdfs or path.is_file()
+        if hit and path.is_file():  # seed the memory cache the core looks the key up in
+            res.sdf(key, lambda: ReachabilitySDF.from_bytes(path.read_bytes(), robot))
+    elif spec.sdf is not None:
+        hit = True  # the robot's base field, loaded at warm-up
+    scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
+    if path is not None and not hit and scene.sdf is not None:
+        atomic_write(path, scene.sdf.to_bytes())
+    timings.update(sdf=time.perf_counter() - t, sdf_cache_hit=hit)
+    return scene, timings
+
+
+# -- plan jobs --------------------------------------------------------------------------------------------------
+def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any], submitted_at: float,
+             timeout_s: float) -> dict[str, Any]:
+    """Run one plan job; returns its outcome (see :data:`service.jobs.backend.Outcome`)."""
+    import reachgrasp
+    from reachgrasp.models import PlanRequest, SceneSpec
+
+    st = _storage()
+    started = time.time()
+    deadline = started + timeout_s
+    out: dict[str, Any] = {"started_at": started, "timings": {"queue_wait": max(0.0, started - submitted_at)}}
+    last = {"t": 0.0, "phase": ""}
+
+    def progress(phase: str, fraction: float) -> None:
+        now = time.monotonic()
+        if phase != last["phase"] or now - last["t"] >= PROGRESS_EVERY_S or fraction >= 1.0:
+            last.update(t=now, phase=phase)
+            st.put_progress(job_id, {"phase": phase, "fraction": max(0.0, min(1.0, float(fraction))),
+                                     "started_at": started, "pid": os.getpid()})
+
+    def should_stop() -> bool:
+        return time.time() > deadline or st.stop_requested(job_id)
+
+    def finish(status: str, **kw: Any) -> dict[str, Any]:
+        out.update(status=status, finished_at=time.time(), **kw)
+        out["timings"]["total"] = out["finished_at"] - submitted_at
+        return out
+
+    progress("preparing", 0.0)
+    if st.stop_requested(job_id):
+        return finish("cancelled")
+    try:
+        spec = SceneSpec.model_validate(spec_json)
+        request = PlanRequest.model_validate(request_json)
+        scene, t = _scene(spec)
+        out["timings"].update(t)
+        if should_stop():
+            raise reachgrasp.PlanCancelled()
+        t0 = time.perf_counter()
+        result = reachgrasp.plan(scene, request, on_progress=progress, should_stop=should_stop)
+        out["timings"]["plan"] = time.perf_counter() - t0
+        for k in ("annealing", "closing"):
+            if k in result.timings:
+                out["timings"][k] = float(result.timings[k])
+        progress("done", 1.0)
+        return finish("succeeded", result_json=result.model_dump_json())
+    except reachgrasp.PlanCancelled:
+        if st.stop_requested(job_id):
+            return finish("cancelled")
+        return finish("failed", error=_problem(
+            422, f"timeout_s: the job exceeded its time limit of {timeout_s:g} s and was stopped",
+            "request.timeout_s", "timeout", "Time limit exceeded"))
+    except reachgrasp.ReachgraspError as e:
+        return finish("failed", error=_core_problem(e))
+    except Exception as e:  # noqa: BLE001 - reported as a failed job
+        return finish("failed", error=_internal(e))
+
+
+# -- synchronous tasks ------------------------------------------------------------------------------------------
+def rank(spec_json: dict[str, Any], rank_json: dict[str, Any]) -> dict[str, Any]:
+    """Rank grasps on a scene; ``{"ranked": [...]}`` or ``{"error": problem}``."""
+    import reachgrasp
+    from reachgrasp.models import RankRequest, SceneSpec
+
+    try:
+        spec = SceneSpec.model_validate(spec_json)
+        scene, _ = _scene(spec)
+        ranked = reachgrasp.rank(scene, RankRequest.model_validate(rank_json))
+        return {"ranked": [r.model_dump(mode="json") for r in ranked]}
+    except reachgrasp.ReachgraspError as e:
+        return {"error": _core_problem(e)}
+    except Exception as e:  # noqa: BLE001
+        return {"error": _internal(e)}
+
+
+def reachability_png(spec_json: dict[str, Any], z: float, roll: float, pitch: float, yaw: float) -> dict[str, Any]:
+    """The paper's Fig. 1 cross-section of the scene's field at height ``z`` (m) and one orientation (rad)."""
+    import reachgrasp
+    from reachgrasp.models import SceneSpec
+    from reachgrasp.reachability.plotting import plot_cross_sections
+
+    try:
+        spec = SceneSpec.model_validate(spec_json)
+        scene, _ = _scene(spec)
+        sdf = scene.sdf
+        if sdf is None:
+            return {"error": _problem(422, "sdf: the scene has no reachability field (sdf is null)", "sdf",
+                                      "validation", "Invalid input")}
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / "slice.png"
+            plot_cross_sections(sdf.mask, sdf.grid, sdf, z, [(float(roll), float(pitch), float(yaw))], p)
+            return {"png": p.read_bytes()}
+    except reachgrasp.ReachgraspError as e:
+        return {"error": _core_problem(e)}
+    except Exception as e:  # noqa: BLE001
+        return {"error": _internal(e)}

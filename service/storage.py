@@ -1,0 +1,180 @@
+"""Content-addressed files under the data directory, each written atomically (temp file + ``os.replace``).
+
+Layout (``root`` = the ``data_dir`` setting)::
+
+    meshes/<mesh_id>.<ext>     uploaded bytes            user data
+    meshes/<mesh_id>.json      mesh metadata              user data
+    scenes/<scene_id>.json     SceneSpec (canonical hash)  user data
+    jobs/<job_id>.json         job record                 user data
+    results/<job_id>.json      PlanResult                 user data
+    idempotency/<sha256>.json  Idempotency-Key -> job     user data
+    cache/sdf/<key>.bin        ReachabilitySDF bytes      cache: rebuilt from the scene on a miss
+    cache/objects/<id>.bin     object distance field      cache: rebuilt from the mesh on a miss
+    run/<job_id>/              progress.json, stop        live state shared with the runner processes
+
+Deleting ``cache/`` loses nothing a client gave us. Ids are validated (hex / job-id charset) before they touch a
+path, so no request can name a file outside the directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator
+
+__all__ = ["Storage", "atomic_write", "HEX64", "JOB_ID"]
+
+HEX64 = re.compile(r"^[0-9a-f]{64}$")
+JOB_ID = re.compile(r"^j[0-9a-f]{16}[0-9a-f]{8}$")
+MESH_EXTS = ("stl", "obj", "ply", "glb")
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so readers see the old file or the whole new one, never a part."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _read_json(path: Path) -> Any | None:
+    try:
+        return json.loads(path.read_bytes())
+    except FileNotFoundError:
+        return None
+
+
+class Storage:
+    """The data directory. Safe to share between the API process and the runner processes (atomic writes)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        for sub in ("meshes", "scenes", "jobs", "results", "idempotency", "cache/sdf", "cache/objects", "run"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+
+    # -- health -----------------------------------------------------------------------------------------------
+    def writable(self) -> bool:
+        try:
+            atomic_write(self.root / "run" / ".probe", b"ok")
+            return True
+        except OSError:
+            return False
+
+    # -- meshes -----------------------------------------------------------------------------------------------
+    def mesh_path(self, mesh_id: str) -> Path | None:
+        meta = self.mesh_meta(mesh_id)
+        return None if meta is None else self.root / "meshes" / f"{mesh_id}.{meta['format']}"
+
+    def mesh_meta(self, mesh_id: str) -> dict[str, Any] | None:
+        if not HEX64.match(mesh_id):
+            return None
+        return _read_json(self.root / "meshes" / f"{mesh_id}.json")
+
+    def mesh_bytes(self, mesh_id: str) -> bytes | None:
+        p = self.mesh_path(mesh_id)
+        return None if p is None else p.read_bytes()
+
+    def put_mesh(self, mesh_id: str, data: bytes, meta: dict[str, Any]) -> None:
+        """Bytes first, metadata last: a mesh exists once its metadata does."""
+        assert HEX64.match(mesh_id) and meta["format"] in MESH_EXTS
+        atomic_write(self.root / "meshes" / f"{mesh_id}.{meta['format']}", data)
+        atomic_write(self.root / "meshes" / f"{mesh_id}.json", json.dumps(meta).encode())
+
+    # -- scenes -----------------------------------------------------------------------------------------------
+    def scene(self, scene_id: str) -> dict[str, Any] | None:
+        return _read_json(self.root / "scenes" / f"{scene_id}.json") if HEX64.match(scene_id) else None
+
+    def put_scene(self, scene_id: str, spec_json: dict[str, Any]) -> bool:
+        """Store a scene; True if it was new."""
+        assert HEX64.match(scene_id)
+        p = self.root / "scenes" / f"{scene_id}.json"
+        if p.exists():
+            return False
+        atomic_write(p, json.dumps(spec_json).encode())
+        return True
+
+    # -- jobs and results -------------------------------------------------------------------------------------
+    def put_job(self, job_id: str, record: dict[str, Any]) -> None:
+        assert JOB_ID.match(job_id)
+        atomic_write(self.root / "jobs" / f"{job_id}.json", json.dumps(record).encode())
+
+    def job(self, job_id: str) -> dict[str, Any] | None:
+        return _read_json(self.root / "jobs" / f"{job_id}.json") if JOB_ID.match(job_id) else None
+
+    def jobs(self) -> Iterator[dict[str, Any]]:
+        for p in sorted((self.root / "jobs").glob("j*.json")):
+            d = _read_json(p)
+            if d is not None:
+                yield d
+
+    def put_result(self, job_id: str, result_json: str) -> None:
+        assert JOB_ID.match(job_id)
+        atomic_write(self.root / "results" / f"{job_id}.json", result_json.encode())
+
+    def result(self, job_id: str) -> dict[str, Any] | None:
+        return _read_json(self.root / "results" / f"{job_id}.json") if JOB_ID.match(job_id) else None
+
+    # -- idempotency ------------------------------------------------------------------------------------------
+    def idempotency(self, key_hash: str) -> dict[str, Any] | None:
+        return _read_json(self.root / "idempotency" / f"{key_hash}.json") if HEX64.match(key_hash) else None
+
+    def put_idempotency(self, key_hash: str, entry: dict[str, Any]) -> None:
+        assert HEX64.match(key_hash)
+        atomic_write(self.root / "idempotency" / f"{key_hash}.json", json.dumps(entry).encode())
+
+    # -- cache ------------------------------------------------------------------------------------------------
+    def sdf_path(self, key: str) -> Path:
+        assert HEX64.match(key), key
+        return self.root / "cache" / "sdf" / f"{key}.bin"
+
+    def has_sdf(self, key: str) -> bool:
+        return HEX64.match(key) is not None and self.sdf_path(key).is_file()
+
+    def object_field_path(self, mesh_id: str) -> Path:
+        assert HEX64.match(mesh_id)
+        return self.root / "cache" / "objects" / f"{mesh_id}.bin"
+
+    # -- live job state ---------------------------------------------------------------------------------------
+    def run_dir(self, job_id: str) -> Path:
+        assert JOB_ID.match(job_id)
+        return self.root / "run" / job_id
+
+    def progress(self, job_id: str) -> dict[str, Any] | None:
+        try:
+            return _read_json(self.run_dir(job_id) / "progress.json")
+        except ValueError:  # a torn read cannot happen (atomic rename), but never fail a status request on it
+            return None
+
+    def put_progress(self, job_id: str, data: dict[str, Any]) -> None:
+        atomic_write(self.run_dir(job_id) / "progress.json", json.dumps(data).encode())
+
+    def request_stop(self, job_id: str) -> None:
+        d = self.run_dir(job_id)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "stop").touch()
+
+    def stop_requested(self, job_id: str) -> bool:
+        return (self.run_dir(job_id) / "stop").exists()
+
+    def clear_run(self, job_id: str) -> None:
+        d = self.run_dir(job_id)
+        for name in ("progress.json", "stop"):
+            try:
+                (d / name).unlink()
+            except FileNotFoundError:
+                pass
+        try:
+            d.rmdir()
+        except OSError:
+            pass
