@@ -10,6 +10,7 @@ it was running or holding when it stopped (up to ``max_attempts`` runs in all).
 from __future__ import annotations
 
 import asyncio
+from collections import deque
 import logging
 import multiprocessing
 import threading
@@ -42,10 +43,12 @@ class EmbeddedBackend:
         self._lock = threading.RLock()
         self._jobs: dict[str, Job] = {}
         self._futures: dict[str, Future] = {}
+        self._pending: deque[str] = deque()  # queued job ids, oldest first; _futures holds the running ones
         self._specs: dict[str, dict[str, Any]] = {}
         self._preparing: dict[str, Future] = {}
         self._warm_pids: set[int] = set()
         self._executor: ProcessPoolExecutor | None = None
+        self._generation = 0  # bumped whenever a broken pool is replaced
         self._closed = False
         metrics.queue_depth.set_function(self._queue_depth)
 
@@ -112,43 +115,62 @@ class EmbeddedBackend:
         return job.model_copy()
 
     def _dispatch(self, job: Job, spec_json: dict[str, Any]) -> None:
-        """Hand a queued job to the pool (lock held)."""
-        assert self._executor is not None, "backend not started"
-        job.attempts += 1
+        """Queue a job (lock held). It goes to the pool only when a runner is free, so a queued job can be
+        cancelled at once and the pool's own prefetch never holds a job a client believes is waiting."""
+        self._specs[job.id] = spec_json
         self.storage.clear_run(job.id)
         self._save(job)
-        self._specs[job.id] = spec_json
-        timeout = min(job.request.timeout_s or self.settings.max_timeout_s, self.settings.max_timeout_s)
-        fut = self._executor.submit(runner.run_plan, job.id, spec_json, job.request.model_dump(mode="json"),
-                                    job.created_at if job.attempts == 1 else time.time(), timeout)
-        self._futures[job.id] = fut
-        fut.add_done_callback(lambda f, jid=job.id: self._done(jid, f))
+        self._pending.append(job.id)
+        self._pump()
 
-    def _done(self, job_id: str, fut: Future) -> None:
+    def _pump(self) -> None:
+        """Hand queued jobs to free runners (lock held)."""
+        while self._pending and len(self._futures) < self.settings.workers and self._executor is not None:
+            job = self._jobs[self._pending.popleft()]
+            job.attempts += 1
+            self._save(job)
+            timeout = min(job.request.timeout_s or self.settings.max_timeout_s, self.settings.max_timeout_s)
+            fut = self._executor.submit(runner.run_plan, job.id, self._specs[job.id],
+                                        job.request.model_dump(mode="json"),
+                                        job.created_at if job.attempts == 1 else time.time(), timeout)
+            self._futures[job.id] = fut
+            fut.add_done_callback(lambda f, jid=job.id, gen=self._generation: self._done(jid, f, gen))
+
+    def _done(self, job_id: str, fut: Future, generation: int) -> None:
         with self._lock:
-            job = self._jobs.get(job_id)
-            self._futures.pop(job_id, None)
-            if job is None or job.status in FINISHED:
-                return
-            if fut.cancelled():
-                self._finish(job, "cancelled")
-                return
-            exc = fut.exception()
-            if exc is not None:
-                self._runner_died(job, exc)
-                return
-            out = fut.result()
-            job.started_at = out.get("started_at")
-            job.timings = JobTimings.model_validate({k: v for k, v in out.get("timings", {}).items()
-                                                     if k in JobTimings.model_fields})
-            if out["status"] == "succeeded":
-                self.storage.put_result(job.id, out["result_json"])
-            self._finish(job, out["status"], error=out.get("error"), finished_at=out.get("finished_at"))
+            try:
+                self._record_outcome(job_id, fut, generation)
+            finally:
+                self._pump()
 
-    def _runner_died(self, job: Job, exc: BaseException) -> None:
-        """A runner process died under the job (lock held): new pool, re-run or fail the job."""
+    def _record_outcome(self, job_id: str, fut: Future, generation: int) -> None:
+        """A plan future finished (lock held): record the job's outcome."""
+        job = self._jobs.get(job_id)
+        if self._futures.get(job_id) is fut:
+            del self._futures[job_id]
+        if job is None or job.status in FINISHED:
+            return
+        if fut.cancelled():
+            self._finish(job, "cancelled")
+            return
+        exc = fut.exception()
+        if exc is not None:
+            self._runner_died(job, exc, generation)
+            return
+        out = fut.result()
+        job.started_at = out.get("started_at")
+        job.timings = JobTimings.model_validate({k: v for k, v in out.get("timings", {}).items()
+                                                 if k in JobTimings.model_fields})
+        if out["status"] == "succeeded":
+            self.storage.put_result(job.id, out["result_json"])
+        self._finish(job, out["status"], error=out.get("error"), finished_at=out.get("finished_at"))
+
+    def _runner_died(self, job: Job, exc: BaseException, generation: int) -> None:
+        """A runner process died under the job (lock held): a new pool (once per broken pool), then re-run or
+        fail the job."""
         log.error("runner failed on job %s: %r", job.id, exc)
-        if isinstance(exc, BrokenProcessPool) and not self._closed:
+        if isinstance(exc, BrokenProcessPool) and not self._closed and generation == self._generation:
+            self._generation += 1
             old, self._executor = self._executor, None
             if old is not None:
                 old.shutdown(wait=False, cancel_futures=True)
@@ -234,11 +256,9 @@ class EmbeddedBackend:
                 return None
             if job.status in FINISHED:
                 return self._live(job)
-            fut = self._futures.get(job_id)
-            if fut is not None and fut.cancel():  # still queued: cancel() ran _done, which finished the job
-                self._futures.pop(job_id, None)
-                if job.status not in FINISHED:
-                    self._finish(job, "cancelled")
+            if job_id in self._pending:
+                self._pending.remove(job_id)
+                self._finish(job, "cancelled")
             else:
                 self.storage.request_stop(job_id)  # the runner stops at its next should_stop check
             return self._live(job)
@@ -256,8 +276,7 @@ class EmbeddedBackend:
 
     def _queue_depth(self) -> float:
         with self._lock:
-            return float(sum(1 for j in self._jobs.values() if j.status == "queued"
-                             and self.storage.progress(j.id) is None))
+            return float(len(self._pending))
 
     # -- other work on the runners ----------------------------------------------------------------------------
     async def call(self, fn: str, *args: Any) -> Any:

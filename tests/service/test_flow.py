@@ -75,8 +75,10 @@ def test_end_to_end(client):
 
     events = sse_events(client, job["id"])
     assert events[-1][0] == "succeeded"
+    order = ["queued", "preparing", "sdf", "annealing", "closing", "done"]
     phases = [e[1]["progress"]["phase"] for e in events if e[0] == "progress"]
-    assert "annealing" in phases, phases
+    assert phases and phases == sorted(phases, key=order.index), phases  # fast phases may fall between polls
+    assert [e[0] for e in events[:-1]] == ["progress"] * (len(events) - 1)
 
     done = client.get(f"/v1/jobs/{job['id']}").json()
     assert done["status"] == "succeeded" and done["attempts"] == 1 and done["error"] is None
