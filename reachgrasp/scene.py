@@ -4,43 +4,55 @@ The planner's world frame is the robot **base** frame. ``T_base_object`` places 
 obstacles carry their own ``T_base_obstacle``; the robot's static environment (``robot.environment``, e.g. the
 floor or the cell's walls) is added to the collision world too. The table is an ordinary obstacle.
 
-Dict / JSON / TOML form (shared with the evaluation harness and the HTTP service)::
+A scene is described by a :class:`reachgrasp.models.SceneSpec` (the JSON / TOML form shared by scene files, the
+CLI and the HTTP service) and built with :meth:`Scene.from_spec`; mesh references (mesh ids or paths) are resolved
+by a caller-given resolver, so nothing needs a server file path. With ``spec.embedding`` other than ``none`` the
+scene plans with its obstacles embedded in the SDF (:mod:`reachgrasp.reachability.scene_field`).
 
-    {
-      "robot": "fetch",
-      "object": {"mesh": "objects/025_mug/mesh.obj", "pose": [0.7, 0.0, 0.8, 0, 0, 0, 1],
-                 "collision_mesh": "objects/025_mug/collision_vhacd.stl"},
-      "obstacles": [{"type": "box", "size": [0.6, 1.2, 0.05], "pose": [0.7, 0, 0.7, 0, 0, 0, 1]}],
-      "sdf": "default"
-    }
-
-``pose`` is ``[x, y, z, qx, qy, qz, qw]`` (m, quaternion scalar last) or ``[x, y, z, roll, pitch, yaw]`` (rad).
-``sdf`` is a path to a saved :class:`~reachgrasp.reachability.sdf.ReachabilitySDF`, ``"default"`` (the robot's shipped
-reachability space, converted once per process) or ``null`` (no reachability term; SA-C&P only). Relative paths
-are resolved against ``base_dir`` (the file's directory). Errors are :class:`SceneError` naming the field.
+Thread safety: a Scene holds mutable scratch state (its collision world, the object's proximity structures).
+:func:`reachgrasp.plan` and :func:`reachgrasp.rank` hold ``scene.lock`` while they use it, so planning on one
+Scene from several threads is safe (the calls run one at a time); scenes made by :meth:`with_object_pose` share
+the lock of the scene they came from. Build one Scene per thread to plan in parallel.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
 
-__all__ = ["Scene", "SceneError", "parse_pose", "default_sdf", "convex_pieces", "DEFAULT_SPACE_NAME", "COLLISION_MESH_NAME"]
+__all__ = [
+    "Scene",
+    "SceneError",
+    "MeshSource",
+    "MeshResolver",
+    "parse_pose",
+    "path_resolver",
+    "convex_pieces",
+    "DEFAULT_SPACE_NAME",
+    "COLLISION_MESH_NAME",
+]
 
 COLLISION_MESH_NAME = "collision_vhacd.stl"
 """A file of this name next to the object mesh (as in ``objects/<name>/``) is used for collision checks (its convex
-pieces) unless ``object.collision_mesh`` says otherwise (a path, or "none" for the exact mesh)."""
+pieces) unless ``object.collision_mesh`` says otherwise (a reference, or "none" for the exact mesh)."""
 DEFAULT_SPACE_NAME = "paper"
 """File stem of a robot's shipped reachability space: ``robots/<name>/reachability/paper.npz``."""
+
+MeshSource = Union[str, Path, tuple[bytes, str], Any]
+"""What a mesh resolver returns: a file path, ``(data, file_type)`` with file_type stl/obj/ply/glb, or a
+``trimesh.Trimesh``."""
+MeshResolver = Callable[[str], MeshSource]
+"""Mesh reference (mesh id or path, as written in a SceneSpec) -> its source."""
 
 
 class SceneError(ReachgraspError):
@@ -48,79 +60,52 @@ class SceneError(ReachgraspError):
 
 
 def parse_pose(value: Any, field_name: str = "pose") -> NDArray[np.float64]:
-    """7 values (x y z qx qy qz qw), 6 values (x y z roll pitch yaw), a 4x4 matrix, or a string of 6/7 numbers
-    -> (4, 4) rigid transform. Raises :class:`SceneError` naming ``field_name``."""
-    from reachgrasp.rotations import pose6_to_matrix, pose7_to_matrix
+    """7 values (x y z qx qy qz qw), 6 values (x y z roll pitch yaw), a pose dict, a string of 6/7 numbers or a
+    rigid 4x4 matrix -> (4, 4) transform. The quaternion must be unit within 1e-3. Raises :class:`SceneError`
+    naming ``field_name``."""
+    from reachgrasp.models import Pose, validate
 
-    if isinstance(value, str):
-        parts = value.replace(",", " ").split()
+    if isinstance(value, np.ndarray) and value.shape == (4, 4) or (
+        isinstance(value, (list, tuple)) and len(value) == 4 and all(isinstance(r, (list, tuple, np.ndarray)) for r in value)
+    ):
         try:
-            value = [float(p) for p in parts]
-        except ValueError:
-            raise SceneError(field_name, f"expected numbers, got {value!r}") from None
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise SceneError(field_name, f"expected a list of numbers, got {value!r}") from None
-    if not np.all(np.isfinite(a)):
-        raise SceneError(field_name, "values must be finite")
-    if a.shape == (7,):
-        if np.linalg.norm(a[3:]) < 1e-9:
-            raise SceneError(field_name, "quaternion (qx qy qz qw) must be non-zero")
-        return pose7_to_matrix(a)
-    if a.shape == (6,):
-        return pose6_to_matrix(a)
-    if a.shape == (4, 4):
+            a = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise SceneError(field_name, "expected a 4x4 numeric matrix") from None
         R = a[:3, :3]
-        if not (np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0 and np.allclose(a[3], [0, 0, 0, 1])):
+        if not (np.all(np.isfinite(a)) and np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0
+                and np.allclose(a[3], [0, 0, 0, 1]) and np.all(np.abs(a[:3, 3]) <= 1e3)):  # fmt: skip
             raise SceneError(field_name, "4x4 matrix is not a rigid transform")
         return a.copy()
-    raise SceneError(field_name, f"expected 7 values (x y z qx qy qz qw) or 6 (x y z roll pitch yaw), got shape {a.shape}")
-
-
-_SDF_CACHE: dict[str, Any] = {}
-
-
-def default_sdf(robot: Any) -> Any:
-    """The robot's shipped reachability space (``reachability/paper.npz``) as an SDF, built once per process."""
-    path = Path(robot.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
-    key = str(path.resolve())
-    if key not in _SDF_CACHE:
-        if not path.is_file():
-            raise SceneError("sdf", f"robot {robot.name!r} ships no reachability space ({path} not found); pass an SDF file")
-        from reachgrasp.reachability.space import ReachabilitySpace
-        from reachgrasp.reachability.sdf import ReachabilitySDF
-
-        _SDF_CACHE[key] = ReachabilitySDF.from_space(ReachabilitySpace.load(path))
-    return _SDF_CACHE[key]
-
-
-def _load_sdf(value: Any, robot: Any, base_dir: Path | None) -> Any:
-    if value is None:
-        return None
-    if isinstance(value, str) and value == "default":
-        return default_sdf(robot)
-    if not isinstance(value, (str, Path)):
-        raise SceneError("sdf", f"expected a file path, 'default' or null, got {value!r}")
-    p = Path(value)
-    if base_dir is not None and not p.is_absolute():
-        p = base_dir / p
-    if not p.is_file():
-        raise SceneError("sdf", f"file not found: {p}")
-    from reachgrasp.reachability.sdf import ReachabilitySDF
-
     try:
-        return ReachabilitySDF.load(p)
-    except ValueError as e:
-        raise SceneError("sdf", str(e)) from None
+        return validate(Pose, value).matrix()
+    except ReachgraspError as e:
+        sub = e.field.split(".")[-1] if e.field else ""
+        raise SceneError(field_name, f"{sub}: {e.reason}" if sub in ("position", "quaternion_xyzw") else e.reason) from None
+
+
+def path_resolver(base_dir: str | Path | None = None) -> MeshResolver:
+    """A resolver that reads mesh references as file paths (relative ones against ``base_dir``)."""
+    bd = Path(base_dir) if base_dir is not None else None
+
+    def resolve(ref: str) -> MeshSource:
+        p = Path(ref)
+        if bd is not None and not p.is_absolute():
+            p = bd / p
+        if not p.is_file():
+            raise ReachgraspError("mesh", f"file not found: {p}")
+        return p
+
+    return resolve
 
 
 @dataclass
 class Scene:
     """Robot + object (pose ``T_base_object``, metres) + obstacles (base frame) + optional reachability SDF.
 
-    ``hand`` is loaded from the robot on first use if not given; ``world`` (the collision world: object,
-    obstacles, robot environment, all in the base frame) is built on first use.
+    ``sdf`` is the field the planner uses (with the scene's obstacles embedded when ``spec.embedding`` asks for
+    it); ``base_sdf`` the robot's field without them. ``hand`` is loaded from the robot if not given; ``world`` (the
+    collision world: object, obstacles, robot environment, all in the base frame) is built on first use.
     """
 
     robot: Any
@@ -130,17 +115,26 @@ class Scene:
     sdf: Any | None = None
     hand: Any | None = None
     object_path: str | None = None
-    """Mesh file the object was loaded from (for :meth:`to_dict`)."""
+    """The object's mesh reference (mesh id or file path)."""
     world_factory: Callable[[], Any] | None = field(default=None, repr=False)
     """Makes an empty collision world (default: :class:`reachgrasp.kinematics.collision_world.CollisionWorld`)."""
     object_collision: tuple | None = field(default=None, repr=False)
     """Convex pieces (coal geometries, object frame) standing in for the object in collision checks; None = the
     object's own collision geometry (its exact mesh BVH unless it has a collision mesh)."""
     object_collision_path: str | None = None
+    spec: Any | None = field(default=None, repr=False)
+    """The :class:`~reachgrasp.models.SceneSpec` this scene was built from (None for hand-built scenes)."""
+    base_sdf: Any | None = field(default=None, repr=False)
+    sdf_cache_key: str | None = None
+    embed_seconds: float = 0.0
+    """Time spent embedding the obstacles into the SDF when the scene was built (0 on a cache hit)."""
+    lock: Any = field(default_factory=threading.RLock, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.T_base_object = parse_pose(self.T_base_object, "object.pose")
         self.obstacles = list(self.obstacles)
+        if self.base_sdf is None:
+            self.base_sdf = self.sdf
         if hasattr(self.object, "T_base_object") and not np.array_equal(self.object.T_base_object, self.T_base_object):
             # The object carries its pose too (autograsp reads it): give this scene its own posed copy,
             # sharing the mesh, collision geometry and distance field (shallow copy keeps cached properties).
@@ -150,6 +144,10 @@ class Scene:
             from reachgrasp.grasping.hand import Hand
 
             self.hand = Hand.load(self.robot)
+
+    @property
+    def embedding(self) -> str:
+        return "none" if self.spec is None else str(self.spec.embedding)
 
     # -- collision world ----------------------------------------------------------------------------------
     @cached_property
@@ -177,55 +175,93 @@ class Scene:
         return w
 
     def with_object_pose(self, T_base_object: ArrayLike) -> "Scene":
-        """Same scene, object moved (shares robot, hand, object, SDF; new collision world)."""
+        """Same scene, object moved (shares robot, hand, object, SDF and lock; new collision world)."""
+        spec = self.spec
+        if spec is not None:
+            from reachgrasp.models import Pose
+
+            spec = spec.model_copy(update={"object": spec.object.model_copy(update={"pose": Pose.from_matrix(T_base_object)})})
         return Scene(
             self.robot, self.object, np.asarray(T_base_object), self.obstacles, self.sdf, self.hand, self.object_path,
-            self.world_factory, self.object_collision, self.object_collision_path,
+            self.world_factory, self.object_collision, self.object_collision_path, spec, self.base_sdf,
+            self.sdf_cache_key, 0.0, self.lock,
         )
 
-    # -- dict form -----------------------------------------------------------------------------------------
+    # -- from a spec ---------------------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, d: dict[str, Any], base_dir: str | Path | None = None, sdf: Any = "from-dict") -> "Scene":
-        """Build from the dict form (module docstring). ``sdf`` overrides the dict's ``sdf`` entry if given
-        (an SDF object, a path, ``"default"`` or None)."""
+    def from_spec(
+        cls,
+        spec: Any,
+        meshes: MeshResolver | None = None,
+        resources: Any = None,
+        sdf: Any = "spec",
+        base_dir: str | Path | None = None,
+    ) -> "Scene":
+        """Build the planner's scene from a :class:`~reachgrasp.models.SceneSpec` (or its dict form).
+
+        Args:
+            spec: the scene description; validated here (errors name the field).
+            meshes: resolves every mesh reference (mesh id or path) to a source (:data:`MeshSource`); default: file
+                paths relative to ``base_dir``.
+            resources: :class:`~reachgrasp.resources.Resources` to load robots, base SDFs and objects from (default:
+                the process-wide one).
+            sdf: override of the field: a :class:`~reachgrasp.reachability.sdf.ReachabilitySDF` (obstacles are
+                embedded into it per ``spec.embedding``), None (no reachability term), or ``"spec"`` (use
+                ``spec.sdf``: the robot's shipped space, none, or a local file).
+            base_dir: directory relative paths in ``spec`` are read from (scene files: the file's directory).
+
+        Raises:
+            ReachgraspError: naming the field (``robot``, ``object.mesh``, ``object.pose``, ``obstacles[i]...``).
+        """
+        import time
+
+        from reachgrasp.models import SceneSpec, validate
+        from reachgrasp.resources import default_resources
+
+        try:
+            spec = validate(SceneSpec, spec)
+        except ReachgraspError as e:
+            raise SceneError(e.field, e.reason) from None
+        res = resources if resources is not None else default_resources()
+        resolve = meshes if meshes is not None else path_resolver(base_dir)
+        robot = _load_robot(spec.robot, res)
+        grasp_object, obj_key = _load_object(spec.object.mesh, resolve, res)
+        pieces, coll_ref = _object_collision(spec, obj_key, resolve, res, meshes is None)
+        obstacles = _build_obstacles(spec, resolve)
+        if isinstance(sdf, str) and sdf == "spec":
+            base = _load_sdf(spec.sdf, robot, res, base_dir)
+        else:
+            base = sdf
+        if base is not None:
+            _check_robot_of_sdf(base, robot)
+            _check_object_in_grid(spec, base)
+        field_, key, t_embed = base, None, 0.0
+        if base is not None:
+            from reachgrasp.reachability.scene_field import embed_scene_obstacles, sdf_cache_key
+
+            key = sdf_cache_key(spec, base, robot)
+            if spec.embedding != "none" and obstacles:
+                space = res.space(robot) if spec.embedding == "arm" else None
+                t0 = time.perf_counter()
+                field_ = res.sdf(key, lambda: embed_scene_obstacles(base, robot, obstacles, spec.embedding, space))
+                t_embed = time.perf_counter() - t0
+        return cls(
+            robot, grasp_object, spec.object.pose.matrix(), obstacles, field_, res.hand(robot), spec.object.mesh,
+            object_collision=pieces, object_collision_path=coll_ref, spec=spec, base_sdf=base, sdf_cache_key=key,
+            embed_seconds=t_embed,
+        )
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], base_dir: str | Path | None = None, sdf: Any = "spec",
+                  resources: Any = None) -> "Scene":  # fmt: skip
+        """Build from the dict form of a SceneSpec, mesh paths relative to ``base_dir`` (see :meth:`from_spec`)."""
         if not isinstance(d, dict):
             raise SceneError("scene", f"expected a table/dict, got {type(d).__name__}")
-        bd = Path(base_dir) if base_dir is not None else None
-        known = {"robot", "object", "obstacles", "sdf", "mesh", "object_pose"}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise SceneError("scene", f"unknown field(s) {unknown}; allowed: {sorted(known)}")
-        if "robot" not in d:
-            raise SceneError("robot", "required field is missing")
-        if not isinstance(d["robot"], str):
-            raise SceneError("robot", f"expected a robot name or path, got {d['robot']!r}")
-        obj = d.get("object", {})
-        if not isinstance(obj, dict):
-            raise SceneError("object", "expected a table with 'mesh' and 'pose'")
-        mesh = obj.get("mesh", d.get("mesh"))
-        pose = obj.get("pose", d.get("object_pose"))
-        if mesh is None:
-            raise SceneError("object.mesh", "required field is missing")
-        if pose is None:
-            raise SceneError("object.pose", "required field is missing")
-        T = parse_pose(pose, "object.pose")
-        robot = _load_robot(d["robot"])
-        unknown_obj = sorted(set(obj) - {"mesh", "pose", "collision_mesh"})
-        if unknown_obj:
-            raise SceneError("object", f"unknown field(s) {unknown_obj}; allowed: ['collision_mesh', 'mesh', 'pose']")
-        grasp_object, mesh_path = _load_object(mesh, bd)
-        coll_path = _collision_path(obj.get("collision_mesh"), mesh_path, bd)
-        pieces = convex_pieces(coll_path) if coll_path is not None else None
-        obstacles = _load_obstacles(d.get("obstacles", []), bd)
-        sdf_obj = _load_sdf(d.get("sdf", "default"), robot, bd) if isinstance(sdf, str) and sdf == "from-dict" else (
-            _load_sdf(sdf, robot, bd) if isinstance(sdf, (str, Path)) or sdf is None else sdf
-        )
-        return cls(robot, grasp_object, T, obstacles, sdf_obj, object_path=str(mesh_path), object_collision=pieces,
-                   object_collision_path=None if coll_path is None else str(coll_path))
+        return cls.from_spec(d, resources=resources, sdf=sdf, base_dir=base_dir)
 
     @classmethod
-    def load(cls, path: str | Path, sdf: Any = "from-dict") -> "Scene":
-        """From a .json or .toml file; relative paths inside are relative to the file."""
+    def load(cls, path: str | Path, sdf: Any = "spec") -> "Scene":
+        """From a .json or .toml file holding one SceneSpec; relative paths inside are relative to the file."""
         p = Path(path)
         if not p.is_file():
             raise SceneError("scene", f"file not found: {p}")
@@ -241,76 +277,114 @@ class Scene:
         return cls.from_dict(d, base_dir=p.parent, sdf=sdf)
 
     def to_dict(self) -> dict[str, Any]:
-        """The dict form; the SDF is not serialised (``sdf`` is ``"default"`` if one is set, else None)."""
+        """The SceneSpec dict form (hand-built scenes: obstacles and pose from the scene's own state)."""
+        if self.spec is not None:
+            return self.spec.model_dump(mode="json")
         from reachgrasp.rotations import matrix_to_pose7
 
         return {
             "robot": self.robot.name,
-            "object": {"mesh": self.object_path, "pose": [float(v) for v in matrix_to_pose7(self.T_base_object)]}
-            | ({"collision_mesh": self.object_collision_path} if self.object_collision_path else {}),
+            "object": {"mesh": self.object_path, "pose": [float(v) for v in matrix_to_pose7(self.T_base_object)]},
             "obstacles": [ob.to_dict() for ob in self.obstacles],
             "sdf": "default" if self.sdf is not None else None,
         }
 
 
-def _load_robot(name: str) -> Any:
-    from reachgrasp.kinematics.robot import load_robot
-
+def _load_robot(name: str, res: Any) -> Any:
     try:
-        return load_robot(name)
+        return res.robot(name)
     except FileNotFoundError as e:
         raise SceneError("robot", str(e)) from None
+    except ReachgraspError:
+        raise
     except ValueError as e:
         raise SceneError("robot", str(e)) from None
 
 
-def _load_object(mesh: Any, base_dir: Path | None) -> tuple[Any, Path]:
-    if not isinstance(mesh, (str, Path)):
-        raise SceneError("object.mesh", f"expected a file path, got {mesh!r}")
-    p = Path(mesh)
-    if base_dir is not None and not p.is_absolute():
-        p = base_dir / p
-    if not p.is_file():
-        raise SceneError("object.mesh", f"file not found: {p}")
+def _mesh_from_source(src: MeshSource, field_name: str) -> Any:
+    """A resolver's answer -> trimesh.Trimesh (validated: triangles, finite vertices)."""
+    import trimesh
+
+    if isinstance(src, trimesh.Trimesh):
+        m = src
+    else:
+        try:
+            if isinstance(src, tuple):
+                import io
+
+                data, file_type = src
+                m = trimesh.load(io.BytesIO(data), file_type=str(file_type).lower(), force="mesh", process=True)
+            else:
+                m = trimesh.load(Path(src), force="mesh", process=True)
+        except Exception as e:  # trimesh raises many types for bad files
+            raise SceneError(field_name, f"cannot read mesh ({type(e).__name__}: {str(e)[:200]})") from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise SceneError(field_name, "cannot read mesh: no triangles")
+    if not np.all(np.isfinite(m.vertices)):
+        raise SceneError(field_name, "mesh has non-finite vertices")
+    return m
+
+
+def _resolve(resolve: MeshResolver, ref: str, field_name: str) -> MeshSource:
+    try:
+        return resolve(ref)
+    except ReachgraspError as e:
+        raise SceneError(field_name, e.reason) from None
+    except (OSError, KeyError, ValueError) as e:
+        raise SceneError(field_name, f"cannot resolve mesh {ref!r} ({e})") from None
+
+
+def _load_object(ref: str, resolve: MeshResolver, res: Any) -> tuple[Any, str]:
+    """The target object for a mesh reference, prepared once per (resolved) reference."""
     from reachgrasp.grasping.objects import GraspObject
 
-    try:
-        return GraspObject.from_file(p), p
-    except (ValueError, OSError) as e:
-        raise SceneError("object.mesh", str(e)) from None
+    src = _resolve(resolve, ref, "object.mesh")
+    key = str(Path(src).resolve()) if isinstance(src, (str, Path)) else ref
+
+    def build() -> Any:
+        if isinstance(src, GraspObject):
+            return src
+        mesh = _mesh_from_source(src, "object.mesh")
+        name = Path(src).parent.name if isinstance(src, (str, Path)) and Path(src).stem in ("mesh", "textured") else (
+            Path(src).stem if isinstance(src, (str, Path)) else ref[:12])  # fmt: skip
+        try:
+            return GraspObject(mesh=mesh, name=name)
+        except ReachgraspError:
+            raise
+        except ValueError as e:
+            raise SceneError("object.mesh", str(e)) from None
+
+    return res.object(("object", key), build), key
 
 
-def _collision_path(value: Any, mesh_path: Path, base_dir: Path | None) -> Path | None:
-    """Explicit ``object.collision_mesh``, else a ``collision_vhacd.stl`` next to the mesh (``objects/<name>/``)."""
-    if value is None:
-        auto = mesh_path.parent / COLLISION_MESH_NAME
-        return auto if auto.is_file() else None
-    if value is False or value == "none":
-        return None
-    if not isinstance(value, (str, Path)):
-        raise SceneError("object.collision_mesh", f"expected a file path, got {value!r}")
-    c = Path(value)
-    if base_dir is not None and not c.is_absolute():
-        c = base_dir / c
-    if not c.is_file():
-        raise SceneError("object.collision_mesh", f"file not found: {c}")
-    return c
+def _object_collision(spec: Any, obj_key: str, resolve: MeshResolver, res: Any, paths: bool) -> tuple[tuple | None, str | None]:
+    """Convex pieces standing in for the object: ``object.collision_mesh``, else (file paths only) a
+    ``collision_vhacd.stl`` beside the mesh file."""
+    ref = spec.object.collision_mesh
+    if ref == "none":
+        return None, None
+    if ref is None:
+        if not paths:
+            return None, None
+        auto = Path(obj_key).parent / COLLISION_MESH_NAME
+        if not auto.is_file():
+            return None, None
+        src: MeshSource = auto
+        ref = str(auto)
+    else:
+        src = _resolve(resolve, ref, "object.collision_mesh")
+    key = str(Path(src).resolve()) if isinstance(src, (str, Path)) else ref
+    return res.object(("pieces", key), lambda: convex_pieces(_mesh_from_source(src, "object.collision_mesh"))), ref
 
 
-def convex_pieces(path: str | Path) -> tuple:
-    """Convex decomposition file (all pieces in one mesh, e.g. V-HACD output) -> coal convex hulls, one per
-    connected component (object frame, metres). Connected components via scipy (no networkx needed)."""
+def convex_pieces(mesh: Any) -> tuple:
+    """Convex decomposition (all pieces in one mesh, e.g. V-HACD output; a trimesh or a file path) -> coal convex
+    hulls, one per connected component (object frame, metres)."""
     import coal
-    import trimesh
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    try:
-        m = trimesh.load(Path(path), force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for bad files
-        raise SceneError("object.collision_mesh", f"{path}: cannot read mesh ({e})") from None
-    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0 or not np.all(np.isfinite(m.vertices)):
-        raise SceneError("object.collision_mesh", f"{path}: empty or non-finite mesh")
+    m = mesh if not isinstance(mesh, (str, Path)) else _mesh_from_source(Path(mesh), "object.collision_mesh")
     F = np.asarray(m.faces)
     nv = len(m.vertices)
     rows = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
@@ -328,14 +402,67 @@ def convex_pieces(path: str | Path) -> tuple:
         b.buildConvexHull(True, "Qt")
         out.append(b.convex)
     if not out:
-        raise SceneError("object.collision_mesh", f"{path}: no 3-D piece found")
+        raise SceneError("object.collision_mesh", "no 3-D piece found")
     return tuple(out)
 
 
-def _load_obstacles(items: Any, base_dir: Path | None) -> list:
-    from reachgrasp.obstacles import obstacles_from_config
+def _build_obstacles(spec: Any, resolve: MeshResolver) -> list:
+    from reachgrasp.models import BoxObstacle, CylinderObstacle, MeshObstacle as MeshSpec, SphereObstacle
+    from reachgrasp.obstacles import Box, Cylinder, MeshObstacle, Sphere
+
+    out: list = []
+    for i, ob in enumerate(spec.obstacles):
+        T = ob.pose.matrix()
+        try:
+            if isinstance(ob, BoxObstacle):
+                out.append(Box(ob.size, T))
+            elif isinstance(ob, SphereObstacle):
+                out.append(Sphere(ob.radius, T))
+            elif isinstance(ob, CylinderObstacle):
+                out.append(Cylinder(ob.radius, ob.length, T))
+            elif isinstance(ob, MeshSpec):
+                src = _resolve(resolve, ob.mesh, f"obstacles[{i}].mesh")
+                m = _mesh_from_source(src, f"obstacles[{i}].mesh")
+                source = str(src) if isinstance(src, (str, Path)) else ob.mesh
+                out.append(MeshObstacle(np.asarray(m.vertices) * ob.scale, np.asarray(m.faces), T, source=source, scale=ob.scale))
+        except ReachgraspError:
+            raise
+        except ValueError as e:
+            raise SceneError(f"obstacles[{i}]", str(e)) from None
+    return out
+
+
+def _load_sdf(value: Any, robot: Any, res: Any, base_dir: str | Path | None) -> Any:
+    if value is None:
+        return None
+    if value == "default":
+        return res.base_sdf(robot)
+    p = Path(value)
+    if base_dir is not None and not p.is_absolute():
+        p = Path(base_dir) / p
+    if not p.is_file():
+        raise SceneError("sdf", f"file not found: {p}")
+    from reachgrasp.reachability.sdf import ReachabilitySDF
 
     try:
-        return obstacles_from_config(items, base_dir=base_dir)
+        return res.sdf(f"file:{p.resolve()}:{p.stat().st_mtime_ns}", lambda: ReachabilitySDF.load(p))
+    except ReachgraspError:
+        raise
     except ValueError as e:
-        raise SceneError("obstacles", str(e)) from None
+        raise SceneError("sdf", str(e)) from None
+
+
+def _check_robot_of_sdf(sdf: Any, robot: Any) -> None:
+    name = getattr(sdf, "robot_name", None)
+    if name is not None and name != robot.name:
+        raise SceneError("sdf", f"the reachability SDF was built for robot {name!r}, not {robot.name!r}")
+
+
+def _check_object_in_grid(spec: Any, sdf: Any) -> None:
+    """An object outside the field's position box cannot be grasped reachably: say so instead of planning."""
+    g = sdf.grid
+    lo, hi = np.asarray(g.mins[:3], dtype=float), np.asarray(g.maxs[:3], dtype=float)
+    p = np.asarray(spec.object.pose.position, dtype=float)
+    if np.any(p < lo) or np.any(p > hi):
+        ext = ", ".join(f"{a} [{l:.2f}, {h:.2f}]" for a, l, h in zip("xyz", lo, hi))
+        raise SceneError("object.pose", f"position {p.round(3).tolist()} m is outside the robot's reachability grid ({ext} m, base frame)")

@@ -62,7 +62,10 @@ def test_scene_file_errors(tmp_path):
     e = err([_scene(), _scene(name="s1", object={"mesh": "missing/mesh.obj", "pose": [0, 0, 0, 0, 0, 0, 1]})])
     assert (e.index, e.field) == (1, "object.mesh") and "file not found" in str(e) and str(e).startswith("scenes[1].object.mesh")
     e = err([_scene(object={"mesh": MESH, "pose": [0, 0, 0, 0, 0, 0, 0]})])
-    assert (e.index, e.field) == (0, "object.pose") and "quaternion" in e.reason
+    assert (e.index, e.field) == (0, "object.pose.quaternion_xyzw") and "unit quaternion" in e.reason
+    e = err([_scene(object={"mesh": MESH, "pose": [0, 0, 0, 0, 0, 0, 1.01]})])
+    assert e.field == "object.pose.quaternion_xyzw" and "norm" in e.reason
+    assert err([_scene(object={"mesh": MESH, "pose": [0, 0, 0, 0, 0, 0, float("nan")]})]).field == "object.pose"
     e = err([_scene(object={"mesh": MESH, "pose": [1, 2, 3]})])
     assert e.field == "object.pose"
     e = err([_scene(), _scene(name="s1"), _scene(name="s2", robot="no_such_robot")])
@@ -100,9 +103,9 @@ def _fake_build(spec):
     return SimpleNamespace(robot=SimpleNamespace(home=np.zeros(2)), sdf="base", obstacles=[], name=spec.name)
 
 
-def _fake_plan(scene, planner, steps, n_grasps, seed, chains):
+def _fake_plan(scene, planner, steps, n_grasps, seed):
     CALLS.append((scene.name, planner, scene.sdf, steps, seed))
-    gs = [SimpleNamespace(R=1.0 if i % 2 == 0 else -1.0, epsilon=0.1, dofs=[0.0]) for i in range(n_grasps)]
+    gs = [SimpleNamespace(R=1.0 if i % 2 == 0 else -1.0, epsilon=0.1, force_closure=True, dofs=[0.0]) for i in range(n_grasps)]
     return SimpleNamespace(grasps=gs, dropped_in_collision=0)
 
 

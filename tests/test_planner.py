@@ -7,7 +7,9 @@ import pytest
 
 from planner_fakes import make_scene, pinch_pose
 from reachgrasp.obstacles import Box
-from reachgrasp.grasping.planner import Grasp, Pose, plan, rank
+from reachgrasp.errors import ReachgraspError
+from reachgrasp.grasping.planner import PlanCancelled, merge_best_lists, plan, rank, run_chain
+from reachgrasp.models import Grasp, PlanResult, Pose
 from reachgrasp.rotations import pose6_to_matrix
 from reachgrasp.scene import SceneError, parse_pose
 
@@ -37,9 +39,9 @@ def _rigid(T):
 
 def test_plan_is_deterministic(scene, ours):
     again = plan(scene, "sa-ours", steps=STEPS, seed=3)
-    assert [g.to_dict() for g in again.grasps] == [g.to_dict() for g in ours.grasps]
+    assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in ours.grasps]
     other = plan(scene, "sa-ours", steps=STEPS, seed=4)
-    assert [g.to_dict() for g in other.grasps] != [g.to_dict() for g in ours.grasps]
+    assert [g.model_dump() for g in other.grasps] != [g.model_dump() for g in ours.grasps]
 
 
 def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
@@ -48,7 +50,7 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
         E = [g.energy for g in res.grasps]
         # SA-Ours: SDF-reachable first; inside that, closed force closure first; then energy. SA-C&P: no R group.
         reach = [res is cp or g.R > 0 for g in res.grasps]
-        fc = [g.epsilon > 0 for g in res.grasps]
+        fc = [g.force_closure for g in res.grasps]
         keys = [(not r, not f) for r, f in zip(reach, fc)]
         assert keys == sorted(keys)
         for k in set(keys):
@@ -56,7 +58,7 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
             assert Eg == sorted(Eg)
         assert [g.rank for g in res.grasps] == list(range(len(res.grasps)))
         for g in res.grasps:
-            assert g.in_collision is False
+            assert g.force_closure == (g.epsilon is not None and g.epsilon > 0)
             T_bp = g.pose_in_base.matrix()
             T_op = g.pose_in_object.matrix()
             assert _rigid(T_bp) and _rigid(T_op) and _rigid(g.ee_pose.matrix())
@@ -67,13 +69,27 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
 
 
 def test_result_serialises_to_json(ours):
-    d = json.loads(json.dumps(ours.to_dict()))
+    d = json.loads(ours.model_dump_json())
     g = d["grasps"][0]
-    for k in ("pose_in_object", "pose_in_base", "ee_pose"):
-        assert len(g[k]["position"]) == 3 and len(g[k]["quaternion"]) == 4
-    for k in ("dofs", "joint_values", "amplitudes", "epsilon", "volume", "R", "energy", "in_collision"):
+    for k in ("pose_in_object", "pose_in_base", "ee_pose", "pregrasp_pose", "pregrasp_ee_pose"):
+        assert len(g[k]["position"]) == 3 and len(g[k]["quaternion_xyzw"]) == 4
+    for k in ("dofs", "joint_values", "amplitudes", "epsilon", "volume", "R", "energy", "force_closure", "approach_direction"):
         assert k in g
-    assert Grasp.from_dict(g).pose_in_object == ours.grasps[0].pose_in_object
+    assert d["units"] == {"length": "m", "angle": "rad", "quaternion": "xyzw"} and d["n_returned"] == len(d["grasps"])
+    back = PlanResult.model_validate_json(ours.model_dump_json())
+    assert back == ours and Grasp.model_validate(g) == ours.grasps[0]
+
+
+def test_pregrasp_is_the_palm_backed_off_along_the_approach(scene, ours):
+    for g in ours.grasps:
+        a = np.asarray(g.approach_direction)
+        assert np.isclose(np.linalg.norm(a), 1.0)
+        d = np.asarray(g.pose_in_base.position) - np.asarray(g.pregrasp_pose.position)
+        assert np.allclose(d, 0.10 * a, atol=1e-9)
+        assert np.allclose(g.pregrasp_pose.quaternion_xyzw, g.pose_in_base.quaternion_xyzw)
+    near = plan(scene, "sa-ours", steps=300, seed=3, n_grasps=2, pregrasp_distance=0.05)
+    g = near.grasps[0]
+    assert np.allclose(np.asarray(g.pose_in_base.position) - g.pregrasp_pose.position, 0.05 * np.asarray(g.approach_direction))
 
 
 def test_sa_ours_finds_more_reachable_grasps_than_sa_cp(ours, cp):
@@ -84,8 +100,21 @@ def test_sa_ours_finds_more_reachable_grasps_than_sa_cp(ours, cp):
 
 
 def test_some_planned_grasps_are_force_closure(ours):
-    assert any(g.epsilon > 0 for g in ours.grasps)
-    assert all(g.volume >= 0 for g in ours.grasps)
+    assert any(g.force_closure for g in ours.grasps)
+    assert all(g.epsilon is None or g.epsilon > 0 for g in ours.grasps)
+    assert all(g.volume is None or g.volume >= 0 for g in ours.grasps)
+
+
+def test_rank_agrees_with_plan_on_its_grasps(scene, ours):
+    r = rank(scene, ours.grasps, close=True)
+    by_index = {x.index: x for x in r}
+    for i, g in enumerate(ours.grasps):
+        x = by_index[i]
+        assert x.energy == pytest.approx(g.energy, rel=1e-9, abs=1e-9)
+        assert x.virtual_force_closure == g.virtual_force_closure
+        assert x.force_closure == g.force_closure and x.in_collision is False
+        assert (x.epsilon is None) == (g.epsilon is None) and (x.epsilon is None or x.epsilon == pytest.approx(g.epsilon))
+        assert x.R == pytest.approx(g.R)
 
 
 def test_rank_order_matches_energies_and_filters(scene, ours):
@@ -96,7 +125,7 @@ def test_rank_order_matches_energies_and_filters(scene, ours):
     rr = rank(scene, ours.grasps, reachable_only=True)
     assert all(x.R > 0 for x in rr) and len(rr) == sum(g.R > 0 for g in ours.grasps)
     # dict input (database form) gives the same scores
-    dicts = [{"pose_in_object": g.pose_in_object.to_dict(), "dofs": g.dofs} for g in ours.grasps]
+    dicts = [{"pose_in_object": g.pose_in_object.model_dump(), "pregrasp_dofs": g.pregrasp_dofs} for g in ours.grasps]
     assert [x.energy for x in rank(scene, dicts)] == E
 
 
@@ -116,14 +145,37 @@ def test_rank_is_batched_for_many_grasps(scene):
     assert np.allclose([by_index[i] for i in range(5)], t.energy)
 
 
-def test_parallel_chains_merge_into_one_distinct_list(scene):
-    res = plan(scene, "sa-cp", steps=300, seed=1, chains=2, n_grasps=10)
-    assert res.chains == 2 and len(res.stats) == 2
-    assert len(res.grasps) <= 10
-    keys = [(g.epsilon <= 0, g.energy) for g in res.grasps]
-    assert keys == sorted(keys)
-    again = plan(scene, "sa-cp", steps=300, seed=1, chains=2, n_grasps=10)
-    assert [g.to_dict() for g in again.grasps] == [g.to_dict() for g in res.grasps]
+def test_chains_run_by_the_caller_merge_into_one_distinct_list(scene):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from reachgrasp.grasping.energy import GraspEnergy
+
+    en = GraspEnergy.for_planner("sa-cp")
+    seeds = np.random.SeedSequence(1).spawn(2)
+    with ThreadPoolExecutor(1) as ex:  # the caller owns the executor; one worker: a Scene is used by one chain at a time
+        results = list(ex.map(lambda s: run_chain(scene, en, 300, s, 10)[0], seeds))
+    X, E = merge_best_lists([(r.states, r.energies) for r in results], results[0].states.shape[1], 60.0, 10)
+    assert 0 < len(X) <= 10 and list(E) == sorted(E)
+    assert len(X) >= max(len(r.states) for r in results)
+
+
+def test_should_stop_and_progress(scene):
+    calls = []
+    res = plan(scene, "sa-cp", steps=1200, seed=0, n_grasps=3, on_progress=lambda ph, f: calls.append((ph, f)))
+    phases = [c[0] for c in calls]
+    assert phases[0] == "sdf" and "annealing" in phases and "closing" in phases
+    ann = [f for ph, f in calls if ph == "annealing"]
+    assert ann == sorted(ann) and ann[-1] == 1.0 and all(0 <= f <= 1 for _, f in calls)
+    assert [f for ph, f in calls if ph == "closing"][-1] == 1.0 and res.n_returned == 3
+    polls = [0]
+
+    def stop():
+        polls[0] += 1
+        return polls[0] > 2
+
+    with pytest.raises(PlanCancelled, match="stopped after"):
+        plan(scene, "sa-cp", steps=5000, seed=0, should_stop=stop)
+    assert polls[0] == 3  # polled before annealing and every 500 steps: stopped within 500 steps of asking
 
 
 def test_candidates_fill_the_list_and_graspit_mode_keeps_energy_order(scene):
@@ -135,23 +187,27 @@ def test_candidates_fill_the_list_and_graspit_mode_keeps_energy_order(scene):
     assert len(graspit.grasps) + graspit.dropped_in_collision <= 8
     assert [g.energy for g in graspit.grasps] == sorted(g.energy for g in graspit.grasps)
     assert sum(g.R > 0 for g in big.grasps) >= sum(g.R > 0 for g in graspit.grasps)
-    with pytest.raises(ValueError, match="candidates"):
+    with pytest.raises(ReachgraspError, match="candidates"):
         plan(scene, "sa-cp", steps=10, n_grasps=5, candidates=4)
 
 
 def test_bad_arguments_are_rejected(scene):
-    with pytest.raises(ValueError, match="planner"):
-        plan(scene, "sa-foo", steps=10)
-    with pytest.raises(ValueError, match="steps"):
-        plan(scene, "sa-cp", steps=-1)
-    with pytest.raises(ValueError, match="chains"):
-        plan(scene, "sa-cp", steps=10, chains=0)
-    with pytest.raises(ValueError, match="SDF"):
-        plan(make_scene(sdf=None), "sa-ours", steps=10)
-    with pytest.raises(ValueError, match=r"grasps\[0\].pose_in_object"):
-        rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 0], "dofs": [0.02]}])
-    with pytest.raises(ValueError, match="dofs"):
-        rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 1]}])
+    def field(call):
+        with pytest.raises(ReachgraspError) as e:
+            call()
+        return e.value.field
+
+    assert field(lambda: plan(scene, "sa-foo", steps=10)) == "request.planner"
+    assert field(lambda: plan(scene, "sa-cp", steps=-1)) == "request.steps"
+    assert field(lambda: plan(scene, "sa-cp", steps=0)) == "request.steps"
+    assert field(lambda: plan(scene, "sa-cp", steps=10, n_grasps=0)) == "request.n_grasps"
+    assert field(lambda: plan(scene, "sa-cp", steps=10, chains=2)) == "request"  # parallel chains are the caller's
+    assert field(lambda: plan(make_scene(sdf=None), "sa-ours", steps=10)) == "planner"
+    assert field(lambda: rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 0], "dofs": [0.02]}])).startswith("grasps[0].pose_in_object")
+    assert field(lambda: rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 1]}])) == "grasps[0]"
+    assert field(lambda: rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 1], "dofs": [float("nan")]}])) == "grasps[0].dofs"
+    assert field(lambda: rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 1], "dofs": [1e300]}])) == "grasps[0].dofs"
+    assert field(lambda: rank(scene, [{"pose_in_object": [0, 0, 0, 0, 0, 0, 1], "dofs": [0.01, 0.02]}])) == "grasps[0].dofs"
 
 
 def test_pose_parsing_errors_name_the_field():
@@ -160,7 +216,9 @@ def test_pose_parsing_errors_name_the_field():
     for bad in ("1 2 3", [0, 0, 0, 0, 0, 0, 0], [np.nan] * 7, "a b c d e f g", np.eye(4) * 2):
         with pytest.raises(SceneError, match="object.pose"):
             parse_pose(bad, "object.pose")
-    assert Pose.from_matrix(parse_pose([1, 2, 3, 0, 0, 1, 1])).quaternion[2] == pytest.approx(np.sqrt(0.5))
+    with pytest.raises(SceneError, match="unit quaternion"):
+        parse_pose([1, 2, 3, 0, 0, 1, 1], "object.pose")  # far from unit: rejected, not silently normalised
+    assert Pose.from_matrix(parse_pose([1, 2, 3, 0, 0, 0.7072, 0.7072])).quaternion_xyzw[2] == pytest.approx(np.sqrt(0.5))
 
 
 # -- CLI: bad input -> one line naming the option, exit code 2, no traceback ------------------------------------------
@@ -247,7 +305,7 @@ def test_real_hand_plan_returns_collision_free_reachability_scored_grasps(real_s
     sc = real_scenes[robot]
     res = plan(sc, "sa-ours", steps=600, seed=1, n_grasps=8)
     again = plan(sc, "sa-ours", steps=600, seed=1, n_grasps=8)
-    assert [g.to_dict() for g in res.grasps] == [g.to_dict() for g in again.grasps]
+    assert [g.model_dump() for g in res.grasps] == [g.model_dump() for g in again.grasps]
     assert len(res.grasps) > 0
     h = sc.hand
     for g in res.grasps:
@@ -258,7 +316,7 @@ def test_real_hand_plan_returns_collision_free_reachability_scored_grasps(real_s
         assert g.R is not None and np.isfinite(g.R)
         assert set(g.joint_values) == set(h.joint_names)
         assert np.all(np.array(g.dofs) >= h.dof_lower - 1e-9) and np.all(np.array(g.dofs) <= h.dof_upper + 1e-9)
-    json.dumps(res.to_dict())
+    json.loads(res.model_dump_json())
 
 
 def test_bad_meshes_are_rejected_with_the_field_named(tmp_path):
@@ -283,7 +341,10 @@ def test_bad_meshes_are_rejected_with_the_field_named(tmp_path):
     assert e.value.field == "robot"
     with pytest.raises(SceneError) as e:
         Scene.from_dict({"robot": "fetch", "object": {"mesh": str(MUG), "pose": pose}, "obstacles": [{"type": "cube"}]}, sdf=None)
-    assert e.value.field == "obstacles"
+    assert e.value.field == "obstacles[0]"
+    with pytest.raises(SceneError) as e:
+        Scene.from_dict({"robot": "fetch", "object": {"mesh": str(MUG), "pose": [3.0, 0, 0.75, 0, 0, 0, 1]}})
+    assert e.value.field == "object.pose" and "outside the robot's reachability grid" in e.value.reason
 
 
 def test_cli_plan_and_rank_end_to_end(tmp_path):

@@ -17,14 +17,13 @@ from typing import Any, NoReturn, Optional
 
 import typer
 
+from reachgrasp.cli._common import fail as _fail
+
 QUICK_STEPS = (500, 1000)
 QUICK_SCENES = 2
 FULL_STEPS = (1000, 2000, 5000, 10000, 20000, 40000)
 
 
-def _fail(msg: str) -> NoReturn:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
 
 
 def _int_list(value: str, option: str, minimum: int) -> list[int]:
@@ -117,7 +116,7 @@ def eval_command(
             _fail(f"--sdf: file not found: {sdf}")
         import dataclasses
 
-        specs = [dataclasses.replace(s, data={**s.data, "sdf": str(sdf.resolve())}) for s in specs]
+        specs = [dataclasses.replace(s, data={**s.data, "sdf": str(sdf.resolve())}, spec=s.spec.model_copy(update={"sdf": str(sdf.resolve())})) for s in specs]
     if only:
         pats = [s.strip() for s in only.split(",") if s.strip()]
         specs = [s for s in specs if any(fnmatch.fnmatchcase(s.name, p) for p in pats)]

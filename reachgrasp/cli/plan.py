@@ -1,63 +1,70 @@
 """CLI commands: ``reachgrasp plan`` (SA-Ours / SA-C&P grasp planning) and ``reachgrasp rank`` (score given grasps).
 
-Heavy modules are imported inside each command. Bad input prints one line on stderr naming the option and exits
-with code 2. ``--json`` prints one JSON document on stdout; the progress bar goes to stderr.
+Both build a :class:`~reachgrasp.models.SceneSpec` from the options and go through the same validation as scene
+files and the HTTP service. Bad input prints one line on stderr naming the option and exits with code 2.
+``--json`` prints one JSON document on stdout; the progress bar goes to stderr.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, NoReturn, Optional
+from typing import Any, Optional
 
 import typer
 
-_OPTION_OF_FIELD = {
-    "robot": "--robot",
-    "object.mesh": "--mesh",
-    "object.pose": "--object-pose",
-    "obstacles": "--obstacles",
-    "sdf": "--sdf",
-}
-PLANNERS = ("sa-ours", "sa-cp")
+from reachgrasp.cli._common import PLANNERS, fail as _fail, fail_for, progress_bar
+
+EMBEDDINGS = ("none", "paper", "hand", "arm")
 
 
-def _fail(msg: str) -> NoReturn:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
-
-
-def _scene(robot: str, mesh: Path, object_pose: str, obstacles: Optional[Path], sdf: Optional[Path], need_sdf: bool) -> Any:
-    """Build the Scene; every failure becomes a one-line error naming the option."""
-    from reachgrasp.scene import Scene, SceneError, parse_pose
-
+def _read_obstacles(path: Path) -> list[Any]:
+    if not path.is_file():
+        _fail(f"--obstacles: file not found: {path}")
     try:
-        parse_pose(object_pose, "object.pose")  # cheap checks before loading anything heavy
-        if not mesh.is_file():
-            raise SceneError("object.mesh", f"file not found: {mesh}")
-        if obstacles is not None and not obstacles.is_file():
-            raise SceneError("obstacles", f"file not found: {obstacles}")
-        if sdf is not None and not sdf.is_file():
-            raise SceneError("sdf", f"file not found: {sdf}")
-        d = {"robot": robot, "object": {"mesh": str(mesh), "pose": object_pose}}
-        sdf_arg: Any = str(sdf) if sdf is not None else "default"
+        if path.suffix.lower() == ".toml":
+            import tomllib
+
+            data: Any = tomllib.loads(path.read_text())
+        else:
+            data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        _fail(f"--obstacles: cannot parse {path} ({e})")
+    items = data.get("obstacles") if isinstance(data, dict) else data
+    if not isinstance(items, list):
+        _fail(f"--obstacles: {path}: expected an 'obstacles' list")
+    out = []
+    for ob in items:  # mesh paths relative to the obstacles file
+        if isinstance(ob, dict) and ob.get("type") == "mesh":
+            ob = dict(ob)
+            ref = ob.pop("path", None) or ob.get("mesh")
+            if isinstance(ref, str) and not Path(ref).is_absolute():
+                ref = str(path.parent / ref)
+            ob["mesh"] = ref
+        out.append(ob)
+    return out
+
+
+def _scene(robot: str, mesh: Path, object_pose: str, obstacles: Optional[Path], sdf: Optional[Path],
+           need_sdf: bool, embedding: str = "none") -> Any:  # fmt: skip
+    """Build the Scene through SceneSpec; every failure becomes a one-line error naming the option."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.scene import Scene
+
+    d: dict[str, Any] = {"robot": robot, "object": {"mesh": str(mesh), "pose": object_pose}, "embedding": embedding,
+                         "sdf": str(sdf) if sdf is not None else "default"}  # fmt: skip
+    if obstacles is not None:
+        d["obstacles"] = _read_obstacles(obstacles)
+    try:
         try:
-            scene = Scene.from_dict(d, sdf=sdf_arg)
-        except SceneError as e:
+            return Scene.from_spec(d)
+        except ReachgraspError as e:
             if e.field != "sdf" or sdf is not None or need_sdf:
                 raise
             typer.echo(f"warning: {e.reason}; planning without reachability (R is reported as null)", err=True)
-            scene = Scene.from_dict(d, sdf=None)
-        if obstacles is not None:
-            from reachgrasp.obstacles import load_obstacles
-
-            try:
-                scene.obstacles = load_obstacles(obstacles)
-            except ValueError as e:
-                raise SceneError("obstacles", str(e)) from None
-        return scene
-    except SceneError as e:
-        _fail(f"{_OPTION_OF_FIELD.get(e.field, e.field)}: {e.reason}")
+            return Scene.from_spec({**d, "sdf": None})
+    except ReachgraspError as e:
+        fail_for(e)
 
 
 def _emit(data: Any, as_json: bool, lines: list[str]) -> None:
@@ -68,48 +75,61 @@ def _emit(data: Any, as_json: bool, lines: list[str]) -> None:
             typer.echo(line)
 
 
+def _fmt(x: float | None, spec: str, none: str = "-") -> str:
+    return none if x is None else format(x, spec)
+
+
 def plan_command(
     robot: str = typer.Option(..., "--robot", help="Robot name (robots/<name>) or config path, e.g. fetch."),
     mesh: Path = typer.Option(..., "--mesh", help="Object mesh (STL, OBJ, PLY or GLB), metres."),
     object_pose: str = typer.Option(..., "--object-pose", help='Object pose in the base frame: "x y z qx qy qz qw" (or 6 values x y z roll pitch yaw).'),
-    obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml with an 'obstacles' list)."),
+    obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml with an 'obstacles' list), base frame."),
+    embedding: str = typer.Option("none", "--embedding", help="How obstacles enter the reachability SDF: none, paper (the paper's: grown by the hand radius), hand, arm."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped reachability space)."),
     planner: str = typer.Option("sa-ours", "--planner", help="sa-ours (reachability-aware) or sa-cp (GraspIt contacts + potential)."),
-    steps: int = typer.Option(10000, "--steps", help="Annealing iterations per chain (the paper: 10000 or 40000)."),
+    steps: int = typer.Option(10000, "--steps", help="Annealing iterations (the paper: 10000 or 40000)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same inputs + seed = same grasps)."),
-    chains: int = typer.Option(1, "--chains", help="Independent annealing chains, run in parallel processes."),
     n_grasps: int = typer.Option(20, "--n-grasps", help="Grasps returned (GraspIt: 20)."),
     candidates: Optional[int] = typer.Option(None, "--candidates", help="Best-list size the hand is closed from (default 3 x --n-grasps; GraspIt: = --n-grasps)."),
     reachable_first: bool = typer.Option(True, "--reachable-first/--energy-order", help="Return SDF-reachable candidates (R > 0, sa-ours) and closed force-closure grasps first, or pure annealing-energy order (GraspIt!)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the ranked grasps as JSON on stdout."),
+    pregrasp_distance: float = typer.Option(0.10, "--pregrasp-distance", help="Pre-grasp: the palm backed off along the approach by this distance (m)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
 ) -> None:
     """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (SDF-reachable first for sa-ours, then closed force closure, then energy)."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.models import PlanRequest, validate
+
     if planner not in PLANNERS:
         _fail(f"--planner: unknown planner {planner!r}; choose one of {list(PLANNERS)}")
-    if steps < 0:
-        _fail(f"--steps: must be >= 0, got {steps}")
-    if chains < 1:
-        _fail(f"--chains: must be >= 1, got {chains}")
-    if n_grasps < 1:
-        _fail(f"--n-grasps: must be >= 1, got {n_grasps}")
-    if candidates is not None and candidates < n_grasps:
-        _fail(f"--candidates: must be >= --n-grasps ({n_grasps}), got {candidates}")
-    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours")
+    if embedding not in EMBEDDINGS:
+        _fail(f"--embedding: unknown embedding {embedding!r}; choose one of {list(EMBEDDINGS)}")
+    try:
+        req = validate(PlanRequest, {"planner": planner, "steps": steps, "n_grasps": n_grasps, "seed": seed, "candidates": candidates,
+                                     "reachable_first": reachable_first, "closure_first": reachable_first,
+                                     "pregrasp_distance": pregrasp_distance}, "request")  # fmt: skip
+    except ReachgraspError as e:
+        fail_for(e)
+    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours", embedding=embedding)
     from reachgrasp.grasping.planner import plan
 
+    on_progress, close = progress_bar(progress)
     try:
-        res = plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains, progress=progress,
-                   candidates=candidates, reachable_first=reachable_first, closure_first=reachable_first)
-    except ValueError as e:
-        _fail(str(e))
-    lines = [f"{len(res.grasps)} grasps ({planner}, {steps} steps, seed {seed}, {res.seconds:.2f} s)",
-             "rank  energy      R        epsilon   volume     position_base"]
+        res = plan(scene, req, on_progress=on_progress)
+    except ReachgraspError as e:
+        fail_for(e)
+    finally:
+        close()
+    lines = [f"{res.n_returned} of {res.n_requested} grasps ({planner}, {steps} steps, seed {seed}, embedding {res.embedding}, "
+             f"{res.seconds:.2f} s); poses in {res.base_frame}, metres",  # fmt: skip
+             "rank  energy      R        fc  epsilon   volume     position_base"]
     for g in res.grasps:
-        R = "   -   " if g.R is None else f"{g.R:7.3f}"
         p = " ".join(f"{v:.3f}" for v in g.pose_in_base.position)
-        lines.append(f"{g.rank:4d}  {g.energy:10.4f}  {R}  {g.epsilon:8.4f}  {g.volume:9.3e}  {p}")
-    _emit(res.to_dict(), as_json, lines)
+        lines.append(f"{g.rank:4d}  {g.energy:10.4f}  {_fmt(g.R, '7.3f', '   -   ')}  {'y' if g.force_closure else 'n':>2}  "
+                     f"{_fmt(g.epsilon, '8.4f', '    -   ')}  {_fmt(g.volume, '9.3e', '    -    ')}  {p}")  # fmt: skip
+    if res.shortfall_reason:
+        lines.append(f"note: {res.shortfall_reason}")
+    _emit(res.model_dump(mode="json"), as_json, lines)
 
 
 def rank_command(
@@ -118,12 +138,16 @@ def rank_command(
     object_pose: str = typer.Option(..., "--object-pose", help='Object pose in the base frame: "x y z qx qy qz qw".'),
     grasps: Path = typer.Option(..., "--grasps", help="JSON list of grasps (pose_in_object + dofs), or a `plan --json` output."),
     obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml)."),
+    embedding: str = typer.Option("none", "--embedding", help="none, paper, hand or arm (as for plan)."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped space)."),
     energy: str = typer.Option("sa-ours", "--energy", help="sa-ours or sa-cp."),
     reachable_only: bool = typer.Option(False, "--reachable-only", help="Drop grasps with R <= 0."),
+    close: bool = typer.Option(False, "--close", help="Also close the hand on each grasp and report the closed grasp's force closure (~40 ms per grasp)."),
     as_json: bool = typer.Option(False, "--json", help="Print the ranking as JSON."),
 ) -> None:
-    """Rank given grasps by the combined energy (batched), optionally keeping only reachable ones."""
+    """Rank given grasps by the planner's energy (batched), optionally keeping only reachable ones."""
+    from reachgrasp.errors import ReachgraspError
+
     if energy not in PLANNERS:
         _fail(f"--energy: unknown energy {energy!r}; choose one of {list(PLANNERS)}")
     if not grasps.is_file():
@@ -135,18 +159,17 @@ def rank_command(
     items = data.get("grasps") if isinstance(data, dict) else data
     if not isinstance(items, list):
         _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
-    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=energy == "sa-ours" or reachable_only)
+    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=energy == "sa-ours" or reachable_only, embedding=embedding)
     from reachgrasp.grasping.planner import rank
 
     try:
-        ranked = rank(scene, items, reachable_only=reachable_only, energy=energy)
-    except (ValueError, KeyError, TypeError) as e:
+        ranked = rank(scene, {"grasps": items, "reachable_only": reachable_only, "energy": energy, "close": close})
+    except ReachgraspError as e:
         _fail(f"--grasps: {e}")
-    lines = ["rank  index  energy      R        force_closure"]
-    for i, r in enumerate(ranked):
-        R = "   -   " if r.R is None else f"{r.R:7.3f}"
-        lines.append(f"{i:4d}  {r.index:5d}  {r.energy:10.4f}  {R}  {r.force_closure}")
-    _emit({"energy": energy, "reachable_only": reachable_only, "ranked": [r.to_dict() for r in ranked]}, as_json, lines)
+    lines = ["rank  index  energy      R        virtual_fc  closed_fc"]
+    for r in ranked:
+        lines.append(f"{r.rank:4d}  {r.index:5d}  {r.energy:10.4f}  {_fmt(r.R, '7.3f', '   -   ')}  {str(r.virtual_force_closure):>10}  {r.force_closure}")
+    _emit({"energy": energy, "reachable_only": reachable_only, "ranked": [r.model_dump(mode="json") for r in ranked]}, as_json, lines)
 
 
 def register(app: typer.Typer) -> None:

@@ -13,10 +13,9 @@ from typing import Any, Optional
 
 import typer
 
+from reachgrasp.cli._common import fail as _fail
 
-def _fail(msg: str) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
+
 
 
 def _parse_rpy(text: str) -> tuple[float, float, float]:

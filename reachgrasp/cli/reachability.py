@@ -13,14 +13,13 @@ from typing import Any, Optional
 
 import typer
 
+from reachgrasp.cli._common import fail as _fail
+
 reach_app = typer.Typer(
     help="Offline reachability spaces: build on a pose grid, inspect, query stored labels.", no_args_is_help=True
 )
 
 
-def _fail(msg: str) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
 
 
 def _emit(data: dict[str, Any], as_json: bool) -> None:

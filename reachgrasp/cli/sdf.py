@@ -13,13 +13,12 @@ from typing import Any, Optional
 
 import typer
 
+from reachgrasp.cli._common import fail as _fail
+
 sdf_app = typer.Typer(help="Reachability signed distance fields: build from a reachability space, inspect, plot, evaluate.",
                       no_args_is_help=True)
 
 
-def _fail(msg: str) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
 
 
 def _number(text: str, name: str, positive: bool = True) -> float:

@@ -107,8 +107,8 @@ def grasp_from_palm(robot: Any, T_base_palm: Any, dofs: Sequence[float], pregras
                     T_base_object: Any | None = None, hand: Any | None = None, energy: float = 0.0) -> Any:
     """A :class:`reachgrasp.grasping.planner.Grasp` from a palm pose (``T_base_palm`` 4x4) and closed hand DOFs, for tests and
     hand-made evaluations: ``ee_pose = T_base_palm @ inv(T_ee_palm)``; ``pose_in_object`` from ``T_base_object``
-    (identity if None); ``pregrasp_dofs`` default to the closed DOFs; epsilon/volume unknown (-1 / 0)."""
-    from reachgrasp.grasping.planner import Grasp, Pose
+    (identity if None); ``pregrasp_dofs`` default to the closed DOFs; quality unknown (no force closure claimed)."""
+    from reachgrasp.models import Grasp, Pose
     from reachgrasp.rotations import invert_transform
 
     T_bp = np.asarray(T_base_palm, dtype=np.float64)
@@ -121,17 +121,26 @@ def grasp_from_palm(robot: Any, T_base_palm: Any, dofs: Sequence[float], pregras
         hand = Hand.load(robot, with_contacts=False)
     q = hand.joint_values(np.asarray(d))[0]
     joint_values = {j: float(v) for j, v in zip(hand.joint_names, q)}
+    T_be = T_bp @ invert_transform(robot.T_ee_palm)
     return Grasp(
+        rank=0,
         energy=float(energy),
         pose_in_object=Pose.from_matrix(invert_transform(T_bo) @ T_bp),
         pose_in_base=Pose.from_matrix(T_bp),
-        ee_pose=Pose.from_matrix(T_bp @ invert_transform(robot.T_ee_palm)),
+        ee_pose=Pose.from_matrix(T_be),
+        pregrasp_pose=Pose.from_matrix(T_bp),
+        pregrasp_ee_pose=Pose.from_matrix(T_be),
+        approach_direction=tuple(float(v) for v in T_bp[:3, :3] @ hand.T_palm_approach[:3, 2]),
         dofs=d,
         joint_values=joint_values,
         amplitudes=[float(v) for v in hand.amplitudes_from_dofs(np.asarray(d))[0]],
         pregrasp_dofs=[float(v) for v in (d if pregrasp_dofs is None else np.asarray(pregrasp_dofs).reshape(-1))],
-        epsilon=-1.0,
-        volume=0.0,
+        virtual_force_closure=False,
+        force_closure=False,
+        epsilon=None,
+        volume=None,
         R=None,
-        in_collision=False,
+        reachable=None,
+        reachability_test=None,
+        n_contacts=0,
     )

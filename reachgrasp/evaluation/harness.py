@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from reachgrasp.evaluation.scenes import SceneSpec
+from reachgrasp.evaluation.scenes import SceneEntry
 
 __all__ = [
     "PLANNERS",
@@ -81,7 +81,6 @@ class EvalSettings:
     lift: bool = True
     lift_height: float = 0.10
     hold_seconds: float = 1.0
-    chains: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -104,16 +103,16 @@ class RunKey:
 
 
 # -- backends (real ones imported lazily; tests pass fakes) -------------------------------------------------------
-def _real_build_scene(spec: SceneSpec) -> Any:
+def _real_build_scene(spec: SceneEntry) -> Any:
     from reachgrasp.evaluation.scenes import build_scene
 
     return build_scene(spec)
 
 
-def _real_plan(scene: Any, planner: str, steps: int, n_grasps: int, seed: int, chains: int) -> Any:
+def _real_plan(scene: Any, planner: str, steps: int, n_grasps: int, seed: int) -> Any:
     from reachgrasp.grasping.planner import plan
 
-    return plan(scene, planner, steps=steps, n_grasps=n_grasps, seed=seed, chains=chains)
+    return plan(scene, planner=planner, steps=steps, n_grasps=n_grasps, seed=seed)
 
 
 def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
@@ -139,7 +138,7 @@ def _real_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float, hold_
     return simulate_lift(scene, grasp, mass_kg, lift_height=lift_height, hold_seconds=hold_seconds, seed=seed)
 
 
-def _real_mass(spec: SceneSpec) -> float:
+def _real_mass(spec: SceneEntry) -> float:
     from reachgrasp.evaluation.lift import ycb_mass
 
     return float(ycb_mass(spec.mesh_path))
@@ -153,55 +152,21 @@ def _real_embed(scene: Any, mode: str) -> Any:
 class Backends:
     """The functions a run calls (module-level functions, so they pickle to spawned workers)."""
 
-    build_scene: Callable[[SceneSpec], Any] = _real_build_scene
+    build_scene: Callable[[SceneEntry], Any] = _real_build_scene
     plan: Callable[..., Any] = _real_plan
     grasp_ik: Callable[[Any, Sequence[Any]], list[Any]] = _real_grasp_ik
     motion: Callable[..., Any] = _real_motion
     lift: Callable[..., Any] = _real_lift
-    mass: Callable[[SceneSpec], float] = _real_mass
+    mass: Callable[[SceneEntry], float] = _real_mass
     embed: Callable[[Any, str], Any] = _real_embed
 
 
 def embedded_sdf(scene: Any, mode: str) -> Any:
-    """The scene's SDF with its obstacles embedded (``mode``: paper / hand / arm, see the module docstring)."""
-    base = scene.sdf
-    robot = scene.robot
-    obstacles = list(scene.obstacles)
-    if mode == "paper":
-        # Grid positions inside an obstacle grown by robot.config.hand_radius. Without growing (the paper's text
-        # read literally) the full Fetch matrix at 10K steps was worse: 78.3 % reachable, 1.33 plan attempts,
-        # lift 0.89 vs 81.9 %, 1.00, 0.94 grown; the grown mask keeps the wrist off the table top.
-        return base.with_obstacles(obstacles, robot.config.hand_radius, mode="paper")
-    if mode == "hand":
-        from reachgrasp.evaluation.sdf_eval import hand_geometry_ee
+    """The scene's SDF with its obstacles embedded (``mode``: paper / hand / arm), by the core's
+    :func:`reachgrasp.reachability.scene_field.scene_sdf`; embedded obstacles = the scene's obstacles."""
+    from reachgrasp.reachability.scene_field import scene_sdf
 
-        return base.with_obstacles(obstacles, mode="hand", hand_geometry=hand_geometry_ee(robot))
-    if mode == "arm":
-        from reachgrasp.kinematics.collision import CollisionChecker
-        from reachgrasp.scene import DEFAULT_SPACE_NAME
-
-        space = _space(Path(robot.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz")
-        if space.grid != base.grid:
-            raise ValueError("sa-ours-arm needs the scene's SDF to come from the robot's shipped space (sdf = 'default')")
-        checker = CollisionChecker(robot, obstacles)
-
-        def arm_collides(idx: Any) -> Any:
-            return checker.env_collides(space.solution_of_cells(idx))
-
-        return base.with_obstacles(obstacles, mode="arm", arm_collides=arm_collides)
-    raise ValueError(f"unknown embedding mode {mode!r}")
-
-
-_SPACES: dict[str, Any] = {}
-
-
-def _space(path: Path) -> Any:
-    from reachgrasp.reachability.space import ReachabilitySpace
-
-    key = str(path.resolve())
-    if key not in _SPACES:
-        _SPACES[key] = ReachabilitySpace.load(path)
-    return _SPACES[key]
+    return scene_sdf(scene, mode)
 
 
 # -- one run ------------------------------------------------------------------------------------------------------
@@ -212,7 +177,7 @@ class SceneCache:
         self.backends, self.size = backends, size
         self._d: OrderedDict[str, tuple[str, Any, dict[str, tuple[Any, float]]]] = OrderedDict()
 
-    def get(self, spec: SceneSpec) -> tuple[Any, dict[str, tuple[Any, float]]]:
+    def get(self, spec: SceneEntry) -> tuple[Any, dict[str, tuple[Any, float]]]:
         h = spec.hash
         hit = self._d.get(spec.name)
         if hit is None or hit[0] != h:
@@ -224,7 +189,7 @@ class SceneCache:
         self._d.move_to_end(spec.name)
         return hit[1], hit[2]
 
-    def sdf_for(self, spec: SceneSpec, planner: str) -> tuple[Any, Any, float]:
+    def sdf_for(self, spec: SceneEntry, planner: str) -> tuple[Any, Any, float]:
         """(scene, SDF to plan with, embedding seconds) -- the embedding is computed once per scene and mode."""
         scene, sdfs = self.get(spec)
         scene.sdf = sdfs[""][0]  # embed from the unembedded field
@@ -250,7 +215,7 @@ def _as_float(x: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def run_one(spec: SceneSpec, planner: str, steps: int, seed: int, settings: EvalSettings, cache: SceneCache,
+def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: EvalSettings, cache: SceneCache,
             robot_name: str = "") -> dict[str, Any]:  # fmt: skip
     """One run -> its record (module docstring). Exceptions are caught into ``error`` (the run is retried later)."""
     b = cache.backends
@@ -267,15 +232,15 @@ def run_one(spec: SceneSpec, planner: str, steps: int, seed: int, settings: Eval
         # unembedded one, which only feeds the reported R of its grasps).
         scene.sdf = sdf
         t0 = time.perf_counter()
-        res = b.plan(scene, base_planner(planner), int(steps), settings.n_grasps, int(seed), settings.chains)
+        res = b.plan(scene, base_planner(planner), int(steps), settings.n_grasps, int(seed))
         rec["plan_seconds"] = time.perf_counter() - t0
         grasps = list(res.grasps)
         rec["n_grasps"] = len(grasps)
         rec["dropped_in_collision"] = int(getattr(res, "dropped_in_collision", 0))
         Rs = [g.R for g in grasps if getattr(g, "R", None) is not None]
         rec["sdf_reachable"] = (sum(r > 0 for r in Rs) / len(Rs)) if Rs else None
-        rec["mean_epsilon"] = float(np.mean([g.epsilon for g in grasps])) if grasps else None
-        rec["force_closure"] = (sum(g.epsilon > 0 for g in grasps) / len(grasps)) if grasps else None
+        rec["mean_epsilon"] = float(np.mean([g.epsilon or 0.0 for g in grasps])) if grasps else None
+        rec["force_closure"] = (sum(bool(g.force_closure) for g in grasps) / len(grasps)) if grasps else None
         # 2. ground truth
         t0 = time.perf_counter()
         gt = b.grasp_ik(scene, grasps) if grasps else []
@@ -385,12 +350,12 @@ def _clean(rec: dict[str, Any]) -> dict[str, Any]:
     return c(rec)
 
 
-def matrix_keys(specs: Sequence[SceneSpec], planners: Sequence[str], steps: Sequence[int], seeds: Sequence[int]) -> list[tuple[SceneSpec, RunKey]]:
+def matrix_keys(specs: Sequence[SceneEntry], planners: Sequence[str], steps: Sequence[int], seeds: Sequence[int]) -> list[tuple[SceneEntry, RunKey]]:
     """All runs of the matrix, ordered scene-major (a worker reuses its loaded scene and embedded SDFs)."""
     return [(s, RunKey(s.name, p, int(n), int(sd))) for s in specs for p in planners for n in steps for sd in seeds]
 
 
-def is_done(rec: dict[str, Any] | None, spec: SceneSpec) -> bool:
+def is_done(rec: dict[str, Any] | None, spec: SceneEntry) -> bool:
     return rec is not None and rec.get("error") is None and rec.get("scene_hash") == spec.hash
 
 
@@ -409,12 +374,12 @@ def _init_worker(robot_name: str, backends: Backends) -> None:
     _WORKER["robot"] = robot_name
 
 
-def _worker_run(spec: SceneSpec, planner: str, steps: int, seed: int, settings: EvalSettings) -> dict[str, Any]:
+def _worker_run(spec: SceneEntry, planner: str, steps: int, seed: int, settings: EvalSettings) -> dict[str, Any]:
     return run_one(spec, planner, steps, seed, settings, _WORKER["cache"], _WORKER["robot"])
 
 
 def run_matrix(
-    specs: Sequence[SceneSpec],
+    specs: Sequence[SceneEntry],
     robot: str,
     planners: Sequence[str],
     steps: Sequence[int],

@@ -6,8 +6,8 @@ File format (TOML or JSON; relative paths inside are relative to the file)::
     name = "006_mustard_bottle_far0"      # unique; keys the run records (default: "scene<index>")
     kind = "far"                          # optional free-form tag (the shipped files: "far" / "near")
     robot = "fetch"
-    sdf = "default"                       # optional, as in Scene.from_dict
-    object = { mesh = "../objects/006_mustard_bottle/mesh.obj", pose = [0.97, -0.33, 0.72, 0, 0, 0.95, 0.33] }
+    sdf = "default"                       # optional: "default" (the robot's shipped space), a local SDF file, or omitted
+    object = { mesh = "../objects/006_mustard_bottle/mesh.obj", pose = [0.97, -0.33, 0.72, 0, 0, 0.9463, 0.3233] }
 
     [[scenes.obstacles]]                  # zero or more reachgrasp.obstacles dicts
     type = "box"
@@ -15,7 +15,7 @@ File format (TOML or JSON; relative paths inside are relative to the file)::
     pose = [0.82, 0.0, 0.70, 0, 0, 0, 1]
 
 JSON: ``{"scenes": [ {...}, ... ]}`` or a bare list. Everything except ``name`` and ``kind`` is passed to
-:meth:`Scene.from_dict` unchanged.
+:meth:`Scene.from_spec` (one :class:`~reachgrasp.models.SceneSpec` per entry).
 
 :func:`load_scene_file` validates cheaply (no robot model, no mesh loading): robot name, object mesh file exists,
 poses parse, obstacles parse, names unique. Errors are :class:`SceneFileError` naming the scene index and field,
@@ -32,7 +32,7 @@ from typing import Any
 
 from reachgrasp.errors import ReachgraspError
 
-__all__ = ["SceneSpec", "SceneFileError", "load_scene_file", "parse_scene_list", "build_scene", "META_FIELDS"]
+__all__ = ["SceneEntry", "SceneFileError", "load_scene_file", "parse_scene_list", "build_scene", "META_FIELDS"]
 
 META_FIELDS = ("name", "kind")
 """Evaluation-only fields of a scene entry; stripped before :meth:`Scene.from_dict`."""
@@ -48,14 +48,16 @@ class SceneFileError(ReachgraspError):
 
 
 @dataclass(frozen=True)
-class SceneSpec:
-    """One validated scene entry: ``data`` is the Scene dict (without name/kind), paths relative to ``base_dir``."""
+class SceneEntry:
+    """One validated scene entry: ``spec`` is its :class:`~reachgrasp.models.SceneSpec`, ``data`` the raw dict
+    (without name/kind), relative paths against ``base_dir``."""
 
     index: int
     name: str
     kind: str
     data: dict
     base_dir: Path
+    spec: Any = None
 
     @property
     def robot(self) -> str:
@@ -95,13 +97,13 @@ def _read(path: Path) -> Any:
         raise SceneFileError(None, "", f"{path}: cannot parse ({e})") from None
 
 
-def load_scene_file(path: str | Path, robot: str | None = None) -> list[SceneSpec]:
+def load_scene_file(path: str | Path, robot: str | None = None) -> list[SceneEntry]:
     """Read and validate a scene file (module docstring). ``robot``: every scene must use this robot."""
     p = Path(path)
     return parse_scene_list(_read(p), p.parent, robot)
 
 
-def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) -> list[SceneSpec]:
+def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) -> list[SceneEntry]:
     """Validate an already-parsed scene list (``{"scenes": [...]}`` or a list)."""
     from reachgrasp.kinematics.robot import find_robot_config
 
@@ -111,7 +113,7 @@ def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) 
         raise SceneFileError(None, "", f"unknown top-level field(s) {sorted(set(data) - {'scenes'})}; expected only 'scenes'")
     if not isinstance(items, list) or not items:
         raise SceneFileError(None, "", "expected a non-empty list of scenes ([[scenes]] tables)")
-    out: list[SceneSpec] = []
+    out: list[SceneEntry] = []
     names: dict[str, int] = {}
     robot_ok: dict[str, str | None] = {}
     for i, d in enumerate(items):
@@ -127,22 +129,20 @@ def parse_scene_list(data: Any, base_dir: str | Path, robot: str | None = None) 
         if not isinstance(kind, str):
             raise SceneFileError(i, "kind", f"expected a string, got {kind!r}")
         data_i = {k: v for k, v in d.items() if k not in META_FIELDS}
-        _validate(i, data_i, base, robot, robot_ok, find_robot_config)
-        out.append(SceneSpec(i, name, kind, data_i, base))
+        out.append(SceneEntry(i, name, kind, data_i, base, _validate(i, data_i, base, robot, robot_ok, find_robot_config)))
     return out
 
 
-def _validate(i: int, d: dict, base: Path, robot: str | None, robot_ok: dict, find_robot_config: Any) -> None:
-    from reachgrasp.obstacles import obstacle_from_dict
-    from reachgrasp.scene import SceneError, parse_pose
+def _validate(i: int, d: dict, base: Path, robot: str | None, robot_ok: dict, find_robot_config: Any) -> Any:
+    """One entry through :class:`~reachgrasp.models.SceneSpec`, plus the cheap file checks (robot known, mesh and
+    SDF files exist); no robot model or mesh is loaded."""
+    from reachgrasp.models import MeshObstacle, SceneSpec, validate
 
-    known = {"robot", "object", "obstacles", "sdf", "mesh", "object_pose"}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise SceneFileError(i, "", f"unknown field(s) {unknown}; allowed: {sorted(known | set(META_FIELDS))}")
-    r = d.get("robot")
-    if not isinstance(r, str) or not r:
-        raise SceneFileError(i, "robot", "required field is missing" if r is None else f"expected a robot name, got {r!r}")
+    try:
+        spec = validate(SceneSpec, d)
+    except ReachgraspError as e:
+        raise SceneFileError(i, e.field if e.field != "scene" else "", e.reason) from None
+    r = spec.robot
     if r not in robot_ok:
         try:
             find_robot_config(r)
@@ -153,54 +153,24 @@ def _validate(i: int, d: dict, base: Path, robot: str | None, robot_ok: dict, fi
         raise SceneFileError(i, "robot", f"unknown robot {r!r} ({robot_ok[r]})")
     if robot is not None and Path(r).name != Path(robot).name and r != robot:
         raise SceneFileError(i, "robot", f"scene is for {r!r}, but the evaluation robot is {robot!r}")
-    obj = d.get("object", {})
-    if not isinstance(obj, dict):
-        raise SceneFileError(i, "object", "expected a table with 'mesh' and 'pose'")
-    unknown_obj = sorted(set(obj) - {"mesh", "pose", "collision_mesh"})
-    if unknown_obj:
-        raise SceneFileError(i, "object", f"unknown field(s) {unknown_obj}; allowed: ['collision_mesh', 'mesh', 'pose']")
-    mesh = obj.get("mesh", d.get("mesh"))
-    pose = obj.get("pose", d.get("object_pose"))
-    if mesh is None:
-        raise SceneFileError(i, "object.mesh", "required field is missing")
-    if not isinstance(mesh, str):
-        raise SceneFileError(i, "object.mesh", f"expected a file path, got {mesh!r}")
-    mp = Path(mesh) if Path(mesh).is_absolute() else base / mesh
-    if not mp.is_file():
-        raise SceneFileError(i, "object.mesh", f"file not found: {mp}")
-    cm = obj.get("collision_mesh")
-    if isinstance(cm, str) and cm != "none":
-        cp = Path(cm) if Path(cm).is_absolute() else base / cm
-        if not cp.is_file():
-            raise SceneFileError(i, "object.collision_mesh", f"file not found: {cp}")
-    if pose is None:
-        raise SceneFileError(i, "object.pose", "required field is missing")
-    try:
-        parse_pose(pose, "object.pose")
-    except SceneError as e:
-        raise SceneFileError(i, "object.pose", e.reason) from None
-    obs = d.get("obstacles", [])
-    if not isinstance(obs, list):
-        raise SceneFileError(i, "obstacles", f"expected a list of obstacle tables, got {type(obs).__name__}")
-    for j, ob in enumerate(obs):
-        try:
-            obstacle_from_dict(ob, base_dir=base)
-        except ValueError as e:
-            raise SceneFileError(i, f"obstacles[{j}]", str(e)) from None
-    sdf = d.get("sdf", "default")
-    if sdf is not None and not isinstance(sdf, str):
-        raise SceneFileError(i, "sdf", f"expected a file path, 'default' or null, got {sdf!r}")
-    if isinstance(sdf, str) and sdf != "default":
-        sp = Path(sdf) if Path(sdf).is_absolute() else base / sdf
-        if not sp.is_file():
-            raise SceneFileError(i, "sdf", f"file not found: {sp}")
+    refs = [("object.mesh", spec.object.mesh)]
+    if spec.object.collision_mesh not in (None, "none"):
+        refs.append(("object.collision_mesh", spec.object.collision_mesh))
+    refs += [(f"obstacles[{j}].mesh", ob.mesh) for j, ob in enumerate(spec.obstacles) if isinstance(ob, MeshObstacle)]
+    if spec.sdf not in (None, "default"):
+        refs.append(("sdf", spec.sdf))
+    for field_name, ref in refs:
+        fp = Path(ref) if Path(ref).is_absolute() else base / ref
+        if not fp.is_file():
+            raise SceneFileError(i, field_name, f"file not found: {fp}")
+    return spec
 
 
-def build_scene(spec: SceneSpec, sdf: Any = "from-dict") -> Any:
-    """The planner's :class:`~reachgrasp.scene.Scene` for a spec (the robot model is loaded once per process)."""
-    from reachgrasp.scene import Scene, SceneError
+def build_scene(entry: SceneEntry, sdf: Any = "spec", resources: Any = None) -> Any:
+    """The planner's :class:`~reachgrasp.scene.Scene` for an entry (robots and fields from ``resources``)."""
+    from reachgrasp.scene import Scene
 
     try:
-        return Scene.from_dict(spec.data, base_dir=spec.base_dir, sdf=sdf)
-    except SceneError as e:
-        raise SceneFileError(spec.index, e.field, e.reason) from None
+        return Scene.from_spec(entry.spec, resources=resources, sdf=sdf, base_dir=entry.base_dir)
+    except ReachgraspError as e:
+        raise SceneFileError(entry.index, e.field, e.reason) from None

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.reachability.scene_field import hand_geometry_ee
 from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -602,27 +603,6 @@ def _json_default(o: Any) -> Any:
 def scene_path(robot_name: str, scene: str) -> Path:
     """``scenes/sdf_<scene>_<robot>.toml`` of the repository (e.g. scene "obstacles")."""
     return Path(__file__).resolve().parents[2] / "scenes" / f"sdf_{scene}_{robot_name}.toml"
-
-
-def hand_geometry_ee(robot: "Robot") -> list[tuple[Any, _F]]:
-    """The hand's collision geometry as [(coal geometry, T_ee_geom)] in the robot's ee frame.
-
-    From :class:`reachgrasp.grasping.hand.Hand` (convex hulls of the hand links' URDF collision meshes, in the palm frame),
-    with the hand open as in the robot's ``fixed_joints`` (else fully open), moved into the ee frame (the
-    reachability space's frame; identity for Fetch, where palm = ee = wrist_roll_link).
-    """
-    from reachgrasp.grasping.hand import Hand
-
-    hand = Hand.load(robot.config, with_contacts=False)
-    fixed = robot.config.fixed_joints
-    dofs = hand.clamp([fixed.get(d.drive, hi) for d, hi in zip(hand.config.dofs, hand.dof_upper)])
-    T_ee_palm = np.eye(4)
-    if robot.config.palm_frame != robot.config.ee_frame:
-        q0 = np.clip(np.zeros((1, robot.n_dof)), robot.lower, robot.upper)
-        T_ee = robot.fk(q0)[0]
-        T_palm = robot.fk(q0, frame=robot.config.palm_frame)[0]
-        T_ee_palm = np.linalg.inv(T_ee) @ T_palm
-    return [(g, T_ee_palm @ T) for g, T in hand.collision_objects(dofs)]
 
 
 OBSTACLE_MODES = ("none", "paper", "hand", "arm", "arm_ik")

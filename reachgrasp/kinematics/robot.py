@@ -436,12 +436,10 @@ def _to_convex_hulls(geom: Any, keep: set[str], frames: Any) -> None:
             obj.geometry = g.convex
 
 
-_CACHE: dict[tuple[str, str | None], Robot] = {}
-
-
 def load_robot(name_or_path: str | Path, group: str | None = None) -> Robot:
-    """Load (once per process) and return a :class:`Robot`."""
-    key = (str(find_robot_config(name_or_path).resolve()), group)
-    if key not in _CACHE:
-        _CACHE[key] = Robot.load(name_or_path, group=group)
-    return _CACHE[key]
+    """The :class:`Robot` for a name or ``robot.toml`` path, loaded once per process (through
+    :func:`reachgrasp.resources.default_resources`; pass a :class:`~reachgrasp.resources.Resources` around
+    instead where the caller owns the cache)."""
+    from reachgrasp.resources import default_resources
+
+    return default_resources().robot(str(name_or_path), group)
