@@ -21,5 +21,21 @@ for _module in (reachability, sdf, plan, plots, eval):
     _module.register(app)
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from reachgrasp import __version__
+
+        typer.echo(f"reachgrasp {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print 'reachgrasp <version>' and exit."),  # fmt: skip
+) -> None:
+    """Workspace-aware online grasp planning: reachability spaces, reachability SDFs, grasp planning."""
+
+
 def main() -> None:
     app()

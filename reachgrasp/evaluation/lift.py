@@ -79,7 +79,7 @@ class LiftResult:
 def ycb_mass(object_id_or_path: str | Path) -> float:
     """Mass (kg) from an object's ``PROVENANCE.md`` ("Mass (kg): 0.411"). Accepts the object directory, any file in
     it (e.g. its mesh), the PROVENANCE.md itself, or a YCB id/name such as ``"003_cracker_box"`` (looked up in
-    the repository's ``objects/``)."""
+    the bundled objects, :func:`reachgrasp.data.bundled_objects_dir`)."""
     p = Path(object_id_or_path)
     candidates = []
     if p.is_file():
@@ -87,7 +87,9 @@ def ycb_mass(object_id_or_path: str | Path) -> float:
     elif p.is_dir():
         candidates.append(p / "PROVENANCE.md")
     else:
-        root = Path(__file__).resolve().parents[2] / "objects"
+        from reachgrasp.data import bundled_objects_dir
+
+        root = bundled_objects_dir()
         candidates.append(root / str(object_id_or_path) / "PROVENANCE.md")
         if root.is_dir():
             candidates += sorted(root.glob(f"*{object_id_or_path}*/PROVENANCE.md"))

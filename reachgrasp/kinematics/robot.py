@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from reachgrasp.data import bundled_robots_dir
 from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,7 +45,7 @@ class RobotConfigError(ReachgraspError):
 def robots_dirs() -> list[Path]:
     """Where robots are looked up by name: ``$REACHGRASP_ROBOTS`` (os.pathsep-separated), then the bundled ``robots/``."""
     dirs = [Path(p) for p in os.environ.get("REACHGRASP_ROBOTS", "").split(os.pathsep) if p]
-    dirs.append(Path(__file__).resolve().parents[2] / "robots")
+    dirs.append(bundled_robots_dir())
     return dirs
 
 
