@@ -202,22 +202,64 @@ def test_cli_info_query_ik(small_space, tmp_path):
     assert r.exit_code == 0 and json.loads(r.stdout.strip())["reason"] == "OUT_OF_REACH"
 
 
-def test_cli_build_small(tmp_path, monkeypatch):
-    robot_dir = tmp_path / "robots"
-    src = ROOT / "robots" / "fetch"
-    # A one-cell-column grid keeps this quick; written into a copy of the config.
+@pytest.fixture
+def tiny_fetch(tmp_path):
+    """A copy of the Fetch config with a one-cell-column grid ``tiny`` (keeps CLI builds quick)."""
     import shutil
 
-    shutil.copytree(src, robot_dir / "fetch", ignore=shutil.ignore_patterns("reachability"))
+    robot_dir = tmp_path / "robots"
+    shutil.copytree(ROOT / "robots" / "fetch", robot_dir / "fetch", ignore=shutil.ignore_patterns("reachability"))
     toml = robot_dir / "fetch" / "robot.toml"
     toml.write_text(toml.read_text() + '\n[grids.tiny]\nx = [0.5, 0.7, 0.1]\ny = [0.0, 0.1, 0.1]\nz = [0.8, 1.0, 0.1]\n'
                     'roll = ["-pi", "pi", "pi"]\npitch = ["-pi", "pi", "pi/2"]\nyaw = ["-pi", "pi", "pi/2"]\n')
+    return robot_dir / "fetch"
+
+
+def test_cli_build_small(tmp_path, tiny_fetch):
     out = tmp_path / "tiny.npz"
-    r = runner.invoke(app, ["reachability", "build", "--robot", str(robot_dir / "fetch"), "--grid", "tiny", "--out",
+    r = runner.invoke(app, ["reachability", "build", "--robot", str(tiny_fetch), "--grid", "tiny", "--out",
                             str(out), "--cache-dir", str(tmp_path / "c"), "--quiet", "--json"])
     assert r.exit_code == 0, r.output
     info = json.loads(r.stdout.strip().splitlines()[-1])
     assert info["n_poses"] == 2 * 1 * 2 * 2 * 4 * 4 and out.is_file()
+
+
+def test_cli_build_rerun_reports_the_cache(tmp_path, tiny_fetch, monkeypatch):
+    # Default cache: $REACHGRASP_CACHE, never the working directory.
+    cache, work = tmp_path / "cache", tmp_path / "work"
+    work.mkdir()
+    monkeypatch.setenv("REACHGRASP_CACHE", str(cache))
+    monkeypatch.chdir(work)
+    args = ["reachability", "build", "--robot", str(tiny_fetch), "--grid", "tiny", "--chunk-size", "16", "--quiet"]
+    r = runner.invoke(app, args + ["--out", str(tmp_path / "a.npz"), "--json"])
+    assert r.exit_code == 0, r.output
+    first = json.loads(r.stdout.strip().splitlines()[-1])
+    n = -(-first["n_poses"] // 16)
+    assert first["from_cache"] is False and first["chunks"] == first["chunks_computed"] == n
+    assert first["chunks_from_cache"] == 0 and first["build_seconds"] > 0 and first["poses_per_s"] > 0
+    assert first["cache_dir"] == str(cache) and len(list((cache / "chunks").glob("*.npz"))) == n
+    assert not any(work.iterdir())
+
+    r = runner.invoke(app, args + ["--out", str(tmp_path / "b.npz"), "--json"])
+    again = json.loads(r.stdout.strip().splitlines()[-1])
+    assert again["from_cache"] is True and again["chunks_from_cache"] == n and again["chunks_computed"] == 0
+    assert again["build_seconds"] is None and again["poses_per_s"] is None
+    assert again["n_reachable"] == first["n_reachable"]
+    # The file keeps the build cost recorded in the chunks, not only the time it took to load them.
+    b = ReachabilitySpace.load(tmp_path / "b.npz")
+    recorded = sum(ChunkResult.load(f).seconds for f in (cache / "chunks").glob("*.npz"))
+    assert b.extra["from_cache"] is True and recorded > 0 and b.build_seconds >= recorded
+
+    r = runner.invoke(app, args + ["--out", str(tmp_path / "c.npz")])
+    assert r.exit_code == 0 and "from the cache" in r.stdout and "build_seconds" not in r.stdout
+    assert f"chunks_from_cache: {n}" in r.stdout
+
+
+def test_empty_cache_setting_disables_the_chunk_cache(fetch, tmp_path, monkeypatch):
+    monkeypatch.setenv("REACHGRASP_CACHE", "")
+    monkeypatch.chdir(tmp_path)
+    sp = build_reachability(fetch, SMALL, chunk_size=96, progress=False, chunks=[0])
+    assert sp.extra["chunks_computed"] == 1 and sp.extra["from_cache"] is False and not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(

@@ -81,13 +81,15 @@ def build(
     workers: int = typer.Option(1, "--workers", "-w", help="Local worker processes."),
     group: Optional[str] = typer.Option(None, "--group", help="Planning group (e.g. arm_with_torso); default from config."),
     chunk_size: Optional[int] = typer.Option(None, "--chunk-size", help="Cells per chunk (default: whole z columns, ~5000)."),
-    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Chunk cache (default $REACHGRASP_CACHE or ./.reachgrasp_cache)."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Chunk cache (default $REACHGRASP_CACHE, else $XDG_CACHE_HOME/reachgrasp, else ~/.cache/reachgrasp)."),
     no_cache: bool = typer.Option(False, "--no-cache", help="Neither read nor write the chunk cache."),
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
-    """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk."""
+    """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk.
+
+    A build served entirely from the chunk cache reports from_cache (and no build time or rate)."""
     if workers < 1:
         _fail(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
@@ -110,10 +112,33 @@ def build(
     except ValueError as e:
         _fail(str(e))
     space.save(out)
-    info = space.info()
-    info["path"] = str(out)
-    info["poses_per_s"] = info["n_poses"] / max(info["build_seconds"], 1e-9)
-    _emit({k: info[k] for k in ("path", "robot", "group", "grid_shape", "n_poses", "n_reachable", "build_seconds", "poses_per_s")}, as_json)
+    summary = _build_summary(space, out, cache_dir, use_cache=not no_cache)
+    if as_json:
+        _emit(summary, True)
+        return
+    if summary["from_cache"]:
+        typer.echo(f"from the cache: all {summary['chunks']} chunks read from {summary['cache_dir']} (no IK solved)")
+    _emit({k: v for k, v in summary.items() if v is not None}, False)
+
+
+def _build_summary(space: Any, out: Path, cache_dir: Optional[Path], use_cache: bool) -> dict[str, Any]:
+    """What ``build`` reports. ``build_seconds`` (with the recorded time of reused chunks) and ``poses_per_s``
+    (poses solved by this run / its wall time) are None when every chunk came from the cache: that run only
+    loaded them, in ``wall_seconds``."""
+    from reachgrasp.reachability.space import default_cache_dir
+
+    info, ex = space.info(), space.extra
+    from_cache = bool(ex["from_cache"])
+    root = cache_dir if cache_dir is not None else default_cache_dir()
+    return {
+        "path": str(out), "robot": info["robot"], "group": info["group"], "grid_shape": info["grid_shape"],
+        "n_poses": info["n_poses"], "n_reachable": info["n_reachable"],
+        "from_cache": from_cache, "chunks": ex["chunks_built"], "chunks_from_cache": ex["chunks_from_cache"],
+        "chunks_computed": ex["chunks_computed"], "cache_dir": str(root) if use_cache and root is not None else None,
+        "build_seconds": None if from_cache else info["build_seconds"],
+        "poses_per_s": None if from_cache else ex["poses_computed"] / max(ex["wall_seconds"], 1e-9),
+        "wall_seconds": ex["wall_seconds"],
+    }  # fmt: skip
 
 
 @reach_app.command("info")

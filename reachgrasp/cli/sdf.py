@@ -312,7 +312,7 @@ def sweep(
     seed: int = typer.Option(0, "--seed", help="Seed of the random poses."),
     method: str = typer.Option("edt", "--method", help="edt or fmm."),
     workers: int = typer.Option(1, "--workers", "-w", help="Worker processes for reachability builds."),
-    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Reachability chunk cache (default $REACHGRASP_CACHE or ./.reachgrasp_cache)."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Reachability chunk cache (default $REACHGRASP_CACHE, else $XDG_CACHE_HOME/reachgrasp, else ~/.cache/reachgrasp)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:

@@ -272,12 +272,15 @@ _SDF_VERSION = "5"
 
 
 def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceField:
-    """:func:`build_distance_field` with an on-disk cache (float32 npz); set REACHGRASP_CACHE="" to disable."""
+    """:func:`build_distance_field` with an on-disk cache (float32 npz) under :func:`reachgrasp.data.cache_dir`
+    ``/sdf``; set REACHGRASP_CACHE="" to disable."""
     import hashlib
     import os
 
-    root = os.environ.get("REACHGRASP_CACHE", str(Path.home() / ".cache" / "reachgrasp"))
-    if not root:
+    from reachgrasp.data import cache_dir
+
+    root = cache_dir()
+    if root is None:
         return build_distance_field(mesh, spacing, margin)
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
@@ -444,7 +447,7 @@ class GraspObject:
     @cached_property
     def distance_field(self) -> DistanceField:
         """Signed distance grid: built on first use (~5-10 s for a 16k-face scan on one core), then cached on
-        disk under ``$REACHGRASP_CACHE`` (default ``~/.cache/reachgrasp``) keyed by mesh and grid parameters."""
+        disk under :func:`reachgrasp.data.cache_dir` keyed by mesh and grid parameters."""
         return cached_distance_field(self.mesh, self.sdf_spacing, self.sdf_margin)
 
     def closest_points(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:

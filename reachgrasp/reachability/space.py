@@ -29,6 +29,7 @@ from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp import __version__
+from reachgrasp.data import cache_dir as _data_cache_dir
 from reachgrasp.reachability.grid import GridSpec
 from reachgrasp.kinematics.ik import IKResult, IKSettings, IKSolver, Reason
 from reachgrasp.rotations import as_pose6, as_transforms
@@ -441,9 +442,10 @@ class ReachabilitySpace:
 
 
 # -- the build ------------------------------------------------------------------------------------
-def default_cache_dir() -> Path:
-    """``$REACHGRASP_CACHE`` or ``./.reachgrasp_cache``."""
-    return Path(os.environ.get("REACHGRASP_CACHE", ".reachgrasp_cache"))
+def default_cache_dir() -> Path | None:
+    """:func:`reachgrasp.data.cache_dir` (``$REACHGRASP_CACHE``, ``$XDG_CACHE_HOME/reachgrasp`` or
+    ``~/.cache/reachgrasp``); ``None`` when ``REACHGRASP_CACHE=""`` disables caching."""
+    return _data_cache_dir()
 
 
 def build_reachability(
@@ -460,9 +462,16 @@ def build_reachability(
     """Build (or resume) the reachability space of ``robot`` on ``grid``.
 
     Chunks found in ``cache_dir/chunks`` (default :func:`default_cache_dir`) under their key are
-    reused; new ones are written there as they finish. ``use_cache=False`` neither reads nor writes.
-    ``workers`` > 1 runs chunks in local processes. ``chunks`` restricts the build to some chunk
-    indices (the others stay unreachable; for tests and distributed workers).
+    reused; new ones are written there as they finish. ``use_cache=False`` (or no default cache
+    directory) neither reads nor writes. ``workers`` > 1 runs chunks in local processes. ``chunks``
+    restricts the build to some chunk indices (the others stay unreachable; for tests and
+    distributed workers).
+
+    The space's ``extra`` says where its chunks came from: ``chunks_from_cache``, ``chunks_computed``
+    and ``poses_computed`` (by this call), ``from_cache`` (every chunk read from the cache, nothing
+    computed) and ``wall_seconds`` (this call). ``build_seconds`` is ``wall_seconds`` plus the compute
+    time recorded in the reused chunks, so a space read back from the cache does not give its load
+    time as its build time.
     """
     from tqdm import tqdm
 
@@ -473,7 +482,8 @@ def build_reachability(
     for c in wanted:
         if not 0 <= c < n_chunks:
             raise ValueError(f"chunk index {c} out of range [0, {n_chunks})")
-    cdir = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / "chunks" if use_cache else None
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    cdir = root / "chunks" if use_cache and root is not None else None
     t0 = time.perf_counter()
     results: dict[int, ChunkResult] = {}
     pending = []
@@ -486,6 +496,8 @@ def build_reachability(
             except (OSError, ValueError, KeyError):
                 f.unlink(missing_ok=True)  # damaged: recompute
         pending.append((c, f))
+    from_cache = sorted(results)
+    cached_seconds = sum(results[c].seconds for c in from_cache)
     done_poses = sum(r.stop - r.start for r in results.values())
     total = sum(min((c + 1) * chunk_size, grid.n_poses) - c * chunk_size for c in wanted)
     bar = tqdm(total=total, initial=done_poses, unit="pose", unit_scale=True, disable=not progress,
@@ -512,8 +524,12 @@ def build_reachability(
                     bar.update(r.stop - r.start)
     finally:
         bar.close()
-    space = assemble(robot, grid, settings, [results[c] for c in wanted], time.perf_counter() - t0)
-    space.extra.update(chunk_size=chunk_size, algo_version=ALGO_VERSION, chunks_built=len(wanted), n_chunks=n_chunks)
+    wall = time.perf_counter() - t0
+    space = assemble(robot, grid, settings, [results[c] for c in wanted], wall + cached_seconds)
+    space.extra.update(chunk_size=chunk_size, algo_version=ALGO_VERSION, chunks_built=len(wanted), n_chunks=n_chunks,
+                       chunks_from_cache=len(from_cache), chunks_computed=len(pending),
+                       poses_computed=sum(results[c].stop - results[c].start for c, _ in pending),
+                       from_cache=bool(wanted) and not pending, wall_seconds=wall)  # fmt: skip
     return space
 
 
