@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from reachgrasp.data import bundled_robots_dir
 from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,7 +45,7 @@ class RobotConfigError(ReachgraspError):
 def robots_dirs() -> list[Path]:
     """Where robots are looked up by name: ``$REACHGRASP_ROBOTS`` (os.pathsep-separated), then the bundled ``robots/``."""
     dirs = [Path(p) for p in os.environ.get("REACHGRASP_ROBOTS", "").split(os.pathsep) if p]
-    dirs.append(Path(__file__).resolve().parents[2] / "robots")
+    dirs.append(bundled_robots_dir())
     return dirs
 
 
@@ -436,12 +437,10 @@ def _to_convex_hulls(geom: Any, keep: set[str], frames: Any) -> None:
             obj.geometry = g.convex
 
 
-_CACHE: dict[tuple[str, str | None], Robot] = {}
-
-
 def load_robot(name_or_path: str | Path, group: str | None = None) -> Robot:
-    """Load (once per process) and return a :class:`Robot`."""
-    key = (str(find_robot_config(name_or_path).resolve()), group)
-    if key not in _CACHE:
-        _CACHE[key] = Robot.load(name_or_path, group=group)
-    return _CACHE[key]
+    """The :class:`Robot` for a name or ``robot.toml`` path, loaded once per process (through
+    :func:`reachgrasp.resources.default_resources`; pass a :class:`~reachgrasp.resources.Resources` around
+    instead where the caller owns the cache)."""
+    from reachgrasp.resources import default_resources
+
+    return default_resources().robot(str(name_or_path), group)
