@@ -8,8 +8,9 @@ Layout (``root`` = the ``data_dir`` setting)::
     jobs/<job_id>.json         job record                 user data
     results/<job_id>.json      PlanResult                 user data
     idempotency/<sha256>.json  Idempotency-Key -> job     user data
-    cache/sdf/<key>.bin        ReachabilitySDF bytes      cache: rebuilt from the scene on a miss
-    cache/objects/<id>.bin     object distance field      cache: rebuilt from the mesh on a miss
+    cache/sdf/<key>.npz        ReachabilitySDF            cache: rebuilt from the scene on a miss
+    cache/objects/<id>.json    'prepared' marker          cache: the mesh's distance field is built
+    cache/core/                the core's own caches (object distance fields)
     run/<job_id>/              progress.json, stop        live state shared with the runner processes
 
 Deleting ``cache/`` loses nothing a client gave us. Ids are validated (hex / job-id charset) before they touch a
@@ -136,14 +137,14 @@ class Storage:
     # -- cache ------------------------------------------------------------------------------------------------
     def sdf_path(self, key: str) -> Path:
         assert HEX64.match(key), key
-        return self.root / "cache" / "sdf" / f"{key}.bin"
+        return self.root / "cache" / "sdf" / f"{key}.npz"
 
     def has_sdf(self, key: str) -> bool:
         return HEX64.match(key) is not None and self.sdf_path(key).is_file()
 
     def object_field_path(self, mesh_id: str) -> Path:
         assert HEX64.match(mesh_id)
-        return self.root / "cache" / "objects" / f"{mesh_id}.bin"
+        return self.root / "cache" / "objects" / f"{mesh_id}.json"
 
     # -- live job state ---------------------------------------------------------------------------------------
     def run_dir(self, job_id: str) -> Path:

@@ -12,6 +12,7 @@ the core's exception classes do not all pickle).
 from __future__ import annotations
 
 import io
+import json
 import logging
 import os
 import tempfile
@@ -30,21 +31,46 @@ _STATE: dict[str, Any] = {}
 PROGRESS_EVERY_S = 0.2
 
 
+def _warmup(robots: list[str], res: Any) -> list[str]:
+    """Load each robot, its hand and base field into ``res`` and compile the planning kernels (a 50-step plan on a
+    small box; numba caches the machine code on disk, so only the very first start pays for compiling)."""
+    import reachgrasp
+    import trimesh
+
+    try:
+        from reachgrasp.warmup import warmup as core_warmup  # the core's own, where it has one
+    except ImportError:
+        core_warmup = None
+    if core_warmup is not None:
+        core_warmup(robots, resources=res)
+        for name in robots:
+            res.base_sdf(res.robot(name))
+        return list(robots)
+    box = trimesh.creation.box((0.06, 0.06, 0.12))
+    for name in robots:
+        robot = res.robot(name)
+        res.hand(robot)
+        res.base_sdf(robot)
+        spec = reachgrasp.SceneSpec(robot=name, object={"mesh": "warmup-box", "pose": [0.7, 0.0, 0.8, 0, 0, 0, 1]})
+        scene = reachgrasp.Scene.from_spec(spec, meshes=lambda ref: box, resources=res)
+        reachgrasp.plan(scene, reachgrasp.PlanRequest(steps=50, n_grasps=1))
+    return list(robots)
+
+
 def init_runner(data_dir: str, robots: list[str]) -> None:
-    """Process initializer: open the data directory, load robots and compile the kernels once."""
+    """Process initializer: open the data directory, load robots and compile the kernels once.
+
+    The core's own disk caches (object distance fields) go to ``cache/core`` of the data directory, so a
+    prepared mesh stays prepared for every runner and across restarts."""
     import reachgrasp
 
-    _STATE["storage"] = Storage(data_dir)
+    storage = Storage(data_dir)
+    os.environ["REACHGRASP_CACHE"] = str(storage.root / "cache" / "core")
+    _STATE["storage"] = storage
     _STATE["resources"] = reachgrasp.Resources()
     t = time.perf_counter()
-    try:
-        info = reachgrasp.warmup(robots, resources=_STATE["resources"])
-    except TypeError:  # a warmup without the resources argument
-        info = reachgrasp.warmup(robots)
-    for name in robots:  # the base fields the jobs plan with
-        _STATE["resources"].base_sdf(_STATE["resources"].robot(name))
-    _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t,
-                        "robots": list(info.get("robots", robots)) if isinstance(info, dict) else list(robots)}
+    done = _warmup(robots, _STATE["resources"])
+    _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t, "robots": done}
 
 
 def warm() -> dict[str, Any]:
@@ -80,7 +106,7 @@ def _internal(e: BaseException) -> dict[str, Any]:
 
 # -- meshes -----------------------------------------------------------------------------------------------------
 def _mesh_source(mesh_id: str) -> Any:
-    """A stored mesh as the core's resolver answers it: ``(bytes, file_type)``, scaled to metres if needed."""
+    """A stored mesh as the core's resolver answers it: ``(bytes, file_type)``, or a Trimesh scaled to metres."""
     st = _storage()
     meta = st.mesh_meta(mesh_id)
     if meta is None:
@@ -92,31 +118,33 @@ def _mesh_source(mesh_id: str) -> Any:
         return (data, meta["format"])
     import trimesh
 
-    m = trimesh.load(io.BytesIO(data), file_type=meta["format"], force="mesh")
+    m = trimesh.load(io.BytesIO(data), file_type=meta["format"], force="mesh", process=True)
     m.apply_scale(float(meta["scale"]))
     return m
 
 
 def _prepared_object(mesh_id: str) -> Any:
-    """The GraspObject of a stored mesh with its distance field, from the runner's memory, the disk cache, or
-    built (and written to the cache)."""
+    """The GraspObject of a stored mesh with its distance field built (kept in this runner's memory; the field
+    itself is also in the core's disk cache). Marks the mesh prepared in the data directory."""
+    import trimesh
+
     from reachgrasp.grasping.objects import GraspObject
 
     st = _storage()
 
     def build() -> Any:
         src = _mesh_source(mesh_id)
-        meta = st.mesh_meta(mesh_id) or {}
-        obj = (GraspObject.from_bytes(src[0], src[1]) if isinstance(src, tuple)
-               else GraspObject.from_trimesh(src))  # scaled meshes arrive as a Trimesh
-        path = st.object_field_path(mesh_id)
-        if path.is_file():
-            return obj.with_distance_field_bytes(path.read_bytes())
-        atomic_write(path, obj.distance_field_bytes())
-        del meta
+        mesh = src if isinstance(src, trimesh.Trimesh) else trimesh.load(
+            io.BytesIO(src[0]), file_type=src[1], force="mesh", process=True)
+        obj = GraspObject(mesh=mesh, name=mesh_id[:12])
+        t = time.perf_counter()
+        obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the ~5 s field
+        marker = st.object_field_path(mesh_id)
+        if not marker.is_file():
+            atomic_write(marker, json.dumps({"seconds": time.perf_counter() - t}).encode())
         return obj
 
-    return _STATE["resources"].object(mesh_id, build)
+    return _STATE["resources"].object(("service-object", mesh_id), build)
 
 
 def prepare_mesh(mesh_id: str) -> dict[str, Any]:
@@ -139,6 +167,18 @@ def _resolver(spec: Any) -> Callable[[str], Any]:
 
 
 # -- scenes and fields ------------------------------------------------------------------------------------------
+def _save_sdf(sdf: Any, path: Path) -> None:
+    """``sdf.save`` to a temporary name beside ``path``, then rename (readers never see a partial file)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem, suffix=".npz")
+    os.close(fd)
+    try:
+        written = sdf.save(tmp)
+        os.replace(written, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
     """Build the Scene. Its field comes from this runner's memory, else from the disk cache (``cache/sdf``), else
     the core builds it (obstacles embedded) and it is written to the disk cache. Returns the scene and timings."""
@@ -158,13 +198,16 @@ def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
         key = reachgrasp.sdf_cache_key(spec, res.base_sdf(robot), robot)
         path = st.sdf_path(key)
         hit = ("key", key) in res.sdfs or path.is_file()
-        if hit and path.is_file():  # seed the memory cache the core looks the key up in
-            res.sdf(key, lambda: ReachabilitySDF.from_bytes(path.read_bytes(), robot))
+        if path.is_file() and ("key", key) not in res.sdfs:  # seed the core's memory cache from the disk cache
+            try:
+                res.sdf(key, lambda: ReachabilitySDF.load(path))
+            except ValueError:  # a corrupt cache entry: the core rebuilds the field
+                hit = False
     elif spec.sdf is not None:
         hit = True  # the robot's base field, loaded at warm-up
     scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
     if path is not None and not hit and scene.sdf is not None:
-        atomic_write(path, scene.sdf.to_bytes())
+        _save_sdf(scene.sdf, path)
     timings.update(sdf=time.perf_counter() - t, sdf_cache_hit=hit)
     return scene, timings
 

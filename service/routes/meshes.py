@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import math
 from typing import Annotated, Any
 
@@ -21,30 +22,44 @@ _CHUNK = 1 << 20
 
 def mesh_id_of(data: bytes, scale: float) -> str:
     """sha256 hex of the bytes (scale 1), else of the bytes followed by ``\\0scale=<repr>``."""
-    import reachgrasp
-
     if scale == 1.0:
-        return reachgrasp.mesh_id(data)
+        return hashlib.sha256(data).hexdigest()
     return hashlib.sha256(data + b"\0scale=" + repr(float(scale)).encode()).hexdigest()
 
 
 def _inspect(data: bytes, fmt: str, scale: float, max_faces: int) -> dict[str, Any]:
-    """Parse and validate with the core (422 naming ``file``), then the face limit (413)."""
+    """Parse, then validate with the core's object checks (422 naming ``file``) and the face limit (413).
+
+    The raw vertices are checked first: trimesh's processing silently drops non-finite ones."""
+    import numpy as np
+    import trimesh
+
     from reachgrasp.errors import ReachgraspError
     from reachgrasp.grasping.objects import GraspObject
 
     try:
-        obj = GraspObject.from_bytes(data, fmt, scale=scale)
-    except ReachgraspError as e:
-        raise ApiProblem(422, f"file: {e.reason}", "file") from None
-    except ValueError as e:
-        raise ApiProblem(422, f"file: {e}", "file") from None
-    m = obj.mesh
-    if len(m.faces) > max_faces:
-        raise ApiProblem(413, f"file: {len(m.faces)} faces exceed the limit of {max_faces} (REACHGRASP_MAX_FACES)",
+        raw = trimesh.load(io.BytesIO(data), file_type=fmt, force="mesh", process=False)
+    except Exception as e:  # noqa: BLE001 - trimesh raises many types for bad files
+        raise ApiProblem(422, f"file: cannot read the {fmt.upper()} file ({type(e).__name__})", "file") from None
+    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
+        raise ApiProblem(422, f"file: no triangles found in the {fmt.upper()} file", "file")
+    if not np.all(np.isfinite(raw.vertices)):
+        raise ApiProblem(422, "file: the mesh has non-finite vertex coordinates (NaN or infinity)", "file")
+    if len(raw.faces) > max_faces:
+        raise ApiProblem(413, f"file: {len(raw.faces)} faces exceed the limit of {max_faces} (REACHGRASP_MAX_FACES)",
                          "file", limit="max_faces")
-    return {"vertices": int(len(m.vertices)), "faces": int(len(m.faces)),
-            "extents": [float(v) for v in m.extents], "watertight": bool(m.is_watertight)}
+    mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
+    if scale != 1.0:
+        mesh.apply_scale(scale)
+    if len(mesh.faces) == 0 or min(mesh.extents) <= 1e-6:
+        raise ApiProblem(422, f"file: the mesh is degenerate (extents {[round(float(v), 9) for v in mesh.extents]} m)",
+                         "file")
+    try:
+        GraspObject(mesh=mesh, name="upload")
+    except (ReachgraspError, ValueError) as e:
+        raise ApiProblem(422, f"file: {getattr(e, 'reason', None) or e}", "file") from None
+    return {"vertices": int(len(mesh.vertices)), "faces": int(len(mesh.faces)),
+            "extents": [float(v) for v in mesh.extents], "watertight": bool(mesh.is_watertight)}
 
 
 def _info(state: AppState, meta: dict[str, Any]) -> MeshInfo:
