@@ -95,7 +95,7 @@ class Pose(BaseModel):
             from reachgrasp.numbers import parse_numbers
 
             try:
-                v = parse_numbers(v, "pose", (6, 7))
+                v = parse_numbers(v, "pose")
             except ReachgraspError as e:
                 raise ValueError(e.reason) from None
         if isinstance(v, (list, tuple, np.ndarray)):
@@ -520,6 +520,8 @@ def error_from_validation(e: ValidationError, prefix: str = "") -> ReachgraspErr
     msg = str(err.get("msg", "invalid"))
     for p in ("Value error, ", "Assertion failed, "):
         msg = msg.removeprefix(p)
+    if err.get("type") in ("literal_error", "enum") and "input" in err:
+        msg = f"{msg}, got {str(err['input'])[:100]!r}"
     if err.get("type") == "missing":
         msg = "required field is missing"
     elif err.get("type") == "extra_forbidden":

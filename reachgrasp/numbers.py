@@ -48,6 +48,8 @@ def parse_number(x: Any, field: str) -> float:
     if not isinstance(x, str):
         raise ReachgraspError(field, f"expected a number, got {type(x).__name__}")
     s = x.strip().replace(" ", "").lower()
+    if s.lstrip("+-") in ("nan", "inf", "infinity"):
+        raise ReachgraspError(field, f"must be finite, got {x!r}")
     m = _EXPR.match(s) if len(s) <= _MAX_LEN else None
     if m is None:
         shown = x if len(x) <= _MAX_LEN else x[:_MAX_LEN] + "..."

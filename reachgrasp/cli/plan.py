@@ -100,10 +100,6 @@ def plan_command(
     from reachgrasp.errors import ReachgraspError
     from reachgrasp.models import PlanRequest, validate
 
-    if planner not in PLANNERS:
-        _fail(f"--planner: unknown planner {planner!r}; choose one of {list(PLANNERS)}")
-    if embedding not in EMBEDDINGS:
-        _fail(f"--embedding: unknown embedding {embedding!r}; choose one of {list(EMBEDDINGS)}")
     try:
         req = validate(PlanRequest, {"planner": planner, "steps": steps, "n_grasps": n_grasps, "seed": seed, "candidates": candidates,
                                      "reachable_first": reachable_first, "closure_first": reachable_first,
@@ -172,7 +168,23 @@ def rank_command(
     _emit({"energy": energy, "reachable_only": reachable_only, "ranked": [r.model_dump(mode="json") for r in ranked]}, as_json, lines)
 
 
+def warmup_command(
+    robot: Optional[list[str]] = typer.Option(None, "--robot", help="Robot to warm up (repeatable; default: every bundled robot)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the timings as JSON."),
+) -> None:
+    """Compile every numba kernel into numba's cache (NUMBA_CACHE_DIR) and load the robots, reporting the time; later processes start planning at full speed."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.warmup import warmup
+
+    try:
+        out = warmup(robot or None, log=None if as_json else lambda line: typer.echo(line, err=True))
+    except ReachgraspError as e:
+        fail_for(e)
+    _emit(out, as_json, [f"warm in {out['seconds']:.1f} s (numba cache: {out['numba_cache_dir'] or 'beside the sources / numba default'})"])
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``plan`` and ``rank`` to the root app."""
+    """Add ``plan``, ``rank`` and ``warmup`` to the root app."""
     app.command("plan")(plan_command)
     app.command("rank")(rank_command)
+    app.command("warmup")(warmup_command)

@@ -1,0 +1,166 @@
+"""The core's typed face: one validator for scene files, the CLI and Scene.from_spec; hashes; embedding; threads."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import reachgrasp as rg
+from reachgrasp.cli import app
+from reachgrasp.errors import ReachgraspError
+from reachgrasp.evaluation.scenes import SceneFileError, parse_scene_list
+from reachgrasp.models import PlanRequest, SceneSpec, validate
+from reachgrasp.reachability.scene_field import sdf_cache_key
+
+REPO = Path(__file__).resolve().parents[1]
+MUSTARD = REPO / "objects" / "006_mustard_bottle" / "mesh.obj"
+POSE = [0.75, 0.0, 0.8, 0, 0, 0, 1]
+TABLE = {"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0, 0, 1]}
+
+
+def _spec(**kw):
+    d = {"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": POSE}}
+    d.update(kw)
+    return d
+
+
+# -- one validator: scene file, CLI and from_spec agree ----------------------------------------------------------
+CASES = [
+    # (scene-dict change, CLI args change, expected field, reason fragment)
+    ({"object": {"mesh": "/nonexistent/m.obj", "pose": POSE}}, {"--mesh": "/nonexistent/m.obj"}, "object.mesh", "file not found"),
+    ({"object": {"mesh": str(MUSTARD), "pose": [0.7, 0, 0.8]}}, {"--object-pose": "0.7 0 0.8"}, "object.pose", "expected 7 values"),
+    ({"object": {"mesh": str(MUSTARD), "pose": [0.7, 0, 0.8, 0, 0, 0, 2]}}, {"--object-pose": "0.7 0 0.8 0 0 0 2"}, "object.pose", "unit quaternion"),
+    ({"object": {"mesh": str(MUSTARD), "pose": [0.7, 0, 0.8, 0, 0, 0, float("nan")]}}, {"--object-pose": "0.7 0 0.8 0 0 0 nan"}, "object.pose", "finite"),
+    ({"robot": "no_such_robot"}, {"--robot": "no_such_robot"}, "robot", "no_such_robot"),
+    ({"embedding": "sometimes"}, {"--embedding": "sometimes"}, "embedding", "sometimes"),
+]
+
+
+@pytest.mark.parametrize("scene_change, cli_change, field, fragment", CASES)
+def test_loader_cli_and_from_spec_reject_alike(tmp_path, scene_change, cli_change, field, fragment):
+    d = _spec(**scene_change)
+    with pytest.raises(ReachgraspError) as e1:
+        rg.Scene.from_spec(d)
+    assert e1.value.field.startswith(field) and fragment in e1.value.reason, e1.value
+    entry = dict(d, name="s0")
+    if field not in ("robot", "object.mesh", "object.pose", "embedding"):
+        pytest.fail("table covers only these")
+    with pytest.raises(SceneFileError) as e2:
+        entries = parse_scene_list({"scenes": [entry]}, tmp_path)
+        rg.Scene.from_spec(entries[0].spec)
+    assert e2.value.field.startswith(field) and fragment in e2.value.reason, e2.value
+    args = {"--robot": "fetch", "--mesh": str(MUSTARD), "--object-pose": " ".join(str(v) for v in POSE)}
+    args.update(cli_change)
+    r = CliRunner().invoke(app, ["plan", *[x for kv in args.items() for x in kv], "--steps", "10", "--no-progress"])
+    assert r.exit_code == 2
+    line = r.stderr.strip().splitlines()
+    assert len(line) == 1 and fragment in line[0] and "Traceback" not in r.output
+
+
+def test_scene_spec_accepts_the_three_pose_forms_alike():
+    a = validate(SceneSpec, _spec())
+    b = validate(SceneSpec, _spec(object={"mesh": str(MUSTARD), "pose": {"position": POSE[:3], "quaternion_xyzw": POSE[3:]}}))
+    c = validate(SceneSpec, _spec(object={"mesh": str(MUSTARD), "pose": POSE[:3] + [0, 0, 0]}))
+    d = validate(SceneSpec, _spec(object={"mesh": str(MUSTARD), "pose": "0.75 0 0.8 0 0 0 1"}))
+    assert a.object.pose == b.object.pose == c.object.pose == d.object.pose
+    near = validate(SceneSpec, _spec(object={"mesh": str(MUSTARD), "pose": POSE[:6] + [1.0005]}))
+    assert math.isclose(np.linalg.norm(near.object.pose.quaternion_xyzw), 1.0, rel_tol=1e-12)
+
+
+# -- canonical hashes and SDF cache keys --------------------------------------------------------------------------
+def test_canonical_hash_invariances():
+    obs = [TABLE, {"type": "sphere", "radius": 0.05, "pose": [0.7, 0.3, 0.8, 0, 0, 0, 1], "name": "ball"}]
+    h = validate(SceneSpec, _spec(obstacles=obs)).canonical_hash()
+    assert validate(SceneSpec, _spec(obstacles=obs[::-1])).canonical_hash() == h  # order
+    renamed = [dict(obs[0], name="t2"), dict(obs[1], name=None)]
+    assert validate(SceneSpec, _spec(obstacles=renamed)).canonical_hash() == h  # names
+    noisy = [dict(TABLE, size=[0.8 + 3e-8, 1.6, 0.04]), obs[1]]
+    assert validate(SceneSpec, _spec(obstacles=noisy)).canonical_hash() == h  # float noise below 1e-7
+    flipped = _spec(object={"mesh": str(MUSTARD), "pose": POSE[:3] + [-0.0, -0.0, -0.0, -1.0]}, obstacles=obs)
+    assert validate(SceneSpec, flipped).canonical_hash() == h  # quaternion sign, -0
+    for change in (
+        _spec(obstacles=[dict(TABLE, size=[0.81, 1.6, 0.04]), obs[1]]),
+        _spec(obstacles=obs[:1]),
+        _spec(obstacles=obs, embedding="paper"),
+        _spec(obstacles=obs, robot="staubli_barrett"),
+        _spec(object={"mesh": str(MUSTARD), "pose": [0.751, 0.0, 0.8, 0, 0, 0, 1]}, obstacles=obs),
+    ):
+        assert validate(SceneSpec, change).canonical_hash() != h
+
+
+def test_sdf_cache_key_ignores_the_object_and_obstacle_order():
+    res = rg.default_resources()
+    robot = res.robot("fetch")
+    base = res.base_sdf(robot)
+    k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
+    other_object = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
+    assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) == k
+    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k
+    none1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE])), base, robot)
+    assert none1 == sdf_cache_key(validate(SceneSpec, _spec()), base, robot)  # no embedding: obstacles do not matter
+
+
+# -- the paper's embedding in plan() is the evaluation's sa-ours-embedded ---------------------------------------------
+def test_plan_with_paper_embedding_equals_the_evaluation_planner():
+    from reachgrasp.evaluation.harness import Backends, SceneCache, _real_plan
+    from reachgrasp.evaluation.scenes import load_scene_file
+
+    entry = next(e for e in load_scene_file(REPO / "scenes" / "fetch.toml") if e.kind == "far")
+    scene_e, sdf_e, _ = SceneCache(Backends()).sdf_for(entry, "sa-ours-embedded")
+    scene_e.sdf = sdf_e
+    ev = _real_plan(scene_e, "sa-ours", 500, 5, 7)
+    spec = entry.spec.model_copy(update={"embedding": "paper"})
+    scene = rg.Scene.from_spec(spec, base_dir=entry.base_dir)
+    assert scene.sdf is not scene.base_sdf and int(scene.sdf.mask.sum()) == int(sdf_e.mask.sum())
+    res = rg.plan(scene, steps=500, n_grasps=5, seed=7)
+    assert [g.model_dump() for g in res.grasps] == [g.model_dump() for g in ev.grasps]
+    assert res.embedding == "paper" and res.sdf_cache_key == scene.sdf_cache_key
+
+
+# -- threads ------------------------------------------------------------------------------------------------------------
+def test_plan_from_several_threads_on_one_scene_is_safe_and_deterministic():
+    scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
+    want = rg.plan(scene, "sa-cp", steps=400, n_grasps=3, seed=1)
+    out: dict[int, object] = {}
+    errors: list[BaseException] = []
+
+    def run(i: int) -> None:
+        try:
+            out[i] = rg.plan(scene, "sa-cp", steps=400, n_grasps=3, seed=1)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors and len(out) == 3
+    for r in out.values():
+        assert [g.model_dump() for g in r.grasps] == [g.model_dump() for g in want.grasps]
+
+
+def test_result_is_self_describing():
+    scene = rg.Scene.from_spec(_spec())
+    res = rg.plan(scene, steps=300, n_grasps=2, seed=0)
+    d = json.loads(res.model_dump_json())
+    assert d["robot"] == "fetch" and d["base_frame"] and d["ee_frame"] and d["palm_frame"]
+    assert d["units"]["quaternion"] == "xyzw" and d["version"] == rg.__version__
+    assert d["object_pose"]["position"] == POSE[:3] and d["request"]["steps"] == 300
+    assert d["n_requested"] == 2 and d["n_returned"] == len(d["grasps"])
+    for g in d["grasps"]:
+        assert g["reachability_test"] == "sdf" and (g["epsilon"] is None) == (not g["force_closure"])
+
+
+def test_plan_request_rejects_what_cannot_succeed():
+    for bad, field in (({"steps": 0}, "steps"), ({"n_grasps": 0}, "n_grasps"), ({"candidates": 1, "n_grasps": 5}, "candidates"),
+                       ({"planner": "x"}, "planner"), ({"pregrasp_distance": float("inf")}, "pregrasp_distance")):
+        with pytest.raises(ReachgraspError) as e:
+            validate(PlanRequest, bad)
+        assert field in str(e.value)
