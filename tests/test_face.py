@@ -164,3 +164,14 @@ def test_plan_request_rejects_what_cannot_succeed():
         with pytest.raises(ReachgraspError) as e:
             validate(PlanRequest, bad)
         assert field in str(e.value)
+
+
+def test_readme_python_example_runs(monkeypatch):
+    import re
+
+    monkeypatch.chdir(REPO)
+    text = (REPO / "README.md").read_text()
+    code = re.findall(r"## Python\n.*?```python\n(.*?)```", text, re.S)[0].replace("steps=10000", "steps=300")
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the project's own README
+    assert ns["result"].n_returned >= 1 and len(ns["ranked"]) == ns["result"].n_returned
