@@ -10,7 +10,6 @@ Layout (``root`` = the ``data_dir`` setting)::
     idempotency/<sha256>.json  Idempotency-Key -> job     user data
     cache/sdf/<key>.npz        ReachabilitySDF            cache: rebuilt from the scene on a miss
     cache/objects/<id>.json    'prepared' marker          cache: the mesh's distance field is built
-    cache/core/                the core's own caches (object distance fields)
     run/<job_id>/              progress.json, stop        live state shared with the runner processes
 
 Deleting ``cache/`` loses nothing a client gave us. Ids are validated (hex / job-id charset) before they touch a

@@ -31,46 +31,20 @@ _STATE: dict[str, Any] = {}
 PROGRESS_EVERY_S = 0.2
 
 
-def _warmup(robots: list[str], res: Any) -> list[str]:
-    """Load each robot, its hand and base field into ``res`` and compile the planning kernels (a 50-step plan on a
-    small box; numba caches the machine code on disk, so only the very first start pays for compiling)."""
-    import reachgrasp
-    import trimesh
-
-    try:
-        from reachgrasp.warmup import warmup as core_warmup  # the core's own, where it has one
-    except ImportError:
-        core_warmup = None
-    if core_warmup is not None:
-        core_warmup(robots, resources=res)
-        for name in robots:
-            res.base_sdf(res.robot(name))
-        return list(robots)
-    box = trimesh.creation.box((0.06, 0.06, 0.12))
-    for name in robots:
-        robot = res.robot(name)
-        res.hand(robot)
-        res.base_sdf(robot)
-        spec = reachgrasp.SceneSpec(robot=name, object={"mesh": "warmup-box", "pose": [0.7, 0.0, 0.8, 0, 0, 0, 1]})
-        scene = reachgrasp.Scene.from_spec(spec, meshes=lambda ref: box, resources=res)
-        reachgrasp.plan(scene, reachgrasp.PlanRequest(steps=50, n_grasps=1))
-    return list(robots)
-
-
 def init_runner(data_dir: str, robots: list[str]) -> None:
     """Process initializer: open the data directory, load robots and compile the kernels once.
 
-    The core's own disk caches (object distance fields) go to ``cache/core`` of the data directory, so a
-    prepared mesh stays prepared for every runner and across restarts."""
+    Object distance fields are kept by the core's own disk cache (``$REACHGRASP_CACHE``, see
+    :func:`reachgrasp.data.cache_dir`): cache, not user data, rebuilt from the stored mesh on a miss."""
     import reachgrasp
 
-    storage = Storage(data_dir)
-    os.environ["REACHGRASP_CACHE"] = str(storage.root / "cache" / "core")
-    _STATE["storage"] = storage
+    _STATE["storage"] = Storage(data_dir)
     _STATE["resources"] = reachgrasp.Resources()
     t = time.perf_counter()
-    done = _warmup(robots, _STATE["resources"])
-    _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t, "robots": done}
+    reachgrasp.warmup(list(robots), resources=_STATE["resources"])  # kernels compiled, robots loaded
+    for name in robots:  # the base fields scene keys and plans use
+        _STATE["resources"].base_sdf(_STATE["resources"].robot(name))
+    _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t, "robots": list(robots)}
 
 
 def warm() -> dict[str, Any]:

@@ -20,6 +20,14 @@ pytest.importorskip("uvicorn")
 ROOT = Path(__file__).resolve().parents[2]
 OBJECTS = ROOT / "objects"
 START_TIMEOUT_S = 180.0
+CORE_CACHE: list[Path] = []
+"""The core's disk cache (object distance fields) shared by every server of the session, so each mesh's field is
+built once per test run."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _core_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    CORE_CACHE.append(tmp_path_factory.mktemp("core-cache"))
 
 
 def free_port() -> int:
@@ -41,7 +49,8 @@ class Server:
     def start(self, wait_ready: bool = True) -> "Server":
         env = {**os.environ, "REACHGRASP_HOST": "127.0.0.1", "REACHGRASP_PORT": str(self.port),
                "REACHGRASP_DATA_DIR": str(self.data_dir), "REACHGRASP_WORKERS": "1",
-               "REACHGRASP_WARMUP_ROBOTS": "fetch", "PYTHONPATH": str(ROOT), **self.env}
+               "REACHGRASP_WARMUP_ROBOTS": "fetch", "PYTHONPATH": str(ROOT),
+               **({"REACHGRASP_CACHE": str(CORE_CACHE[0])} if CORE_CACHE else {}), **self.env}
         self._logf = open(self.log, "ab")
         self.proc = subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env,
                                      stdout=self._logf, stderr=subprocess.STDOUT)
