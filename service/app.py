@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hmac
+import json
 import logging
 import threading
 import time
@@ -122,6 +123,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     resp.setdefault("403", {**problem, "description": "Wrong API key"})
         for name in ("HTTPValidationError", "ValidationError"):
             comps.pop(name, None)
+        for name in [n for n in comps if n.startswith("Body_")]:  # FastAPI's form bodies: Body_uploadMesh
+            new = name[5:6].upper() + name[6:] + "Form"  # -> UploadMeshForm, a clean SDK class name
+            comps[new] = comps.pop(name)
+            comps[new]["title"] = new
+            schema = json.loads(json.dumps(schema).replace(f'"#/components/schemas/{name}"',
+                                                           f'"#/components/schemas/{new}"'))
+            comps = schema["components"]["schemas"]
         if keys:
             schema["components"]["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer"}}
             schema["security"] = [{"bearer": []}]

@@ -135,7 +135,7 @@ async def cancel_job(job_id: str, state: AppState = Depends(get_state)) -> Job:
 
 @router.get("/jobs/{job_id}/events", operation_id="streamJobEvents", summary="Progress as server-sent events",
             response_class=StreamingResponse,
-            responses={200: {"content": {"text/event-stream": {}},
+            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
                              "description": "`progress` events, then one `succeeded`, `failed` or `cancelled`"},
                        **problem_responses(404)})
 async def job_events(job_id: str, request: Request, state: AppState = Depends(get_state)) -> StreamingResponse:

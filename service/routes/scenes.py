@@ -45,7 +45,8 @@ async def get_scene(scene_id: str, state: AppState = Depends(get_state)) -> Scen
 @router.get("/{scene_id}/reachability.png", operation_id="getReachabilitySlice",
             summary="A cross-section of the scene's reachability field (PNG)",
             response_class=Response,
-            responses={200: {"content": {"image/png": {}}, "description": "PNG image"},
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "PNG image"},
                        **problem_responses(404, 422)})
 async def get_reachability_slice(
     scene_id: str,
