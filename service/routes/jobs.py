@@ -19,6 +19,8 @@ from ..storage import JOB_ID
 
 router = APIRouter(prefix="/v1", tags=["plans"])
 
+_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
+          for name, op in (("GetJob", "getJob"), ("CancelJob", "cancelJob"), ("StreamJobEvents", "streamJobEvents"))}
 EVENT_POLL_S = 0.25
 HEARTBEAT_S = 15.0
 
@@ -51,7 +53,7 @@ def _accepted(state: AppState, response: Response, job: Job) -> Job:
 
 
 @router.post("/plans", operation_id="createPlan", response_model=Job, status_code=202, summary="Plan grasps (a job)",
-             responses=problem_responses(422))
+             responses={202: {"links": _LINKS}, **problem_responses(422)})
 async def create_plan(
     body: PlanCreate, response: Response, state: AppState = Depends(get_state),
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200,

@@ -18,6 +18,7 @@ from ..storage import HEX64, MESH_EXTS
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
 _CHUNK = 1 << 20
+_LINKS = {"GetMesh": {"operationId": "getMesh", "parameters": {"mesh_id": "$response.body#/mesh_id"}}}
 
 
 def mesh_id_of(data: bytes, scale: float) -> str:
@@ -69,7 +70,8 @@ def _info(state: AppState, meta: dict[str, Any]) -> MeshInfo:
 
 @router.post("", operation_id="uploadMesh", response_model=MeshInfo, status_code=201,
              summary="Upload a mesh (STL, OBJ, PLY, GLB)",
-             responses={200: {"model": MeshInfo, "description": "The mesh was already stored"},
+             responses={201: {"links": _LINKS}, 200: {"model": MeshInfo, "description": "The mesh was already stored",
+                                                      "links": _LINKS},
                         **problem_responses(413, 422)})
 async def upload_mesh(
     response: Response,

@@ -16,6 +16,9 @@ from ..schemas import SceneInfo
 from ..state import AppState, get_state
 
 router = APIRouter(prefix="/v1/scenes", tags=["scenes"])
+_LINKS = {"GetScene": {"operationId": "getScene", "parameters": {"scene_id": "$response.body#/scene_id"}},
+          "GetReachabilitySlice": {"operationId": "getReachabilitySlice",
+                                   "parameters": {"scene_id": "$response.body#/scene_id"}}}
 
 
 async def scene_info(state: AppState, scene_id: str, spec: SceneSpec) -> SceneInfo:
@@ -24,7 +27,8 @@ async def scene_info(state: AppState, scene_id: str, spec: SceneSpec) -> SceneIn
 
 
 @router.post("", operation_id="createScene", response_model=SceneInfo, status_code=201, summary="Create a scene",
-             responses={200: {"model": SceneInfo, "description": "The scene was already stored"},
+             responses={201: {"links": _LINKS}, 200: {"model": SceneInfo, "description": "The scene was already stored",
+                                                      "links": _LINKS},
                         **problem_responses(422)})
 async def create_scene(spec: SceneSpec, response: Response, state: AppState = Depends(get_state)) -> SceneInfo:
     """Store a scene (robot, object mesh id and pose, obstacles, embedding) under its canonical hash: ``201``
