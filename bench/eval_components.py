@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
 
-    from reachgrasp.evaluation._robot_world import object_pieces
+    from reachgrasp.kinematics.robot_world import object_pieces
     from reachgrasp.evaluation.ground_truth import grasp_ik
     from reachgrasp.evaluation.lift import simulate_lift, ycb_mass
     from reachgrasp.evaluation.motion import plan_arm_motion

@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("ompl", reason="OMPL (the 'eval' extra: pip install 'reachgrasp[eval]') plans the arm motions")
 
 from reachgrasp.kinematics.collision import FREE, CollisionChecker  # noqa: E402
-from reachgrasp.evaluation._robot_world import as_geometry_list  # noqa: E402
+from reachgrasp.kinematics.robot_world import as_geometry_list  # noqa: E402
 from reachgrasp.evaluation.motion import MotionChecker, plan_arm_motion  # noqa: E402
 from reachgrasp.obstacles import Box  # noqa: E402
 from reachgrasp.kinematics.robot import load_robot  # noqa: E402

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from reachgrasp.kinematics.collision_world import CollisionWorld
-from reachgrasp.evaluation._robot_world import RobotWorld, object_pieces
+from reachgrasp.kinematics.robot_world import RobotWorld, object_pieces
 from reachgrasp.evaluation.ground_truth import grasp_from_palm, grasp_ik
 from reachgrasp.kinematics.ik import pose_errors
 from reachgrasp.grasping.objects import GraspObject

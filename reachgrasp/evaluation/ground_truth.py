@@ -1,106 +1,29 @@
-"""Grasp reachability ground truth: collision-free IK of each grasp's end-effector pose with the full robot.
-
-For every grasp, :func:`grasp_ik` solves IK for ``grasp.ee_pose`` (``T_base_ee``) with the batched LM solver of
-:mod:`reachgrasp.kinematics.ik` (more effort than the offline reachability build: ``IKSettings(restarts=30, max_iter=200)``
-by default, and the robot's home configuration tried as a first seed) and accepts a solution only if it is
-collision-free in the full collision world (:class:`~reachgrasp.evaluation._robot_world.RobotWorld`):
-
-* self-collision of the robot (SRDF-filtered pairs);
-* every moving link (arm and hand) against the robot's static environment (``robot.environment``: floor, cell
-  walls) and the scene's obstacles (table, distractors);
-* the arm links (every link that is not a hand link) against the target object;
-* the hand links are **not** checked against the target object: a closed grasp touches it by construction.
-
-The hand is posed at the grasp's closed DOFs (``grasp.dofs``): the reduced planning model fixes the finger joints
-at ``robot.toml`` ``fixed_joints`` (the open hand), so the hand links are re-posed from the
-:class:`~reachgrasp.grasping.hand.Hand` model at the grasp's DOFs on the palm's parent joint. The collision checks run
-inside the IK's restart loop (the solver's checker is replaced by the scene's), so a solution that collides with
-the scene is discarded and the next start is tried: collision-aware restarts, not a post-hoc filter.
-"""
+"""Grasp reachability ground truth of the evaluation: collision-free IK of each grasp's end-effector pose with the
+whole robot in the scene, by the core's :mod:`reachgrasp.grasping.verify` (the same checks the ``reachgrasp``
+planner verifies its grasps with), plus :func:`grasp_from_palm` for hand-made grasps."""
 
 from __future__ import annotations
 
-import hashlib
-import time
-from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
-from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason
-from reachgrasp.evaluation._robot_world import RobotWorld, object_pieces
+from reachgrasp.grasping.verify import VERIFY_SETTINGS, GraspIK, verify_grasps
+from reachgrasp.kinematics.ik import IKSettings
 
 __all__ = ["GroundTruthIK", "grasp_ik", "grasp_from_palm", "GROUND_TRUTH_SETTINGS"]
 
-GROUND_TRUTH_SETTINGS = IKSettings(restarts=30, max_iter=200)
-"""Default IK effort for the ground truth (the offline build uses ``IKSettings()``: 6 restarts, 40 iterations)."""
-
-
-@dataclass
-class GroundTruthIK:
-    """IK ground truth of one grasp.
-
-    ``reason``: ``"ok"``, ``"no_ik"`` (no converged solution from any start), ``"out_of_reach"`` (wrist point
-    beyond the arm's reach), ``"self_collision"`` or ``"env_collision"`` (IK exists but every converged solution
-    collided; ``collisions`` counts the colliding categories seen: ``self``, ``env`` (environment/obstacles),
-    ``arm_object``). ``q`` (n_dof,) joint values in config order, None unless ``success``.
-    """
-
-    success: bool
-    q: NDArray[np.float64] | None
-    reason: str
-    pos_err: float = float("nan")
-    rot_err: float = float("nan")
-    collisions: dict[str, int] = field(default_factory=dict)
-    seconds: float = 0.0
-
-
-def _ee_matrix(grasp: Any) -> NDArray[np.float64]:
-    p = grasp.ee_pose
-    if hasattr(p, "matrix"):
-        return p.matrix()
-    return np.asarray(p, dtype=np.float64)
+GroundTruthIK = GraspIK
+"""One grasp's ground truth: the core's :class:`~reachgrasp.grasping.verify.GraspIK`."""
+GROUND_TRUTH_SETTINGS = VERIFY_SETTINGS
+"""IK effort of the ground truth: the planner's verification effort, so the two agree grasp by grasp."""
 
 
 def grasp_ik(scene: Any, grasps: Sequence[Any], settings: IKSettings | None = None,
-             seed_home: bool = True) -> list[GroundTruthIK]:
-    """Collision-free IK ground truth for each grasp of ``scene`` (see the module docstring).
-
-    ``grasps``: :class:`reachgrasp.grasping.planner.Grasp` objects (uses ``ee_pose`` and ``dofs``). ``settings``: IK effort
-    (default :data:`GROUND_TRUTH_SETTINGS`). Deterministic for given settings (``settings.seed``).
-    """
-    robot = scene.robot
-    s = settings or GROUND_TRUTH_SETTINGS
-    solver = IKSolver(robot, s)
-    obj = object_pieces(scene)
-    worlds: dict[tuple, RobotWorld] = {}
-    out: list[GroundTruthIK] = []
-    for g in grasps:
-        t0 = time.perf_counter()
-        dofs = np.asarray(g.dofs, dtype=np.float64).reshape(-1)
-        key = tuple(np.round(dofs, 9))
-        world = worlds.get(key)
-        if world is None:
-            world = worlds[key] = RobotWorld(robot, scene.obstacles, obj, hand_dofs=dofs, hand=scene.hand)
-        world.hits = {c: 0 for c in world.hits}
-        solver.checker = world  # collision-aware restarts: every converged start is checked against the scene
-        T = _ee_matrix(g)[None]
-        seeds = robot.home[None] if seed_home else None
-        # per-grasp random starts seeded by the pose itself: a grasp's verdict does not depend on its list position
-        h = int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
-        res = solver.solve(T, seeds=seeds, rng=np.random.default_rng([s.seed, h]))
-        ok = bool(res.success[0])
-        out.append(GroundTruthIK(
-            success=ok,
-            q=res.q[0].copy() if ok else None,
-            reason=Reason(int(res.reason[0])).name.lower(),
-            pos_err=float(res.pos_err[0]),
-            rot_err=float(res.rot_err[0]),
-            collisions={c: n for c, n in world.hits.items() if n},
-            seconds=time.perf_counter() - t0,
-        ))
-    return out
+             seed_home: bool = True) -> list[GroundTruthIK]:  # fmt: skip
+    """Collision-free IK ground truth for each grasp of ``scene``: the core's
+    :func:`reachgrasp.grasping.verify.verify_grasps` at :data:`GROUND_TRUTH_SETTINGS`."""
+    return verify_grasps(scene, grasps, settings or GROUND_TRUTH_SETTINGS, seed_home)
 
 
 def grasp_from_palm(robot: Any, T_base_palm: Any, dofs: Sequence[float], pregrasp_dofs: Sequence[float] | None = None,

@@ -124,7 +124,7 @@ def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
 def _real_motion(scene: Any, grasp: Any, q_start: Any, q_goal: Any, time_limit: float, seed: int) -> Any:
     """Home -> the grasp's IK solution; the hand travels open and may touch the object only near the goal, where
     it is checked closed at the grasp's DOFs (as in the ground truth)."""
-    from reachgrasp.evaluation._robot_world import object_pieces
+    from reachgrasp.kinematics.robot_world import object_pieces
     from reachgrasp.evaluation.motion import plan_arm_motion
 
     return plan_arm_motion(scene.robot, q_start, q_goal, scene.obstacles, object_geometry=object_pieces(scene),

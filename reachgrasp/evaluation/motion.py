@@ -2,7 +2,7 @@
 
 :func:`plan_arm_motion` plans a joint-space path of the planning group from ``q_start`` (e.g. ``robot.home``) to
 ``q_goal`` (a grasp's ground-truth IK solution) with OMPL's ``RRTConnect`` (``ompl`` 2.0.1, nanobind API). The
-state validity checker is a plain Python function over :class:`~reachgrasp.evaluation._robot_world.RobotWorld`
+state validity checker is a plain Python function over :class:`~reachgrasp.kinematics.robot_world.RobotWorld`
 (Pinocchio geometry model + coal narrow phase behind an AABB-tree broadphase):
 
 * self-collision (SRDF-filtered pairs) and every moving link against ``robot.environment`` plus ``obstacles``
@@ -37,7 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reachgrasp.evaluation._robot_world import RobotWorld
+from reachgrasp.kinematics.robot_world import RobotWorld
 
 __all__ = ["MotionResult", "plan_arm_motion", "MotionChecker"]
 
@@ -129,7 +129,7 @@ def plan_arm_motion(
     """Plan a collision-free joint path with RRT-Connect (see the module docstring for the collision rule).
 
     ``obstacles``: scene obstacles (added to ``robot.environment``); ``object_geometry``: the target object as
-    ``(coal geometry, T_base_geom)`` pairs (e.g. :func:`reachgrasp.evaluation._robot_world.object_pieces`) or
+    ``(coal geometry, T_base_geom)`` pairs (e.g. :func:`reachgrasp.kinematics.robot_world.object_pieces`) or
     obstacle objects; None = no target object. ``time_limit`` (s) bounds the RRT-Connect search only.
     """
     import ompl.base as ob

@@ -1,4 +1,5 @@
-"""Collision checks of the whole planning group against a scene, for the evaluation ground truth and motion planning.
+"""Collision checks of the whole planning group against a scene: grasp verification, the evaluation ground truth and
+motion planning.
 
 One Pinocchio geometry model holds the robot's collision geometry, the static environment (``robot.environment``),
 the scene's obstacles and the target object's convex pieces, all in the robot base frame. Pairs are split into
