@@ -351,7 +351,11 @@ class PlanRequest(BaseModel):
         json_schema_extra={"examples": [{"planner": "sa-ours", "steps": 10000, "n_grasps": 20, "seed": 0}]},
     )
 
-    planner: Literal["sa-ours", "sa-cp"] = Field(default="sa-ours", description="sa-ours (reachability-aware) or sa-cp (GraspIt! contacts + potential)")
+    planner: Literal["reachgrasp", "sa-ours", "sa-cp"] = Field(
+        default="sa-ours",
+        description="reachgrasp (SA-Ours + every returned grasp closed and its arm verified by collision-free IK), "
+        "sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt! contacts + potential)",
+    )
     steps: int = Field(default=10000, ge=1, le=1_000_000, description="simulated-annealing iterations")
     n_grasps: int = Field(default=20, ge=1, le=200, description="grasps to return")
     seed: int = Field(default=0, ge=0, le=2**63 - 1, description="same scene + request + seed = same grasps")
@@ -361,6 +365,7 @@ class PlanRequest(BaseModel):
     weights: EnergyWeights = Field(default_factory=EnergyWeights)
     pregrasp_distance: float = Field(default=0.10, ge=0, le=1.0, allow_inf_nan=False, description="palm backed off along the approach (m)")
     timeout_s: float | None = Field(default=None, gt=0, le=86400, allow_inf_nan=False, description="time limit enforced by the job runner (s)")
+    extra_rounds: int = Field(default=2, ge=0, le=20, description="reachgrasp: further annealing chains when too few verified grasps hold")
 
     @model_validator(mode="after")
     def _candidates(self) -> "PlanRequest":
@@ -400,6 +405,9 @@ class Grasp(BaseModel):
     n_contacts: int = Field(description="real contacts after closing")
     contact_energy: float | None = None
     potential_energy: float | None = None
+    arm_joint_values: dict[str, float] | None = Field(
+        default=None, description="the arm's collision-free IK solution for ee_pose (rad / m by joint), when verified"
+    )
 
 
 class PlanResult(BaseModel):

@@ -175,3 +175,20 @@ def test_readme_python_example_runs(monkeypatch):
     ns: dict = {}
     exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 - the project's own README
     assert ns["result"].n_returned >= 1 and len(ns["ranked"]) == ns["result"].n_returned
+
+
+def test_reachgrasp_planner_returns_only_ik_verified_grasps():
+    from reachgrasp.evaluation.ground_truth import grasp_ik
+
+    scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
+    res = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
+    assert res.n_returned >= 1
+    for g in res.grasps:
+        assert g.reachability_test == "ik" and g.reachable is True
+        assert set(g.arm_joint_values) == set(scene.robot.joint_names)
+    fc = [g.force_closure for g in res.grasps]
+    assert fc == sorted(fc, reverse=True)  # holding grasps lead
+    truth = grasp_ik(scene, res.grasps)  # the evaluation's ground truth agrees grasp by grasp
+    assert all(t.success for t in truth)
+    again = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
+    assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in res.grasps]

@@ -18,7 +18,8 @@ Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF
 scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle grown by
 ``robot.config.hand_radius``), ``sa-ours-hand`` / ``sa-ours-arm`` (hand-aware / arm-aware embeddings of
 :func:`reachgrasp.reachability.sdf.embed_obstacles`). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
-table and walls are the robot's static environment, already in its shipped space).
+table and walls are the robot's static environment, already in its shipped space); ``reachgrasp`` (the project's planner:
+SA-Ours on the shipped SDF, every returned grasp closed and its arm verified by collision-free IK in the scene).
 
 Records go to ``<out>/runs.jsonl``, one JSON line per finished run, written by the parent process as runs finish;
 the key is (scene name, planner, steps, seed). A rerun skips keys already present with the same scene hash
@@ -56,7 +57,7 @@ __all__ = [
     "RUNS_FILE",
 ]
 
-PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm")
+PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp")
 DEFAULT_PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded")
 EMBED_MODES = {"sa-ours-embedded": "paper", "sa-ours-hand": "hand", "sa-ours-arm": "arm"}
 """Planner name -> :func:`reachgrasp.reachability.sdf.embed_obstacles` mode."""
@@ -65,8 +66,9 @@ RECORD_VERSION = 1
 
 
 def base_planner(planner: str) -> str:
-    """The energy a planner uses: ``sa-cp`` or ``sa-ours``."""
-    return "sa-cp" if planner == "sa-cp" else "sa-ours"
+    """The core planner a matrix planner runs: ``sa-cp``, ``sa-ours`` (also the embedded variants) or
+    ``reachgrasp`` (SA-Ours + closing and IK verification of every returned grasp, the shipped SDF)."""
+    return planner if planner in ("sa-cp", "reachgrasp") else "sa-ours"
 
 
 @dataclass(frozen=True)

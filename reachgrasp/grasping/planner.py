@@ -29,15 +29,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
-from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator, ee_poses, grasp_energy_terms
-from reachgrasp.grasping.quality import grasp_quality
-from reachgrasp.grasping.search_space import SearchSpace, states_to_poses
-from reachgrasp.models import EnergyWeights, Grasp, GraspInput, PlanRequest, PlanResult, Pose, RankedGrasp, RankRequest, validate
-from reachgrasp.rotations import invert_transform, pose7_to_matrix
+from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
+from reachgrasp.grasping.closing import GridClosest, close_one, make_grasp, score_candidates
+from reachgrasp.grasping.search_space import SearchSpace
+from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
 
 __all__ = ["PLANNERS", "PlanCancelled", "plan", "rank", "run_chain", "merge_best_lists"]
 
-PLANNERS = ("sa-ours", "sa-cp")
+PLANNERS = ("reachgrasp", "sa-ours", "sa-cp")
 ProgressFn = Callable[[str, float], None]
 StopFn = Callable[[], bool]
 
@@ -84,153 +83,110 @@ def merge_best_lists(results: Sequence[tuple[NDArray[np.float64], NDArray[np.flo
     return bl.states(), bl.energies()
 
 
-# -- post-processing ---------------------------------------------------------------------------------------------
-class _GridClosest:
-    """Proxy of a GraspObject whose ``closest_points`` uses only the distance grid (far points: clamped to the
-    grid plus the distance to it) instead of falling back to exact trimesh queries, which are slow and can
-    exhaust memory for the many hand-mesh vertices autograsp asks about. Contacts need distances < 1 mm, all
-    well inside the grid, so the result is the same."""
 
-    def __init__(self, obj: Any) -> None:
-        from reachgrasp.grasping.energy import _Closest
-
-        self._obj = obj
-        self._closest = _Closest(obj)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._obj, name)
-
-    def closest_points(self, points_object: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        if self._closest.args is None:
-            return self._obj.closest_points(points_object)
-        P = np.ascontiguousarray(np.asarray(points_object, dtype=np.float64).reshape(-1, 3))
-        from reachgrasp.grasping.objects import closest_points_kernel
-
-        C, D, Nn, ok = np.empty_like(P), np.empty(len(P)), np.empty_like(P), np.empty(len(P), dtype=np.bool_)
-        closest_points_kernel(*self._closest.args, P, C, D, Nn, ok)
-        return C, D, Nn
-
-
-@dataclass
-class _Closed:
-    """One closed grasp (autograsp) and its quality, from the real contacts."""
-
-    in_collision: bool
-    dofs: NDArray[np.float64]
-    joint_values: NDArray[np.float64]
-    epsilon: float
-    volume: float
-    n_contacts: int
-
-
-def _close_one(scene: Any, T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any) -> _Closed:
-    """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
-    scaled by the object's max radius."""
-    hand, obj = scene.hand, scene.object
-    res = hand.autograsp(T_base_palm, pre_dofs, scene.world, grasp_obj)
-    closed = np.asarray(res.dofs, dtype=np.float64).ravel()
-    jv = getattr(res, "joint_values", None)
-    if jv is None:
-        jv = hand.joint_values(closed[None])
-    jv = np.asarray(jv, dtype=np.float64).ravel()
-    if bool(res.in_collision):
-        return _Closed(True, closed, jv, -1.0, 0.0, 0)
-    T_ob = invert_transform(np.asarray(scene.T_base_object))
-    cp = np.asarray(res.contact_points_world, dtype=np.float64).reshape(-1, 3)
-    # autograsp reports the object's OUTWARD surface normals; the hand pushes along their opposite.
-    cn = -np.asarray(res.contact_normals_world, dtype=np.float64).reshape(-1, 3)
-    cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
-    cn_o = cn @ T_ob[:3, :3].T
-    q = grasp_quality(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
-    return _Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp))
-
-
-def _opt(x: float) -> float | None:
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _approach_base(scene: Any, T_bp: NDArray[np.float64]) -> NDArray[np.float64]:
-    d = T_bp[:3, :3] @ np.asarray(scene.hand.T_palm_approach, dtype=np.float64)[:3, 2]
-    return d / np.linalg.norm(d)
-
-
+# -- closing the hand on the candidates ---------------------------------------------------------------------------
 def _close_and_score(scene: Any, states: NDArray[np.float64], energy: GraspEnergy, request: PlanRequest,
                      on_progress: ProgressFn | None, should_stop: StopFn | None) -> tuple[list[Grasp], int]:  # fmt: skip
-    """Close the hand on candidate states in selection order until ``n_grasps`` are collision-free.
+    """SA-Ours / SA-C&P: close the hand on candidate states in selection order until ``n_grasps`` are collision-free.
 
-    Selection order: energy ascending; with ``reachable_first`` (SA-Ours) the candidates the SDF calls reachable
-    (R > 0) come first, each group by energy. With ``closure_first`` the selected grasps are then reordered
-    (stably) so that closed grasps with force closure (epsilon > 0) lead inside each reachability group.
+    Selection order: :func:`~reachgrasp.grasping.closing.score_candidates` (SA-Ours with ``reachable_first``:
+    SDF-reachable first). With ``closure_first`` the selected grasps are then reordered (stably) so that closed
+    grasps with force closure lead inside each reachability group.
     Returns (grasps in that order, candidates dropped because the closed hand collided)."""
-    hand = scene.hand
     if len(states) == 0:
         return [], 0
-    T_op = states_to_poses(states, hand.T_palm_approach)
-    amps = states[:, 6:]
-    pre = np.asarray(hand.dofs_from_amplitudes(amps), dtype=np.float64).reshape(len(states), -1)
-    sdf_ok = scene.sdf is not None
-    terms = grasp_energy_terms(T_op, pre, scene, hand, scene.sdf if sdf_ok else None, energy if sdf_ok else _energy("sa-cp", request.weights))
+    by_reach = request.reachable_first and energy.needs_sdf and scene.sdf is not None
+    c = score_candidates(scene, states, energy, request, by_reach)
     T_bo = np.asarray(scene.T_base_object)
-    T_ee_palm = np.asarray(scene.robot.T_ee_palm, dtype=np.float64)
-    T_palm_ee = invert_transform(T_ee_palm)
-    grasp_obj = _GridClosest(scene.object)
-    joint_names = list(getattr(hand, "joint_names", []))
-    by_reach = request.reachable_first and energy.needs_sdf and sdf_ok
-    order = np.argsort(terms.energy, kind="stable")
-    if by_reach:
-        order = order[np.argsort(~terms.reachable[order], kind="stable")]
+    grasp_obj = GridClosest(scene.object)
     grasps: list[Grasp] = []
     dropped = 0
     limit = int(request.n_grasps)
-    for i in order:
+    for i in c.order:
         if len(grasps) >= limit:
             break
         if should_stop is not None and should_stop():
             raise PlanCancelled("stopped while closing the hand on the candidates")
-        T_bp = T_bo @ T_op[i]
-        c = _close_one(scene, T_bp, pre[i], grasp_obj)
-        if c.in_collision:
+        T_bp = T_bo @ c.T_op[i]
+        closed = close_one(scene, T_bp, c.pre[i], grasp_obj)
+        if closed.in_collision:
             dropped += 1
             continue
-        a = _approach_base(scene, T_bp)
-        T_pre = T_bp.copy()
-        T_pre[:3, 3] -= request.pregrasp_distance * a
-        R = float(terms.R[i]) if sdf_ok else None
-        fc = c.epsilon > 0.0
-        grasps.append(
-            Grasp(
-                rank=0,
-                pose_in_object=Pose.from_matrix(T_op[i]),
-                pose_in_base=Pose.from_matrix(T_bp),
-                ee_pose=Pose.from_matrix(terms.T_base_ee[i]),
-                pregrasp_pose=Pose.from_matrix(T_pre),
-                pregrasp_ee_pose=Pose.from_matrix(T_pre @ T_palm_ee),
-                approach_direction=(float(a[0]), float(a[1]), float(a[2])),
-                dofs=[float(v) for v in c.dofs],
-                joint_values={n: float(v) for n, v in zip(joint_names, c.joint_values)},
-                pregrasp_dofs=[float(v) for v in pre[i]],
-                amplitudes=[float(v) for v in amps[i]],
-                energy=float(terms.energy[i]),
-                virtual_force_closure=bool(terms.force_closure[i]),
-                force_closure=fc,
-                epsilon=c.epsilon if fc else None,
-                volume=_opt(c.volume),
-                R=R,
-                reachable=None if R is None else R > 0,
-                reachability_test="sdf" if sdf_ok else None,
-                n_contacts=c.n_contacts,
-                contact_energy=_opt(terms.contact[i]),
-                potential_energy=_opt(terms.potential[i]),
-            )
-        )
+        grasps.append(make_grasp(scene, c, int(i), T_bp, closed, request))
         if on_progress is not None:
             on_progress("closing", len(grasps) / limit)
     if request.closure_first:  # stable: keeps the reachable-first groups and the energy order inside each
         grasps.sort(key=lambda g: (by_reach and not g.reachable, not g.force_closure))
-    for r, g in enumerate(grasps):
-        g.rank = r
     return grasps, dropped
+
+
+@dataclass
+class _VerifiedStats:
+    rounds: int = 0
+    closed: int = 0
+    dropped: int = 0
+    ik_checked: int = 0
+    ik_failed: int = 0
+
+
+def _close_and_verify(scene: Any, energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
+                      progress: Callable[[int], None], on_progress: ProgressFn | None,
+                      should_stop: StopFn | None) -> tuple[list[Grasp], _VerifiedStats, list[dict[str, Any]]]:  # fmt: skip
+    """The ``reachgrasp`` planner: SA-Ours annealing, then every candidate closed, scored and its arm verified by
+    collision-free IK in the scene (:mod:`reachgrasp.grasping.verify`); only verified grasps are returned.
+
+    Candidates are taken in SA-Ours order (SDF-reachable first, then energy). Verified grasps with force closure
+    are collected until ``n_grasps``; verified ones without force closure fill the list only when too few hold.
+    When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
+    derived from ``request.seed``) supply more candidates; deterministic for a given seed."""
+    from reachgrasp.grasping.verify import GraspVerifier
+
+    n = int(request.n_grasps)
+    verifier = GraspVerifier(scene)
+    grasp_obj = GridClosest(scene.object)
+    T_bo = np.asarray(scene.T_base_object)
+    joint_names = list(getattr(scene.robot, "joint_names", []))
+    good: list[Grasp] = []
+    fill: list[Grasp] = []
+    st = _VerifiedStats()
+    stats: list[dict[str, Any]] = []
+    rounds = 1 + int(request.extra_rounds)
+    seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds)
+    for r in range(rounds):
+        res, _ = run_chain(scene, energy, int(request.steps), seeds[r], request.n_candidates, params, progress=progress)
+        stats.append(res.stats.to_dict())
+        st.rounds += 1
+        c = score_candidates(scene, res.states, energy, request, True)
+        for i in c.order:
+            if len(good) >= n:
+                break
+            if should_stop is not None and should_stop():
+                raise PlanCancelled("stopped while closing and verifying the candidates")
+            T_bp = T_bo @ c.T_op[i]
+            closed = close_one(scene, T_bp, c.pre[i], grasp_obj)
+            st.closed += 1
+            if closed.in_collision:
+                st.dropped += 1
+                continue
+            fc = closed.epsilon > 0.0
+            if not fc and len(fill) >= n - len(good):
+                continue  # could not be returned: no need to verify it
+            g = make_grasp(scene, c, int(i), T_bp, closed, request)
+            ik = verifier.verify(g)
+            st.ik_checked += 1
+            if not ik.success:
+                st.ik_failed += 1
+                continue
+            g.reachable, g.reachability_test = True, "ik"
+            g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
+            (good if fc else fill).append(g)
+            if on_progress is not None:
+                on_progress("closing", min(1.0, len(good) / n))
+        if len(good) >= n:
+            break
+    if on_progress is not None:
+        on_progress("closing", 1.0)
+    return good + fill[: n - len(good)], st, stats
 
 
 def _request(request: PlanRequest | dict | str | None, overrides: dict[str, Any]) -> PlanRequest:
@@ -273,9 +229,9 @@ def plan(
     from reachgrasp import __version__
 
     req = _request(request, overrides)
-    energy = _energy(req.planner, req.weights)
+    energy = _energy("sa-ours" if req.planner == "reachgrasp" else req.planner, req.weights)
     if energy.needs_sdf and scene.sdf is None:
-        raise ReachgraspError("planner", "'sa-ours' needs a reachability SDF (the scene has none)")
+        raise ReachgraspError("planner", f"{req.planner!r} needs a reachability SDF (the scene has none)")
     with scene.lock:
         t0 = time.perf_counter()
         if on_progress is not None:
@@ -293,20 +249,34 @@ def plan(
 
         if should_stop is not None and should_stop():
             raise PlanCancelled("stopped before annealing")
-        # The chain's seed is the first child of SeedSequence(seed): the stream earlier versions used, so a seed
-        # gives the same grasps as before.
-        chain_seed = np.random.SeedSequence(int(req.seed)).spawn(1)[0]
-        res, _ = run_chain(scene, energy, steps, chain_seed, req.n_candidates, params, progress=progress)
-        t1 = time.perf_counter()
-        space = SearchSpace.axis_angle(scene.hand.amp_lower, scene.hand.amp_upper)
-        X, _E = merge_best_lists([(res.states, res.energies)], space.n_vars, _r_obj_mm(scene), req.n_candidates)
-        grasps, dropped = _close_and_score(scene, X, energy, req, on_progress, should_stop)
-        t2 = time.perf_counter()
+        if req.planner == "reachgrasp":
+            grasps, vst, stats = _close_and_verify(scene, energy, req, params, progress, on_progress, should_stop)
+            t1 = t2 = time.perf_counter()
+            dropped = vst.dropped
+            n_fc = sum(g.force_closure for g in grasps)
+            why = None
+            if n_fc < req.n_grasps:
+                why = (f"{vst.rounds} annealing round(s), {vst.closed} candidates closed: {vst.dropped} collided, "
+                       f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; {n_fc} verified grasps "
+                       f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}")  # fmt: skip
+        else:
+            # The chain's seed is the first child of SeedSequence(seed): the stream earlier versions used, so a
+            # seed gives the same grasps as before.
+            chain_seed = np.random.SeedSequence(int(req.seed)).spawn(1)[0]
+            res, _ = run_chain(scene, energy, steps, chain_seed, req.n_candidates, params, progress=progress)
+            t1 = time.perf_counter()
+            space = SearchSpace.axis_angle(scene.hand.amp_lower, scene.hand.amp_upper)
+            X, _E = merge_best_lists([(res.states, res.energies)], space.n_vars, _r_obj_mm(scene), req.n_candidates)
+            grasps, dropped = _close_and_score(scene, X, energy, req, on_progress, should_stop)
+            t2 = time.perf_counter()
+            stats = [res.stats.to_dict()]
+            why = None
+            if len(grasps) < req.n_grasps:
+                why = (f"the annealer's best list held {len(X)} distinct states and the closed hand collided on {dropped}; "
+                       f"{len(grasps)} of {req.n_grasps} grasps are collision-free (try more steps or candidates)")  # fmt: skip
+    for r, g in enumerate(grasps):
+        g.rank = r
     n = len(grasps)
-    why = None
-    if n < req.n_grasps:
-        why = (f"the annealer's best list held {len(X)} distinct states and the closed hand collided on {dropped}; "
-               f"{n} of {req.n_grasps} grasps are collision-free (try more steps or candidates)")  # fmt: skip
     cfg = scene.robot.config if hasattr(scene.robot, "config") else None
     return PlanResult(
         robot=str(getattr(scene.robot, "name", "robot")),
@@ -322,114 +292,22 @@ def plan(
         n_requested=req.n_grasps,
         n_returned=n,
         shortfall_reason=why,
-        timings={"sdf": float(getattr(scene, "embed_seconds", 0.0)), "annealing": t1 - t0, "closing": t2 - t1, "total": t2 - t0},
+        timings=_timings(scene, t0, t1, t2, req.planner == "reachgrasp"),
         sdf_cache_key=getattr(scene, "sdf_cache_key", None),
         embedding=str(getattr(scene, "embedding", "none")),
         dropped_in_collision=dropped,
-        stats=[res.stats.to_dict()],
+        stats=stats,
     )
 
 
-# -- ranking -----------------------------------------------------------------------------------------------------
-def _as_rank_request(grasps: Any, overrides: dict[str, Any]) -> tuple[RankRequest | None, NDArray[np.float64] | None, NDArray[np.float64] | None]:
-    """A RankRequest (or its dict), a list of grasp dicts / Grasps, or ``(T_object_palm (N,4,4), dofs (N,n))``."""
-    if isinstance(grasps, tuple) and len(grasps) == 2 and isinstance(grasps[0], np.ndarray):
-        T = np.asarray(grasps[0], dtype=np.float64).reshape(-1, 4, 4)
-        q = np.asarray(grasps[1], dtype=np.float64).reshape(len(T), -1)
-        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(q))):
-            raise ReachgraspError("grasps", "poses and dofs must be finite")
-        return validate(RankRequest, {"grasps": [], **overrides}), T, q
-    if isinstance(grasps, RankRequest):
-        return grasps.model_copy(update=overrides) if overrides else grasps, None, None
-    if isinstance(grasps, dict):
-        return validate(RankRequest, {**grasps, **overrides}), None, None
-    items = [g.model_dump() if isinstance(g, (Grasp, GraspInput)) else g for g in grasps]
-    return validate(RankRequest, {"grasps": items, **overrides}), None, None
+def _timings(scene: Any, t0: float, t1: float, t2: float, verified: bool) -> dict[str, float]:
+    d = {"sdf": float(getattr(scene, "embed_seconds", 0.0)), "total": t2 - t0}
+    if verified:
+        d["annealing_and_verification"] = t2 - t0
+    else:
+        d["annealing"], d["closing"] = t1 - t0, t2 - t1
+    return d
 
 
-def _grasp_arrays(hand: Any, req: RankRequest) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """RankRequest grasps -> (T_object_palm (N, 4, 4), dofs (N, n_dof)); posture: pregrasp_dofs, else dofs,
-    else eigengrasp amplitudes. Dofs must lie within the hand's joint limits."""
-    n_dof = int(hand.n_dof)
-    N = len(req.grasps)
-    if N == 0:
-        return np.zeros((0, 4, 4)), np.zeros((0, n_dof))
-    poses = np.array([g.pose_in_object.as7() for g in req.grasps], dtype=np.float64)
-    q = np.empty((N, n_dof))
-    lo = np.asarray(hand.dof_lower, dtype=np.float64) - 1e-6
-    hi = np.asarray(hand.dof_upper, dtype=np.float64) + 1e-6
-    for i, g in enumerate(req.grasps):
-        if g.pregrasp_dofs is not None or g.dofs is not None:
-            d = np.asarray(g.pregrasp_dofs if g.pregrasp_dofs is not None else g.dofs, dtype=np.float64)
-            name = "pregrasp_dofs" if g.pregrasp_dofs is not None else "dofs"
-            if d.shape != (n_dof,):
-                raise ReachgraspError(f"grasps[{i}].{name}", f"expected {n_dof} values for this hand, got {d.size}")
-            if np.any(d < lo) or np.any(d > hi):
-                raise ReachgraspError(f"grasps[{i}].{name}", f"outside the hand's joint limits [{np.round(lo + 1e-6, 4).tolist()}, {np.round(hi - 1e-6, 4).tolist()}]")
-            q[i] = d
-        else:
-            a = np.asarray(g.amplitudes, dtype=np.float64)
-            if a.shape != (len(hand.amp_lower),):
-                raise ReachgraspError(f"grasps[{i}].amplitudes", f"expected {len(hand.amp_lower)} values, got {a.size}")
-            q[i] = np.asarray(hand.dofs_from_amplitudes(a[None]), dtype=np.float64).ravel()
-    return pose7_to_matrix(poses), q
 
-
-def rank(scene: Any, grasps: Any, **overrides: Any) -> list[RankedGrasp]:
-    """Score and sort given grasps by the planner's energy (default SA-Ours), ascending; batched.
-
-    Args:
-        scene: the :class:`~reachgrasp.scene.Scene` (the call holds ``scene.lock``).
-        grasps: a :class:`~reachgrasp.models.RankRequest` (or its dict), a list of grasp dicts /
-            :class:`~reachgrasp.models.Grasp` (e.g. a plan's result), or ``(T_object_palm (N, 4, 4), dofs (N, n))``.
-        overrides: RankRequest fields, e.g. ``energy="sa-cp"``, ``reachable_only=True``, ``close=True``.
-
-    ``energy`` and ``virtual_force_closure`` are the planner's (pre-grasp posture, virtual contacts); with
-    ``close`` the hand is also closed on each grasp and ``force_closure`` / ``epsilon`` / ``in_collision`` are the
-    closed grasp's, computed as :func:`plan` does. Collisions are not checked without ``close``.
-    """
-    req, T_op, q = _as_rank_request(grasps, overrides)
-    assert req is not None
-    en = _energy(req.energy, req.weights)
-    if en.needs_sdf and scene.sdf is None:
-        raise ReachgraspError("energy", "'sa-ours' needs a reachability SDF (the scene has none)")
-    if req.reachable_only and scene.sdf is None:
-        raise ReachgraspError("reachable_only", "needs a reachability SDF (the scene has none)")
-    if T_op is None:
-        T_op, q = _grasp_arrays(scene.hand, req)
-    if len(T_op) == 0:
-        return []
-    with scene.lock:
-        terms = grasp_energy_terms(T_op, q, scene, scene.hand, scene.sdf, en)
-        has_R = scene.sdf is not None
-        order = np.argsort(terms.energy, kind="stable")
-        if req.reachable_only:
-            order = order[terms.R[order] > 0]
-        closed: dict[int, _Closed] = {}
-        if req.close:
-            grasp_obj = _GridClosest(scene.object)
-            T_bo = np.asarray(scene.T_base_object)
-            for i in order:
-                closed[int(i)] = _close_one(scene, T_bo @ T_op[i], q[i], grasp_obj)
-    out = []
-    for j, i in enumerate(order):
-        c = closed.get(int(i))
-        fc = None if c is None else (not c.in_collision and c.epsilon > 0.0)
-        out.append(
-            RankedGrasp(
-                index=int(i),
-                rank=j,
-                energy=float(terms.energy[i]),
-                R=float(terms.R[i]) if has_R else None,
-                reachable=bool(terms.R[i] > 0) if has_R else None,
-                reachability_test="sdf" if has_R else None,
-                virtual_force_closure=bool(terms.force_closure[i]),
-                force_closure=fc,
-                epsilon=(c.epsilon if fc else None) if c is not None else None,
-                in_collision=None if c is None else c.in_collision,
-                contact_energy=float(terms.contact[i]),
-                potential_energy=_opt(terms.potential[i]),
-                ee_pose=Pose.from_matrix(terms.T_base_ee[i]),
-            )
-        )
-    return out
+from reachgrasp.grasping.ranking import rank  # noqa: E402  (re-exported: plan and rank are the planner's face)
