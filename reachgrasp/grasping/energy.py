@@ -221,7 +221,10 @@ def _sdf_batch(vals, shape, mins, steps, a, periodic, T, out):
 # -- numba energy kernel -------------------------------------------------------------------------------------------
 @nb.njit(cache=True)
 def _contact_terms(pos_mm, nrm, closest_mm, surf_n, dist, cos_t) -> float:
-    """Fill distance (mm) and cos per contact; return the contact energy."""
+    """Fill distance (mm) and cos per contact; return the contact energy.
+
+    A contact without a finite distance (NaN contact or closest point) gets d = +inf, cos = -1, so E_c = +inf.
+    """
     K = pos_mm.shape[0]
     acc = 0.0
     for k in range(K):
@@ -229,7 +232,10 @@ def _contact_terms(pos_mm, nrm, closest_mm, surf_n, dist, cos_t) -> float:
         py = closest_mm[k, 1] - pos_mm[k, 1]
         pz = closest_mm[k, 2] - pos_mm[k, 2]
         d = math.sqrt(px * px + py * py + pz * pz)
-        if d > 1e-9:
+        if not math.isfinite(d):
+            c = -1.0
+            d = math.inf
+        elif d > 1e-9:
             c = (nrm[k, 0] * px + nrm[k, 1] * py + nrm[k, 2] * pz) / d
         else:
             sx = surf_n[k, 0]
@@ -245,11 +251,17 @@ def _contact_terms(pos_mm, nrm, closest_mm, surf_n, dist, cos_t) -> float:
 
 @nb.njit(cache=True)
 def _energy_kernel(kind, a1, a2, a3, R, pos_mm, nrm, closest_mm, surf_n, coef, count, dist, cos_t, tx, ty, buf, terms):
-    """Energy of one posture; ``terms`` receives (E_c, E_p, eps). ``R`` is ignored unless kind == 3 (SA-Ours)."""
+    """Energy of one posture; ``terms`` receives (E_c, E_p, eps). ``R`` is ignored unless kind == 3 (SA-Ours).
+
+    Non-finite inputs (E_c not finite, or a NaN ``R`` for SA-Ours) give +inf: the worst energy, never accepted.
+    """
     E_c = _contact_terms(pos_mm, nrm, closest_mm, surf_n, dist, cos_t)
     terms[0] = E_c
     terms[1] = np.nan
     terms[2] = np.nan
+    if not math.isfinite(E_c) or (kind == 3 and math.isnan(R)):
+        terms[0] = math.inf
+        return math.inf
     if kind == 0:
         return E_c
     if kind == 3 and R <= 0.0:

@@ -31,6 +31,7 @@ __all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT"
 
 F64 = NDArray[np.float64]
 MAX_EXTENT = 2.0  # m; bigger meshes are almost certainly in mm or not a graspable object
+EXACT_FALLBACK_LIMIT = 1e3  # m; farther points are answered from the distance grid (see closest_points)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -73,17 +74,26 @@ def closest_points_kernel(values: F64, normals: Any, offsets: Any, origin: F64, 
     At q = P clamped to the grid: d = trilinear SDF, n = normalised trilinear blend of the node directions,
     closest = q - trilinear(node offsets) (the node-to-closest-point vector field is piecewise affine, so this
     is accurate near faces and convex edges). Outside the grid the distance adds |P - q|, ``inside`` is False.
+    A point with a NaN or infinite coordinate has no closest point: distance +inf, closest and normal NaN,
+    ``inside`` False (never an array index derived from it). The grid needs at least 2 nodes per axis.
     """
     nx, ny, nz = values.shape
     for m in range(P.shape[0]):
         x, y, z = P[m, 0], P[m, 1], P[m, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            closest[m, 0] = closest[m, 1] = closest[m, 2] = math.nan
+            normal[m, 0] = normal[m, 1] = normal[m, 2] = math.nan
+            dist[m] = math.inf
+            inside[m] = False
+            continue
         rx, ry, rz = (x - origin[0]) / h, (y - origin[1]) / h, (z - origin[2]) / h
+        # clamp to the grid (rx may still be +-inf for a huge finite x; the clamp makes it finite)
         fx = min(max(rx, 0.0), nx - 1.0)
         fy = min(max(ry, 0.0), ny - 1.0)
         fz = min(max(rz, 0.0), nz - 1.0)
-        i = min(int(fx), nx - 2)
-        j = min(int(fy), ny - 2)
-        k = min(int(fz), nz - 2)
+        i = max(min(int(fx), nx - 2), 0)
+        j = max(min(int(fy), ny - 2), 0)
+        k = max(min(int(fz), nz - 2), 0)
         u, v, w = fx - i, fy - j, fz - k
         d = 0.0
         gx = gy = gz = 0.0
@@ -450,13 +460,17 @@ class GraspObject:
     def closest_points(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
         """(N, 3) object-frame points -> closest surface points (N, 3), signed distance (N,), outward normal (N, 3).
 
-        From the distance grid; points beyond its margin use :meth:`closest_points_exact`.
+        From the distance grid; points beyond its margin use :meth:`closest_points_exact`, except points more
+        than :data:`EXACT_FALLBACK_LIMIT` from the object frame's origin (there the exact query loses all precision;
+        the grid answer, nearest grid point plus the distance to it, is accurate). A point with a non-finite
+        coordinate gets distance +inf and NaN closest point and normal.
         """
         P = np.asarray(points_object, dtype=np.float64).reshape(-1, 3)
         C, D, Nn, ok = self.distance_field.query(P)
         if not np.all(ok):
-            bad = ~ok
-            C[bad], D[bad], Nn[bad] = self.closest_points_exact(P[bad])
+            bad = ~ok & np.all(np.abs(P) <= EXACT_FALLBACK_LIMIT, axis=1)  # False for NaN
+            if np.any(bad):
+                C[bad], D[bad], Nn[bad] = self.closest_points_exact(P[bad])
         return C, D, Nn
 
     def closest_points_exact(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:

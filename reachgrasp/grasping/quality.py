@@ -20,6 +20,7 @@ volume of a closed grasp use scipy/qhull.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -132,7 +133,7 @@ def edge_wrenches(
 
 @nb.njit(cache=True, fastmath=False)
 def _scale_factor(d_mm: float, cos_t: float) -> float:
-    if cos_t < SF_MIN_COS or d_mm > SF_MAX_DISTANCE_MM:
+    if not (cos_t >= SF_MIN_COS and d_mm <= SF_MAX_DISTANCE_MM):  # written so that NaN gives no force
         return 0.0
     return np.cos(3.14 * d_mm / SF_MAX_DISTANCE_MM) + 1.0  # GraspIt uses 3.14, not pi
 
@@ -142,7 +143,7 @@ def scale_factor(distance_mm: ArrayLike, cos_theta: ArrayLike) -> NDArray[np.flo
     d = np.asarray(distance_mm, dtype=np.float64)
     c = np.asarray(cos_theta, dtype=np.float64)
     sf = np.cos(3.14 * d / SF_MAX_DISTANCE_MM) + 1.0
-    return np.where((c < SF_MIN_COS) | (d > SF_MAX_DISTANCE_MM), 0.0, sf)
+    return np.where((c >= SF_MIN_COS) & (d <= SF_MAX_DISTANCE_MM), sf, 0.0)  # NaN: 0, as the kernel
 
 
 # -- precomputed per-hand force edges --------------------------------------------------------------------------------
@@ -235,14 +236,16 @@ def _face(P, a, b, c, fa, fn, fo, alive, nf):
 def hull_epsilon_3d(P: NDArray[np.float64], n: int) -> float:
     """L1 epsilon of the convex hull of the first ``n`` rows of ``P`` (3-D): ``min_f (-offset_f)``, or -1.
 
-    -1 when the origin is not strictly inside the hull (with relative tolerance :data:`FC_TOL`) or the points
-    do not span 3-D. Incremental hull, O(n * faces); meant for n of a few hundred.
+    -1 when the origin is not strictly inside the hull (with relative tolerance :data:`FC_TOL`), the points
+    do not span 3-D or one is not finite. Incremental hull, O(n * faces); meant for n of a few hundred.
     """
     if n < 4:
         return -1.0
     scale = 0.0
     for i in range(n):
         s = P[i, 0] ** 2 + P[i, 1] ** 2 + P[i, 2] ** 2
+        if not math.isfinite(s):
+            return -1.0  # a NaN / inf force: no defined hull
         if s > scale:
             scale = s
     scale = np.sqrt(scale)

@@ -59,7 +59,11 @@ def _world_boxes(aabb_local: F64, T: F64) -> tuple[F64, F64]:
 
 @nb.njit(cache=True)
 def _overlap_pairs(aabb_local: F64, T: F64, centers: F64, halves: F64, lo: F64, hi: F64) -> NDArray[np.int64]:
-    """(P, 2) (query, body) pairs whose world AABBs overlap; a query outside the world's bounds skips the bodies."""
+    """(P, 2) (query, body) pairs whose world AABBs overlap; a query outside the world's bounds skips the bodies.
+
+    A query whose pose or box is not finite (NaN / inf) is treated as far away: it overlaps nothing, so coal
+    never sees a non-finite transform.
+    """
     G, M = T.shape[0], centers.shape[0]
     out = np.empty((G * M, 2), dtype=np.int64)
     n = 0
@@ -76,6 +80,9 @@ def _overlap_pairs(aabb_local: F64, T: F64, centers: F64, halves: F64, lo: F64, 
                 h += abs(T[g, a, b]) * lh
             cw[a] = c + T[g, a, 3]
             hw[a] = h
+        if not (np.isfinite(cw[0]) and np.isfinite(cw[1]) and np.isfinite(cw[2]) and np.isfinite(hw[0])
+                and np.isfinite(hw[1]) and np.isfinite(hw[2])):
+            continue
         if (cw[0] + hw[0] < lo[0] or cw[0] - hw[0] > hi[0] or cw[1] + hw[1] < lo[1] or cw[1] - hw[1] > hi[1]
                 or cw[2] + hw[2] < lo[2] or cw[2] - hw[2] > hi[2]):
             continue
