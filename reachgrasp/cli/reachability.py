@@ -47,6 +47,61 @@ def _parse_pose(text: str, option: str = "--pose") -> list[float]:
     return vals
 
 
+POSE_LIMIT = 1e6
+"""Largest magnitude (m, rad) accepted in a --poses file; bigger values are garbage, not poses."""
+RIGID_TOL = 1e-6
+"""Tolerance of the rigidity check of 4x4 poses: |R^T R - I|, |det R - 1|, |last row - [0 0 0 1]|."""
+
+
+def _check_poses_array(arr: Any, option: str = "--poses") -> Any:
+    """A loaded --poses array -> (N, 6) float64 xyz + rpy; anything else is a one-line error naming ``option``.
+
+    Accepts N x 6 (xyz rpy), N x 7 (xyz quat xyzw, non-zero quaternion), N x 4 x 4 or one 4 x 4 rigid transform;
+    the dtype must be real (integer or float), every value finite and within +-:data:`POSE_LIMIT`.
+    """
+    import numpy as np
+
+    from reachgrasp.rotations import as_pose6
+
+    if not isinstance(arr, np.ndarray):
+        _fail(f"{option}: expected a .npy array, got {type(arr).__name__} (an .npz archive?)")
+    if arr.dtype == np.bool_ or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        _fail(f"{option}: dtype must be real (integer or float), got {arr.dtype}")
+    if arr.ndim == 1 and arr.shape[0] in (6, 7):
+        arr = arr[None]
+    elif arr.shape == (4, 4):
+        arr = arr[None]
+    if not ((arr.ndim == 2 and arr.shape[1] in (6, 7)) or (arr.ndim == 3 and arr.shape[1:] == (4, 4))):
+        _fail(f"{option}: expected N x 6 (xyz rpy), N x 7 (xyz quat) or N x 4 x 4 poses, got shape {arr.shape}")
+    a = arr.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        _fail(f"{option}: values must be finite")
+    big = float(np.max(np.abs(a))) if a.size else 0.0
+    if big > POSE_LIMIT:
+        _fail(f"{option}: values must be within +-{POSE_LIMIT:g}, got {big:.3g}")
+    if a.ndim == 2 and a.shape[1] == 7:
+        bad = np.flatnonzero(np.linalg.norm(a[:, 3:], axis=1) < 1e-9)
+        if len(bad):
+            _fail(f"{option}: pose {int(bad[0])} has a zero quaternion")
+    if a.ndim == 3 and len(a):
+        R = a[:, :3, :3]
+        err = np.maximum.reduce([
+            np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2)),
+            np.abs(np.linalg.det(R) - 1.0),
+            np.abs(a[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1),
+        ])  # fmt: skip
+        bad = np.flatnonzero(err > RIGID_TOL)
+        if len(bad):
+            _fail(f"{option}: pose {int(bad[0])} is not a rigid transform (rotation orthonormal with det +1 and "
+                  f"last row 0 0 0 1, within {RIGID_TOL:g}; off by {err[bad[0]]:.3g})")
+    if len(a) == 0:
+        return np.zeros((0, 6))
+    p = as_pose6(a)
+    if not np.all(np.isfinite(p)):
+        _fail(f"{option}: values must be finite")
+    return p
+
+
 def _load_robot(robot: str, group: Optional[str]) -> Any:
     from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
@@ -146,17 +201,9 @@ def query(
             _fail(f"--poses: file not found: {poses}")
         try:
             arr = np.load(poses, allow_pickle=False)
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, EOFError) as e:
             _fail(f"--poses: cannot read {poses}: {e}")
-        from reachgrasp.rotations import as_pose6
-
-        try:
-            arr = as_pose6(arr)
-        except ValueError as e:
-            _fail(f"--poses: {e}")
-        if not np.all(np.isfinite(arr)):
-            _fail("--poses: values must be finite")
-        P.append(arr)
+        P.append(_check_poses_array(arr))
     space = _load_space(path)
     allp = np.concatenate(P)
     flat, inside = space.cells(allp)
