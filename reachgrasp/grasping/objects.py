@@ -17,6 +17,7 @@ the sign comes from the nearest face's orientation, so d is "outside the nearest
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -27,10 +28,17 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT"]
+from reachgrasp.errors import ReachgraspError
+
+__all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT", "MIN_EXTENT", "MAX_FACES",
+           "MESH_FORMATS", "MeshError", "MeshNotFoundError", "mesh_id", "mesh_digest", "encode_distance_field",
+           "decode_distance_field"]
 
 F64 = NDArray[np.float64]
 MAX_EXTENT = 2.0  # m; bigger meshes are almost certainly in mm or not a graspable object
+MIN_EXTENT = 0.005  # m; a target thinner than this on some axis (e.g. one flat triangle) is not graspable
+MAX_FACES = 500_000  # default face limit of a target mesh (the distance field build is O(faces))
+MESH_FORMATS = ("stl", "obj", "ply", "glb")
 EXACT_FALLBACK_LIMIT = 1e3  # m; farther points are answered from the distance grid (see closest_points)
 
 
@@ -313,6 +321,98 @@ def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceF
     return f
 
 
+_DF_MAGIC = b"RGDF"
+DF_FORMAT_VERSION = 1
+_DF_ARRAYS = ("values", "normals", "offsets")
+_DF_MAX_HEADER = 65536  # bytes
+
+
+def _grid_layout(mesh: Any, spacing: float, margin: float) -> tuple[F64, tuple[int, int, int]]:
+    """Origin (3,) and shape of :func:`build_distance_field`'s grid for these parameters."""
+    lo = mesh.bounds[0] - margin
+    n = np.ceil((mesh.bounds[1] + margin - lo) / spacing).astype(int) + 1
+    return np.asarray(lo, dtype=np.float64), (int(n[0]), int(n[1]), int(n[2]))
+
+
+def encode_distance_field(f: DistanceField, digest: str, margin: float) -> bytes:
+    """``b"RGDF"``, header length (uint32 LE), JSON header, zstd frame of the float32 arrays (C order, LE)."""
+    import json
+
+    import zstandard
+
+    header = {"format": "reachgrasp.distance_field", "version": DF_FORMAT_VERSION, "sdf_version": _SDF_VERSION,
+              "mesh_digest": digest, "shape": list(f.shape), "origin": [float(v) for v in f.origin],
+              "spacing": float(f.spacing), "margin": float(margin), "dtype": "<f4", "arrays": list(_DF_ARRAYS)}
+    head = json.dumps(header, sort_keys=True).encode()
+    body = b"".join(np.ascontiguousarray(getattr(f, a), dtype="<f4").tobytes() for a in _DF_ARRAYS)
+    return _DF_MAGIC + len(head).to_bytes(4, "little") + head + zstandard.ZstdCompressor(level=3).compress(body)
+
+
+def decode_distance_field(data: bytes, mesh: Any, spacing: float, margin: float) -> DistanceField:
+    """Inverse of :func:`encode_distance_field`; refuses data that was not built for this mesh and grid.
+
+    Raises :class:`ReachgraspError` (field ``distance_field``) for anything malformed or mismatched.
+    """
+    import io
+    import json
+
+    import zstandard
+
+    def bad(reason: str) -> ReachgraspError:
+        return ReachgraspError("distance_field", reason)
+
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise bad(f"expected bytes, got {type(data).__name__}")
+    data = bytes(data)
+    if data[:4] != _DF_MAGIC:
+        raise bad("not a reachgrasp distance field (bad magic)")
+    if len(data) < 8:
+        raise bad(f"truncated ({len(data)} bytes)")
+    hl = int.from_bytes(data[4:8], "little")
+    if hl > _DF_MAX_HEADER or 8 + hl > len(data):
+        raise bad("truncated or oversized header")
+    try:
+        h = json.loads(data[8:8 + hl].decode())
+    except (UnicodeDecodeError, ValueError):
+        raise bad("header is not valid JSON") from None
+    if not isinstance(h, dict) or h.get("format") != "reachgrasp.distance_field":
+        raise bad("header is not a reachgrasp distance field header")
+    if h.get("version") != DF_FORMAT_VERSION or h.get("sdf_version") != _SDF_VERSION:
+        raise bad(f"format version {h.get('version')!r}/{h.get('sdf_version')!r} is not "
+                  f"{DF_FORMAT_VERSION}/{_SDF_VERSION} (rebuild the field)")
+    if h.get("mesh_digest") != mesh_digest(mesh):
+        raise bad("was built for a different mesh (mesh digest does not match)")
+    if h.get("dtype") != "<f4" or h.get("arrays") != list(_DF_ARRAYS):
+        raise bad("unexpected array layout")
+    origin, shape = _grid_layout(mesh, spacing, margin)
+    try:
+        same_grid = (h["shape"] == list(shape) and math.isclose(float(h["spacing"]), spacing, rel_tol=1e-12)
+                     and math.isclose(float(h["margin"]), margin, rel_tol=1e-12)
+                     and np.allclose(np.asarray(h["origin"], dtype=np.float64), origin, rtol=0.0, atol=1e-12))
+    except (KeyError, TypeError, ValueError):
+        same_grid = False
+    if not same_grid:
+        raise bad(f"grid (shape, origin, spacing, margin) does not match this object's (spacing {spacing:g} m, "
+                  f"margin {margin:g} m)")
+    n = shape[0] * shape[1] * shape[2]
+    size = n * 7 * 4  # values + normals (3) + offsets (3), float32
+    try:
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data[8 + hl:]), read_across_frames=True)
+        body = reader.read(size + 1)  # bounded: a frame claiming more is refused, not inflated
+    except zstandard.ZstdError as e:
+        raise bad(f"corrupt array data ({e})") from None
+    if len(body) != size:
+        raise bad(f"corrupt array data (more than the grid's {size} bytes)" if len(body) > size
+                  else f"truncated or corrupt array data ({len(body)} of {size} bytes)")
+    a = np.frombuffer(body, dtype="<f4")
+    values = a[:n].astype(np.float64).reshape(shape)
+    normals = a[n:4 * n].reshape(shape + (3,)).astype(np.float32)
+    offsets = a[4 * n:].reshape(shape + (3,)).astype(np.float32)
+    if not (np.all(np.isfinite(values)) and np.all(np.isfinite(normals)) and np.all(np.isfinite(offsets))):
+        raise bad("array data has non-finite values")
+    return DistanceField(origin=origin, spacing=float(spacing), values=values, normals=normals, offsets=offsets)
+
+
 def _sign(mesh: Any, P: F64, cp: F64, f: NDArray[np.int64], d: F64) -> F64:
     """+1 outside / -1 inside, from the angle-weighted vertex/edge/face pseudo-normal at the closest point."""
     v = P - cp
@@ -334,16 +434,89 @@ def _sign(mesh: Any, P: F64, cp: F64, f: NDArray[np.int64], d: F64) -> F64:
 # ----------------------------------------------------------------------------------------------------------
 # GraspObject
 # ----------------------------------------------------------------------------------------------------------
-def _check_mesh(mesh: Any, source: str) -> None:
-    if mesh is None or len(getattr(mesh, "vertices", [])) == 0 or len(getattr(mesh, "faces", [])) == 0:
-        raise ValueError(f"{source}: empty mesh (no vertices or faces)")
+class MeshError(ReachgraspError):
+    """A mesh file or mesh is unreadable or not a graspable object; ``str(err)`` is the reason alone."""
+
+    def __init__(self, reason: str, field: str = "mesh") -> None:
+        super().__init__(field, reason, reason)
+
+
+class MeshNotFoundError(MeshError, FileNotFoundError):
+    """The mesh file does not exist (also a ``FileNotFoundError``)."""
+
+
+def mesh_id(data: bytes) -> str:
+    """sha256 (hex) of a mesh file's bytes: a key for caching what is derived from it (e.g. the distance field)."""
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()
+
+
+def mesh_digest(mesh: Any) -> str:
+    """sha256 (hex) of a loaded mesh's vertices (float64) and faces (int64): what a distance field depends on."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+def _check_mesh(mesh: Any, source: str, max_faces: int = MAX_FACES, field: str = "mesh") -> None:
+    """Raise :class:`MeshError` unless ``mesh`` is a plausible graspable object in metres."""
+    import trimesh
+
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise MeshError(f"{source}: expected a triangle mesh, got {type(mesh).__name__}", field)
+    if len(mesh.vertices) == 0 or len(mesh.faces) == 0:
+        raise MeshError(f"{source}: empty mesh (no vertices or faces)", field)
+    if len(mesh.faces) > max_faces:
+        raise MeshError(f"{source}: mesh has {len(mesh.faces)} faces, more than the limit of {max_faces}", field)
     if not np.all(np.isfinite(mesh.vertices)):
-        raise ValueError(f"{source}: mesh has non-finite vertex coordinates")
-    ext = float(np.max(mesh.extents))
-    if ext > MAX_EXTENT:
-        raise ValueError(f"{source}: mesh extent {ext:.3g} m exceeds {MAX_EXTENT} m (wrong units, e.g. mm?)")
+        raise MeshError(f"{source}: mesh has non-finite vertex coordinates", field)
+    ext = np.asarray(mesh.extents, dtype=np.float64)
+    if float(ext.max()) > MAX_EXTENT:
+        raise MeshError(f"{source}: mesh extent {ext.max():.3g} m exceeds {MAX_EXTENT} m (wrong units, e.g. mm?)", field)
+    if float(ext.min()) < MIN_EXTENT:
+        raise MeshError(f"{source}: mesh is flat: smallest extent {ext.min():.3g} m is below {MIN_EXTENT} m", field)
     if not float(mesh.area) > 0:
-        raise ValueError(f"{source}: mesh has zero surface area (degenerate faces)")
+        raise MeshError(f"{source}: mesh has zero surface area (degenerate faces)", field)
+    if not _hull_volume(mesh.vertices) >= MIN_EXTENT**3:
+        raise MeshError(f"{source}: mesh is flat: its convex hull is smaller than a {MIN_EXTENT * 1e3:.0f} mm cube",
+                        field)
+
+
+def _hull_volume(V: F64) -> float:
+    """Volume (m^3) of the convex hull of the points, 0 when they are coplanar."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return float(ConvexHull(np.unique(np.asarray(V, dtype=np.float64), axis=0)).volume)
+    except (QhullError, ValueError):
+        return 0.0
+
+
+def _load_mesh(source: Any, file_type: str, label: str, scale: float, field: str = "mesh") -> Any:
+    """Read one mesh (a path or a file object) with trimesh; every failure is a short :class:`MeshError`."""
+    import trimesh
+
+    if file_type not in MESH_FORMATS:
+        raise MeshError(f"cannot read mesh: {label}: unsupported format {file_type!r}; use one of {list(MESH_FORMATS)}",
+                        field)
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise MeshError(f"scale must be a finite number > 0, got {scale!r}", field)
+    try:
+        m = trimesh.load(source, file_type=file_type, force="mesh", process=True)
+    except (ImportError, UnicodeError):  # text loaders fall back to optional charset detection on binary junk
+        raise MeshError(f"cannot read mesh: {label} is not a valid {file_type.upper()} file", field) from None
+    except Exception as e:  # trimesh raises many types for bad files
+        why = (str(e).strip().splitlines() or [type(e).__name__])[0][:120]
+        raise MeshError(f"cannot read mesh: {label} is not a valid {file_type.upper()} file ({why})", field) from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise MeshError(f"cannot read mesh: {label}: empty mesh (no triangles)", field)
+    if scale != 1.0:
+        m.apply_scale(scale)
+    return m
 
 
 @dataclass
@@ -360,42 +533,65 @@ class GraspObject:
     collision_mesh: Any = None
     sdf_spacing: float = 0.0025
     sdf_margin: float = 0.06
+    max_faces: int = field(default=MAX_FACES, repr=False)
+    """Meshes (target and collision) with more faces are refused."""
 
     def __post_init__(self) -> None:
-        _check_mesh(self.mesh, self.name)
+        _check_mesh(self.mesh, self.name, self.max_faces)
         if self.collision_mesh is not None:
-            _check_mesh(self.collision_mesh, f"{self.name} (collision)")
+            _check_mesh(self.collision_mesh, f"{self.name} (collision)", self.max_faces, "collision_mesh")
         T = np.asarray(self.T_base_object, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise ValueError(f"{self.name}: T_base_object must be a finite 4x4 transform")
+            raise ReachgraspError("pose", f"{self.name}: T_base_object must be a finite 4x4 transform")
         self.T_base_object = T
 
     @classmethod
     def from_file(cls, path: str | Path, T_base_object: ArrayLike | None = None, scale: float = 1.0,
                   collision_path: str | Path | None = None, name: str | None = None, **kw: Any) -> "GraspObject":
-        """Load STL / OBJ / PLY / GLB (scenes are concatenated). ``scale`` multiplies the vertices (e.g. 0.001)."""
-        import trimesh
+        """Load STL / OBJ / PLY / GLB (scenes are concatenated). ``scale`` multiplies the vertices (e.g. 0.001).
 
+        Raises :class:`MeshNotFoundError` for a missing file, :class:`MeshError` for an unreadable or degenerate one.
+        """
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"object mesh not found: {path}")
 
-        def load(p: Path) -> Any:
-            try:
-                m = trimesh.load(p, force="mesh", process=True)
-            except Exception as e:  # trimesh raises many types for bad files
-                raise ValueError(f"{p}: cannot read mesh ({e})") from None
-            if not isinstance(m, trimesh.Trimesh):
-                raise ValueError(f"{p}: empty mesh (no triangles)")
-            if scale != 1.0:
-                m.apply_scale(scale)
-            return m
+        def load(p: Path, field: str) -> Any:
+            if not p.is_file():
+                what = "object" if field == "mesh" else "collision"
+                raise MeshNotFoundError(f"{what} mesh not found: {p}", field)
+            return _load_mesh(p, p.suffix.lower().lstrip("."), p.name, scale, field)
 
-        mesh = load(path)
-        coll = load(Path(collision_path)) if collision_path is not None else None
+        mesh = load(path, "mesh")
+        coll = load(Path(collision_path), "collision_mesh") if collision_path is not None else None
         return cls(mesh=mesh, name=name or path.parent.name if path.stem in ("mesh", "textured") else (name or path.stem),
                    T_base_object=np.eye(4) if T_base_object is None else np.asarray(T_base_object, float),
                    collision_mesh=coll, **kw)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, file_type: str, scale: float = 1.0, name: str = "object",
+                   T_base_object: ArrayLike | None = None, **kw: Any) -> "GraspObject":
+        """Load a mesh file's contents (``file_type`` one of stl, obj, ply, glb), validated as :meth:`from_file`.
+
+        OBJ material and texture references are ignored (there is no directory to resolve them in).
+        """
+        import io
+
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise MeshError(f"cannot read mesh: expected bytes, got {type(data).__name__}")
+        ft = str(file_type).lower().lstrip(".")
+        mesh = _load_mesh(io.BytesIO(bytes(data)), ft, f"<{ft} data>", scale)
+        T = np.eye(4) if T_base_object is None else np.asarray(T_base_object, float)
+        return cls(mesh=mesh, name=name, T_base_object=T, **kw)
+
+    @classmethod
+    def from_trimesh(cls, mesh: Any, name: str = "object", T_base_object: ArrayLike | None = None,
+                     **kw: Any) -> "GraspObject":
+        """Wrap a ``trimesh.Trimesh`` (or a ``trimesh.Scene``, concatenated) in metres, validated as :meth:`from_file`."""
+        import trimesh
+
+        if isinstance(mesh, trimesh.Scene):
+            mesh = mesh.to_geometry() if len(mesh.geometry) else trimesh.Trimesh()
+        T = np.eye(4) if T_base_object is None else np.asarray(T_base_object, float)
+        return cls(mesh=mesh, name=name, T_base_object=T, **kw)
 
     # -- aliases ---------------------------------------------------------------------------------------
     @property
@@ -456,6 +652,25 @@ class GraspObject:
         """Signed distance grid: built on first use (~5-10 s for a 16k-face scan on one core), then cached on
         disk under ``$REACHGRASP_CACHE`` (default ``~/.cache/reachgrasp``) keyed by mesh and grid parameters."""
         return cached_distance_field(self.mesh, self.sdf_spacing, self.sdf_margin)
+
+    def distance_field_bytes(self) -> bytes:
+        """The distance field (built if needed) as bytes for :meth:`with_distance_field_bytes` (no pickle).
+
+        Layout: ``b"RGDF"``, a uint32 LE header length, a JSON header (format version, shape, origin, spacing,
+        margin, mesh digest) and one zstd frame of the float32 values, normals and offsets.
+        """
+        return encode_distance_field(self.distance_field, mesh_digest(self.mesh), self.sdf_margin)
+
+    def with_distance_field_bytes(self, data: bytes) -> "GraspObject":
+        """A copy of this object whose distance field is ``data`` (from :meth:`distance_field_bytes`), not rebuilt.
+
+        Raises :class:`ReachgraspError` (field ``distance_field``) when ``data`` is malformed or was built for
+        another mesh or grid (spacing, margin).
+        """
+        f = decode_distance_field(data, self.mesh, self.sdf_spacing, self.sdf_margin)
+        obj = dataclasses.replace(self)
+        obj.__dict__["distance_field"] = f  # fills the cached_property
+        return obj
 
     def closest_points(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
         """(N, 3) object-frame points -> closest surface points (N, 3), signed distance (N,), outward normal (N, 3).
