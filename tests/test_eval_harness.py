@@ -286,7 +286,8 @@ def test_cli_bad_input(tmp_path):
 
 def test_cli_quick_writes_everything(tmp_path):
     """The real pipeline (planner, IK ground truth, RRT-Connect, MuJoCo lift) on 2 scenes x 3 planners x 2 steps."""
-    pytest.importorskip("reachgrasp.evaluation.lift")
+    pytest.importorskip("mujoco", reason="MuJoCo (the 'eval' extra) runs the lift test")
+    pytest.importorskip("ompl", reason="OMPL (the 'eval' extra) plans the arm motions")
     out = tmp_path / "quick"
     r = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out),
                             "--quick", "--json", "--no-progress"])  # fmt: skip
