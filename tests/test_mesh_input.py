@@ -20,6 +20,7 @@ from reachgrasp.grasping.objects import (
     GraspObject,
     MeshError,
     MeshNotFoundError,
+    load_mesh,
     mesh_digest,
     mesh_id,
 )
@@ -185,6 +186,24 @@ def test_from_trimesh_scene_and_type(sphere: trimesh.Trimesh) -> None:
         GraspObject.from_trimesh(trimesh.Scene())
     with pytest.raises(MeshError, match="expected a triangle mesh"):
         GraspObject.from_trimesh(np.zeros((3, 3)))
+
+
+def test_load_mesh_paths_and_bytes(tmp_path: Path, sphere: trimesh.Trimesh) -> None:
+    p = tmp_path / "s.ply"
+    sphere.export(p)
+    a = load_mesh(p)
+    b = load_mesh(p.read_bytes(), "ply", scale=2.0)
+    assert np.allclose(b.vertices, 2.0 * a.vertices)
+    q = tmp_path / "s.bin"
+    q.write_bytes(p.read_bytes())
+    assert len(load_mesh(q, file_type="PLY").faces) == len(a.faces)  # file_type overrides the suffix
+    with pytest.raises(MeshError, match="file_type is required"):
+        load_mesh(p.read_bytes())
+    with pytest.raises(MeshError, match="expected a path or bytes"):
+        load_mesh(sphere)  # type: ignore[arg-type]
+    with pytest.raises(MeshNotFoundError) as e:
+        load_mesh(tmp_path / "gone.obj", field="collision_mesh")
+    assert e.value.field == "collision_mesh" and "collision mesh not found" in str(e.value)
 
 
 def test_mesh_id() -> None:

@@ -31,8 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from reachgrasp.errors import ReachgraspError
 
 __all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT", "MIN_EXTENT", "MAX_FACES",
-           "MESH_FORMATS", "MeshError", "MeshNotFoundError", "mesh_id", "mesh_digest", "encode_distance_field",
-           "decode_distance_field"]
+           "MESH_FORMATS", "MeshError", "MeshNotFoundError", "load_mesh", "mesh_id", "mesh_digest",
+           "encode_distance_field", "decode_distance_field"]
 
 F64 = NDArray[np.float64]
 MAX_EXTENT = 2.0  # m; bigger meshes are almost certainly in mm or not a graspable object
@@ -496,6 +496,37 @@ def _hull_volume(V: F64) -> float:
         return 0.0
 
 
+def load_mesh(source: str | Path | bytes, file_type: str | None = None, scale: float = 1.0,
+              field: str = "mesh") -> Any:
+    """Read a mesh file (a path, or a file's bytes with its ``file_type``) into a ``trimesh.Trimesh`` (metres after
+    ``scale``); scenes are concatenated. Only reading is checked here; :class:`GraspObject` validates the shape.
+
+    Args:
+        source: path of an STL / OBJ / PLY / GLB file, or the contents of one.
+        file_type: one of :data:`MESH_FORMATS`; default from the path's suffix (required for bytes).
+        scale: multiplies the vertices (e.g. 0.001 for a mesh in mm), finite and > 0.
+        field: the ``field`` of the raised errors.
+
+    Raises:
+        MeshNotFoundError: the path does not exist.
+        MeshError: anything else ("cannot read mesh: ..."), one short line, no traceback.
+    """
+    import io
+
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        if file_type is None:
+            raise MeshError("cannot read mesh: file_type is required for mesh bytes", field)
+        ft = str(file_type).lower().lstrip(".")
+        return _load_mesh(io.BytesIO(bytes(source)), ft, f"<{ft} data>", scale, field)
+    if not isinstance(source, (str, Path)):
+        raise MeshError(f"cannot read mesh: expected a path or bytes, got {type(source).__name__}", field)
+    p = Path(source)
+    if not p.is_file():
+        raise MeshNotFoundError(f"{'object' if field == 'mesh' else 'collision'} mesh not found: {p}", field)
+    ft = p.suffix.lower().lstrip(".") if file_type is None else str(file_type).lower().lstrip(".")
+    return _load_mesh(p, ft, p.name, scale, field)
+
+
 def _load_mesh(source: Any, file_type: str, label: str, scale: float, field: str = "mesh") -> Any:
     """Read one mesh (a path or a file object) with trimesh; every failure is a short :class:`MeshError`."""
     import trimesh
@@ -553,15 +584,8 @@ class GraspObject:
         Raises :class:`MeshNotFoundError` for a missing file, :class:`MeshError` for an unreadable or degenerate one.
         """
         path = Path(path)
-
-        def load(p: Path, field: str) -> Any:
-            if not p.is_file():
-                what = "object" if field == "mesh" else "collision"
-                raise MeshNotFoundError(f"{what} mesh not found: {p}", field)
-            return _load_mesh(p, p.suffix.lower().lstrip("."), p.name, scale, field)
-
-        mesh = load(path, "mesh")
-        coll = load(Path(collision_path), "collision_mesh") if collision_path is not None else None
+        mesh = load_mesh(path, scale=scale)
+        coll = load_mesh(Path(collision_path), scale=scale, field="collision_mesh") if collision_path is not None else None
         return cls(mesh=mesh, name=name or path.parent.name if path.stem in ("mesh", "textured") else (name or path.stem),
                    T_base_object=np.eye(4) if T_base_object is None else np.asarray(T_base_object, float),
                    collision_mesh=coll, **kw)
@@ -573,12 +597,9 @@ class GraspObject:
 
         OBJ material and texture references are ignored (there is no directory to resolve them in).
         """
-        import io
-
         if not isinstance(data, (bytes, bytearray, memoryview)):
             raise MeshError(f"cannot read mesh: expected bytes, got {type(data).__name__}")
-        ft = str(file_type).lower().lstrip(".")
-        mesh = _load_mesh(io.BytesIO(bytes(data)), ft, f"<{ft} data>", scale)
+        mesh = load_mesh(data, file_type, scale)
         T = np.eye(4) if T_base_object is None else np.asarray(T_base_object, float)
         return cls(mesh=mesh, name=name, T_base_object=T, **kw)
 
