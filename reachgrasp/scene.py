@@ -302,22 +302,19 @@ def _load_robot(name: str, res: Any) -> Any:
 
 
 def _mesh_from_source(src: MeshSource, field_name: str) -> Any:
-    """A resolver's answer -> trimesh.Trimesh (validated: triangles, finite vertices)."""
+    """A resolver's answer -> trimesh.Trimesh (read by :func:`reachgrasp.grasping.objects.load_mesh`; finite
+    vertices and at least one triangle)."""
     import trimesh
+
+    from reachgrasp.grasping.objects import load_mesh
 
     if isinstance(src, trimesh.Trimesh):
         m = src
     else:
         try:
-            if isinstance(src, tuple):
-                import io
-
-                data, file_type = src
-                m = trimesh.load(io.BytesIO(data), file_type=str(file_type).lower(), force="mesh", process=True)
-            else:
-                m = trimesh.load(Path(src), force="mesh", process=True)
-        except Exception as e:  # trimesh raises many types for bad files
-            raise SceneError(field_name, f"cannot read mesh ({type(e).__name__}: {str(e)[:200]})") from None
+            m = load_mesh(src[0], src[1]) if isinstance(src, tuple) else load_mesh(Path(src))
+        except ReachgraspError as e:
+            raise SceneError(field_name, e.reason) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
         raise SceneError(field_name, "cannot read mesh: no triangles")
     if not np.all(np.isfinite(m.vertices)):
@@ -348,9 +345,9 @@ def _load_object(ref: str, resolve: MeshResolver, res: Any) -> tuple[Any, str]:
         name = Path(src).parent.name if isinstance(src, (str, Path)) and Path(src).stem in ("mesh", "textured") else (
             Path(src).stem if isinstance(src, (str, Path)) else ref[:12])  # fmt: skip
         try:
-            return GraspObject(mesh=mesh, name=name)
-        except ReachgraspError:
-            raise
+            return GraspObject.from_trimesh(mesh, name=name)
+        except ReachgraspError as e:
+            raise SceneError("object.mesh", e.reason) from None
         except ValueError as e:
             raise SceneError("object.mesh", str(e)) from None
 
