@@ -22,45 +22,127 @@ from typing import Any
 
 import numpy as np
 
-from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
 
+from reachgrasp.errors import ReachgraspError
+from reachgrasp.kinematics.package import NAME_RE, RobotConfigError, check_name, inside, read_srdf, read_urdf
+from reachgrasp.numbers import parse_number
 from reachgrasp.reachability.grid import GridSpec
 from reachgrasp.rotations import pose6_to_matrix, pose7_to_matrix
 
-__all__ = ["RobotConfig", "RobotConfigError", "Robot", "find_robot_config", "robots_dirs", "load_robot"]
+__all__ = [
+    "RobotConfig", "RobotConfigError", "RobotNotFoundError", "Robot", "find_robot_config", "robots_dirs",
+    "bundled_robots_dir", "load_robot", "CONFIG_KEYS",
+]  # fmt: skip
 
 CONFIG_NAME = "robot.toml"
+MAX_LINK_LENGTH = 10.0  # m; a joint offset or mesh extent over this is almost always a URDF in millimetres
+
+# Every key robot.toml may hold (per table); anything else is an error with a did-you-mean. "*" = any sub-table name.
+CONFIG_KEYS: dict[str, set[str]] = {
+    "": {"name", "urdf", "srdf", "licence", "base_frame", "ee_frame", "palm_frame", "T_ee_palm", "planning", "groups",
+         "fixed_joints", "home", "collision", "environment", "hand", "grids", "tcp"},
+    "planning": {"group"},
+    "collision": {"geometry", "keep_mesh"},
+    "hand": {"radius", "name", "links", "mu", "contacts", "approach_point", "approach_direction", "eigengrasps",
+             "eg_origin", "amplitude_range", "dofs"},
+    "hand.dofs": {"name", "drive", "coupled", "graspit_scale", "graspit_offset", "close_velocity", "breakaway",
+                  "limits", "graspit_joint_map"},
+    "tcp": {"pose"},
+    "grids.*": {"x", "y", "z", "roll", "pitch", "yaw"},
+}  # fmt: skip
 
 
-class RobotConfigError(ReachgraspError):
-    """A robot config is malformed or inconsistent with its URDF. The message names file, field and reason."""
+class RobotNotFoundError(RobotConfigError, FileNotFoundError):
+    """No robot of that name (or no config at that path); a ``FileNotFoundError`` too, for existing handlers."""
 
-    def __init__(self, path: Path | str, field_name: str, reason: str) -> None:
-        self.path = str(path)
-        super().__init__(field_name, reason, f"{path}: field '{field_name}': {reason}")
+    def __init__(self, name: str, reason: str) -> None:
+        ReachgraspError.__init__(self, "robot", reason, f"unknown robot {name!r}: {reason}")
+        self.path = name
+
+
+def bundled_robots_dir() -> Path:
+    """The robots shipped with reachgrasp (``robots/`` of the source tree)."""
+    return Path(__file__).resolve().parents[2] / "robots"
 
 
 def robots_dirs() -> list[Path]:
-    """Where robots are looked up by name: ``$REACHGRASP_ROBOTS`` (os.pathsep-separated), then the bundled ``robots/``."""
+    """Where robots are looked up by name: ``$REACHGRASP_ROBOTS`` (os.pathsep-separated), then the bundled ``robots/``.
+
+    A user directory never shadows a bundled robot: :func:`find_robot_config` refuses a name found in both.
+    """
     dirs = [Path(p) for p in os.environ.get("REACHGRASP_ROBOTS", "").split(os.pathsep) if p]
-    dirs.append(Path(__file__).resolve().parents[2] / "robots")
+    dirs.append(bundled_robots_dir())
     return dirs
 
 
-def find_robot_config(name_or_path: str | Path) -> Path:
-    """Resolve a robot name (``"fetch"``), a robot directory or a config file path to the config file."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    if p.is_dir() and (p / CONFIG_NAME).is_file():
-        return p / CONFIG_NAME
+def _known_robots() -> list[str]:
+    return sorted({c.parent.name for d in robots_dirs() if d.is_dir() for c in d.glob(f"*/{CONFIG_NAME}")})
+
+
+def find_robot_config(name_or_path: str | Path, allow_path: bool = True) -> Path:
+    """Resolve a robot name (``"fetch"``), a robot directory or a config file path to the config file.
+
+    Names are ``[a-z0-9_-]+`` and are looked up in :func:`robots_dirs` (``allow_path=False``: names only, as for
+    packages received over the network). A name present both in a ``$REACHGRASP_ROBOTS`` directory and among the
+    bundled robots, or in two user directories, is an error: a user robot never replaces a bundled one.
+
+    Raises:
+        RobotNotFoundError: no such robot (lists the known ones).
+        RobotConfigError: the name is ambiguous or shadows a bundled robot.
+    """
+    s = str(name_or_path)
+    if allow_path:
+        p = Path(name_or_path)
+        if p.is_file():
+            return p
+        if p.is_dir() and (p / CONFIG_NAME).is_file():
+            return p / CONFIG_NAME
+    if not NAME_RE.fullmatch(s):
+        what = "not a robot directory or config file, and not" if allow_path else "not"
+        raise RobotNotFoundError(s, f"{what} a robot name ([a-z0-9_-]+); known robots: {_known_robots()}")
+    bundled = bundled_robots_dir().resolve()
+    hits = []
     for d in robots_dirs():
-        c = d / str(name_or_path) / CONFIG_NAME
-        if c.is_file():
-            return c
-    known = sorted({c.parent.name for d in robots_dirs() if d.is_dir() for c in d.glob(f"*/{CONFIG_NAME}")})
-    raise FileNotFoundError(f"unknown robot {str(name_or_path)!r}: no {CONFIG_NAME} found; known robots: {known}")
+        c = d / s / CONFIG_NAME
+        if c.is_file() and c not in hits:
+            hits.append(c)
+    user = [c for c in hits if c.parent.parent.resolve() != bundled]
+    in_bundle = [c for c in hits if c.parent.parent.resolve() == bundled]
+    if in_bundle and user:
+        raise RobotConfigError(user[0].parent, "name", f"robot {s!r} would shadow the bundled robot of that name; "
+                               "rename the package (its directory and its name field)")  # fmt: skip
+    if len(user) > 1:
+        raise RobotConfigError(user[1].parent, "name", f"robot {s!r} is defined in more than one robots directory: "
+                               f"{[str(c.parent) for c in user]}")  # fmt: skip
+    if hits:
+        return hits[0]
+    raise RobotNotFoundError(s, f"no {CONFIG_NAME} found; known robots: {_known_robots()}")
+
+
+def _check_keys(raw: dict[str, Any], path: Path) -> None:
+    """Unknown keys anywhere in robot.toml are errors (typos such as ``srdff`` would otherwise be ignored)."""
+    from reachgrasp.kinematics.package import _did_you_mean
+
+    def check(table: Any, schema: str, where: str) -> None:
+        if not isinstance(table, dict):
+            return
+        allowed = CONFIG_KEYS[schema]
+        for k in table:
+            if k not in allowed:
+                raise RobotConfigError(path, f"{where}{k}", f"unknown key{_did_you_mean(k, allowed)}")
+
+    check(raw, "", "")
+    for sub in ("planning", "collision", "hand", "tcp"):
+        check(raw.get(sub), sub, f"{sub}.")
+    dofs = raw.get("hand", {}).get("dofs", []) if isinstance(raw.get("hand"), dict) else []
+    for i, d in enumerate(dofs if isinstance(dofs, list) else []):
+        check(d, "hand.dofs", f"hand.dofs[{i}].")
+    grids = raw.get("grids", {})
+    if isinstance(grids, dict):
+        for g, spec in grids.items():
+            if g != "default" and isinstance(spec, dict) and "mins" not in spec:
+                check(spec, "grids.*", f"grids.{g}.")
 
 
 def _pose_to_matrix(v: Any, path: Path, field_name: str) -> NDArray[np.float64]:
@@ -73,6 +155,21 @@ def _pose_to_matrix(v: Any, path: Path, field_name: str) -> NDArray[np.float64]:
     if a.shape == (7,) and np.all(np.isfinite(a)) and np.linalg.norm(a[3:]) > 1e-9:
         return pose7_to_matrix(a)
     raise RobotConfigError(path, field_name, "expected [x, y, z, roll, pitch, yaw] or [x, y, z, qx, qy, qz, qw]")
+
+
+def _obstacles(env: list[dict[str, Any]], root: Path, path: Path) -> list:
+    """The static environment as :mod:`reachgrasp.obstacles` objects; a bad entry is a RobotConfigError."""
+    from reachgrasp.obstacles import obstacle_from_dict
+
+    out = []
+    for i, d in enumerate(env):
+        try:
+            out.append(obstacle_from_dict(d, base_dir=root))
+        except ReachgraspError as e:
+            raise RobotConfigError(path, f"environment[{i}]", e.args[0] if e.args else e.reason) from None
+        except (ValueError, TypeError, KeyError, OSError) as e:
+            raise RobotConfigError(path, f"environment[{i}]", str(e).splitlines()[0] if str(e) else repr(e)) from None
+    return out
 
 
 @dataclass(frozen=True)
@@ -124,15 +221,21 @@ class RobotConfig:
                 raise RobotConfigError(path, key, f"expected {kind.__name__}, got {type(raw[key]).__name__}")
             return raw[key]
 
+        _check_keys(raw, path)
         root = path.parent
-        urdf = root / req("urdf")
-        if not urdf.is_file():
-            raise RobotConfigError(path, "urdf", f"file not found: {urdf}")
+        check_name(req("name"), root.resolve(), path)
+        urdf = inside(root, req("urdf"), path, "urdf")
         srdf = None
         if raw.get("srdf"):
-            srdf = root / raw["srdf"]
-            if not srdf.is_file():
-                raise RobotConfigError(path, "srdf", f"file not found: {srdf}")
+            srdf = inside(root, req("srdf"), path, "srdf")
+        licence = raw.get("licence", "unknown")
+        if not isinstance(licence, str) or not licence.strip():
+            raise RobotConfigError(path, "licence", f"expected a non-empty string (e.g. an SPDX id), got {licence!r}")
+        hand_raw = raw.get("hand", {})
+        if not isinstance(hand_raw, dict):
+            raise RobotConfigError(path, "hand", "expected a table [hand]")
+        if "contacts" in hand_raw:
+            inside(root, hand_raw["contacts"], path, "hand.contacts")
 
         groups_raw = raw.get("groups", {})
         groups: dict[str, tuple[str, ...]] = {}
@@ -154,9 +257,10 @@ class RobotConfig:
                 raise RobotConfigError(path, key, "expected a table of joint = value")
             out = {}
             for k, v in d.items():
-                if not isinstance(v, (int, float)) or not math.isfinite(v):
-                    raise RobotConfigError(path, f"{key}.{k}", f"expected a finite number, got {v!r}")
-                out[k] = float(v)
+                try:
+                    out[k] = parse_number(v, f"{key}.{k}")
+                except ReachgraspError as e:
+                    raise RobotConfigError(path, f"{key}.{k}", e.reason) from None
             return out
 
         coll = raw.get("collision", {}).get("geometry", "convex_hull")
@@ -175,16 +279,20 @@ class RobotConfig:
                 raise RobotConfigError(path, f"environment[{i}].type", "required field is missing")
             if "pose" in e:
                 _pose_to_matrix(e["pose"], path, f"environment[{i}].pose")
+            if "path" in e:
+                inside(root, e["path"], path, f"environment[{i}].path")
+        _obstacles(env, root, path)  # shapes and sizes checked now, in the loading process
 
-        hand = raw.get("hand", {})
-        radius = hand.get("radius", 0.1)
-        if not isinstance(radius, (int, float)) or not (0 <= radius < 1.0):
+        radius = hand_raw.get("radius", 0.1)
+        if not isinstance(radius, (int, float)) or isinstance(radius, bool) or not (0 <= radius < 1.0):
             raise RobotConfigError(path, "hand.radius", f"expected a number in [0, 1) m, got {radius!r}")
 
         grids_raw = dict(raw.get("grids", {}))
         default_grid = grids_raw.pop("default", None)
         grids: dict[str, GridSpec] = {}
         for g, spec in grids_raw.items():
+            if not isinstance(spec, dict):
+                raise RobotConfigError(path, f"grids.{g}", "expected a table of axes x, y, z, roll, pitch, yaw")
             try:
                 grids[g] = GridSpec.from_dict(spec)
             except (ValueError, TypeError) as e:
@@ -204,7 +312,7 @@ class RobotConfig:
             name=req("name"),
             urdf=urdf.resolve(),
             srdf=srdf.resolve() if srdf else None,
-            licence=str(raw.get("licence", "unknown")),
+            licence=licence.strip(),
             base_frame=req("base_frame"),
             ee_frame=req("ee_frame"),
             palm_frame=str(raw.get("palm_frame", raw["ee_frame"])),
@@ -222,6 +330,12 @@ class RobotConfig:
             T_ee_palm_override=T_override,
             raw=raw,
         )
+
+    @property
+    def has_hand(self) -> bool:
+        """True if robot.toml describes a hand for the grasp planner (``[hand]`` with ``links``)."""
+        h = self.raw.get("hand")
+        return isinstance(h, dict) and "links" in h
 
     def grid(self, name: str | None = None) -> GridSpec:
         """A named grid of this robot (the default if None)."""
@@ -243,7 +357,14 @@ class Robot:
 
         self.config = config
         path = config.path
-        self.model_full = pin.buildModelFromUrdf(str(config.urdf))
+        # Read the URDF / SRDF ourselves first: malformed XML, meshes outside the package, unknown SRDF links.
+        self.urdf_info = read_urdf(config.urdf, config.root)
+        self.srdf_pairs = read_srdf(config.srdf, self.urdf_info.links) if config.srdf is not None else []
+        for j in self.urdf_info.joints:
+            if float(np.linalg.norm(j.origin_xyz)) > MAX_LINK_LENGTH:
+                raise RobotConfigError(config.urdf, f"joint[{j.name}].origin", f"offset of {np.linalg.norm(j.origin_xyz):.1f} m "
+                                       f"(over {MAX_LINK_LENGTH:g} m): is the URDF in millimetres? URDF lengths are metres")  # fmt: skip
+        self.model_full = _pin_call(config.urdf, lambda: pin.buildModelFromUrdf(str(config.urdf)))
         mf = self.model_full
         names = list(mf.names)
         for j in config.joints:
@@ -264,7 +385,9 @@ class Robot:
             self._set_joint(mf, q_full, j, v, path, f"fixed_joints.{j}")
         self.q_full_fixed = q_full
 
-        geom_full = pin.buildGeomFromUrdf(mf, str(config.urdf), pin.COLLISION, package_dirs=[str(config.root)])
+        geom_full = _pin_call(config.urdf, lambda: pin.buildGeomFromUrdf(
+            mf, str(config.urdf), pin.COLLISION, package_dirs=[str(config.root)]))  # fmt: skip
+        _check_geometry(geom_full, mf, config)
         self.mesh_files = sorted({o.meshPath for o in geom_full.geometryObjects if o.meshPath and Path(o.meshPath).is_file()})
         keep = {mf.getJointId(j) for j in config.joints}
         lock = [i for i in range(1, mf.njoints) if i not in keep]
@@ -277,7 +400,7 @@ class Robot:
             _to_convex_hulls(geom, keep=set(config.collision_keep_mesh), frames=m.frames)
         geom.addAllCollisionPairs()
         if config.srdf is not None:
-            pin.removeCollisionPairs(m, geom, str(config.srdf))
+            _pin_call(config.srdf, lambda: pin.removeCollisionPairs(m, geom, str(config.srdf)))
         # Pairs fixed relative to each other can never change state: drop them.
         for cp in list(geom.collisionPairs):
             a, b = geom.geometryObjects[cp.first], geom.geometryObjects[cp.second]
@@ -328,6 +451,7 @@ class Robot:
             if m.frames[self.palm_frame_id].parentJoint != m.frames[self.ee_frame_id].parentJoint:
                 raise RobotConfigError(path, "palm_frame", "must be rigidly attached to ee_frame")
             self.T_ee_palm = (data.oMf[self.ee_frame_id].actInv(data.oMf[self.palm_frame_id])).homogeneous.copy()
+        self.environment  # noqa: B018 - built now, so a bad obstacle fails here and not in a worker process
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
@@ -353,17 +477,7 @@ class Robot:
     @cached_property
     def environment(self) -> list:
         """Static obstacles of the robot's cell (in the base frame), as :mod:`reachgrasp.obstacles` objects."""
-        from reachgrasp.obstacles import obstacle_from_dict
-
-        out = []
-        for i, d in enumerate(self.config.environment):
-            try:
-                out.append(obstacle_from_dict(d, base_dir=self.config.root))
-            except TypeError:
-                out.append(obstacle_from_dict(d))
-            except ValueError as e:
-                raise RobotConfigError(self.config.path, f"environment[{i}]", str(e)) from None
-        return out
+        return _obstacles(list(self.config.environment), self.config.root, self.config.path)
 
     # -- joint values ---------------------------------------------------------------------
     def to_pin_q(self, theta: ArrayLike) -> NDArray[np.float64]:
@@ -418,6 +532,41 @@ class Robot:
             q[k] = value
         else:
             raise RobotConfigError(path, fname, f"joint with nq={nq} cannot be fixed to a single value")
+
+
+def _pin_call(urdf: Path, fn: Any) -> Any:
+    """Run a Pinocchio / coal loader; its (multi-line) errors become one RobotConfigError line."""
+    try:
+        return fn()
+    except (ValueError, RuntimeError, OSError) as e:
+        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+        msg = next((ln[len("message:"):].strip() for ln in lines if ln.startswith("message:")), lines[0] if lines else repr(e))
+        extra = [ln for ln in lines if ln.startswith("Failed") or ln.startswith("Error")]
+        reason = "; ".join([msg] + extra[:1])
+        raise RobotConfigError(urdf, "<file>", f"cannot load: {reason}") from None
+
+
+def _check_geometry(geom: Any, model: Any, config: RobotConfig) -> None:
+    """Every collision mesh lies inside the package and has a plausible size in metres."""
+    import coal
+
+    root = config.root.resolve()
+    for obj in geom.geometryObjects:
+        link = model.frames[obj.parentFrame].name
+        if obj.meshPath and isinstance(obj.geometry, coal.BVHModelBase):
+            mp = Path(obj.meshPath).resolve()
+            if root not in mp.parents:
+                raise RobotConfigError(config.urdf, f"link[{link}].collision.mesh", f"resolves outside the package: {mp}")
+        g = obj.geometry
+        try:
+            v = np.asarray(g.vertices()) if hasattr(g, "vertices") else None
+        except Exception:  # noqa: BLE001 - a geometry without vertices (primitive) has no extent to check
+            v = None
+        if v is not None and len(v):
+            ext = float(np.max(v.max(axis=0) - v.min(axis=0)))
+            if ext > MAX_LINK_LENGTH:
+                raise RobotConfigError(config.urdf, f"link[{link}].collision.mesh", f"mesh is {ext:.1f} m across (over "
+                                       f"{MAX_LINK_LENGTH:g} m): is it in millimetres? give <mesh scale=\"0.001 0.001 0.001\">")  # fmt: skip
 
 
 def _to_convex_hulls(geom: Any, keep: set[str], frames: Any) -> None:
