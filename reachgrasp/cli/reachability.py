@@ -48,6 +48,7 @@ def _parse_pose(text: str, option: str = "--pose") -> list[float]:
 
 
 def _load_robot(robot: str, group: Optional[str]) -> Any:
+    from reachgrasp.errors import ReachgraspError
     from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
     try:
@@ -56,6 +57,8 @@ def _load_robot(robot: str, group: Optional[str]) -> Any:
         _fail(f"--robot: {e}")
     except RobotConfigError as e:
         _fail(f"--robot/--group: {e}")
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
 
 
 def _load_space(path: Path) -> Any:
@@ -85,9 +88,13 @@ def build(
     no_cache: bool = typer.Option(False, "--no-cache", help="Neither read nor write the chunk cache."),
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help="Build a grid over the size cap ($REACHGRASP_MAX_POSES, default 50,000,000)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
-    """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk."""
+    """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk.
+
+    Fails (exit 2, the file is still written for inspection) when fewer than 0.1 % of the poses are reachable.
+    """
     if workers < 1:
         _fail(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
@@ -101,7 +108,17 @@ def build(
         _fail(f"--grid: {e.args[0]}")
     from dataclasses import replace
 
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.kinematics.robot_check import MIN_REACHABLE_SHARE, diagnose_low_reachability, estimate_grid
     from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
+
+    try:
+        est = estimate_grid(g, workers)
+    except ReachgraspError as e:
+        _fail(str(e))
+    if est.over_cap and not force:
+        _fail(f"--grid: {est.text()}: over the cap of {est.cap:,} poses (REACHGRASP_MAX_POSES); coarsen the grid or "
+              "pass --force")  # fmt: skip
 
     settings = DEFAULT_BUILD_SETTINGS if restarts is None else replace(DEFAULT_BUILD_SETTINGS, restarts=restarts)
     try:
@@ -113,7 +130,12 @@ def build(
     info = space.info()
     info["path"] = str(out)
     info["poses_per_s"] = info["n_poses"] / max(info["build_seconds"], 1e-9)
-    _emit({k: info[k] for k in ("path", "robot", "group", "grid_shape", "n_poses", "n_reachable", "build_seconds", "poses_per_s")}, as_json)
+    _emit({k: info[k] for k in ("path", "robot", "group", "grid_shape", "n_poses", "n_reachable", "build_seconds", "poses_per_s", "licence")}, as_json)
+    share = space.n_reachable / max(space.grid.n_poses, 1)
+    if share < MIN_REACHABLE_SHARE:
+        causes = "; ".join(diagnose_low_reachability(rb, space))
+        _fail(f"only {space.n_reachable} of {space.grid.n_poses} poses ({100 * share:.3f} %) are reachable, under "
+              f"{100 * MIN_REACHABLE_SHARE:g} %: the space is almost empty. Likely causes: {causes}")  # fmt: skip
 
 
 @reach_app.command("info")

@@ -310,6 +310,7 @@ class ReachabilitySpace:
     build_seconds: float = 0.0
     group: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    licence: str = "unknown"  # the robot data's licence (robot.toml ``licence``): a space is derived from them
 
     @property
     def joint_solutions(self) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
@@ -362,6 +363,7 @@ class ReachabilitySpace:
             "version": self.version,
             "format_version": FORMAT_VERSION,
             "ik_settings": self.ik_settings,
+            "licence": self.licence,
         }
 
     # -- file -------------------------------------------------------------------------------
@@ -380,6 +382,7 @@ class ReachabilitySpace:
             "version": self.version,
             "build_seconds": self.build_seconds,
             "extra": self.extra,
+            "licence": self.licence,
         }
         arrays = dict(
             format_version=np.int64(FORMAT_VERSION),
@@ -426,7 +429,8 @@ class ReachabilitySpace:
             reason = z["reason"].reshape(g.shape).copy() if "reason" in z else None
             space = cls(mask, g, z["solution_index"].copy(), z["solution_q"].copy(), meta["robot_name"],
                         meta["robot_hash"], tuple(meta["joint_names"]), meta["ik_settings"], reason,
-                        meta["version"], float(meta["build_seconds"]), meta.get("group", ""), meta.get("extra", {}))  # fmt: skip
+                        meta["version"], float(meta["build_seconds"]), meta.get("group", ""), meta.get("extra", {}),
+                        str(meta.get("licence", "unknown")))  # fmt: skip
         if robot is not None:
             if robot.name != space.robot_name:
                 raise ReachabilityFileError(f"{path}: built for robot {space.robot_name!r}, not {robot.name!r}")
@@ -535,5 +539,5 @@ def assemble(
         mask=mask.reshape(grid.shape), grid=grid, solution_index=idx.astype(np.int64), solution_q=q.astype(np.float32),
         robot_name=robot.name, robot_hash=robot_hash(robot), joint_names=tuple(robot.joint_names),
         ik_settings=settings.to_dict(), reason=reason.reshape(grid.shape), build_seconds=float(seconds),
-        group=robot.config.group,
+        group=robot.config.group, licence=robot.config.licence,
     )  # fmt: skip
