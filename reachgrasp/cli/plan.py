@@ -20,6 +20,7 @@ _OPTION_OF_FIELD = {
     "sdf": "--sdf",
 }
 PLANNERS = ("sa-ours", "sa-cp")
+HAND_DOCS = "README.md, section 'The [hand] section'"
 
 
 def _fail(msg: str) -> NoReturn:
@@ -60,6 +61,68 @@ def _scene(robot: str, mesh: Path, object_pose: str, obstacles: Optional[Path], 
         _fail(f"{_OPTION_OF_FIELD.get(e.field, e.field)}: {e.reason}")
 
 
+def _robot_config(robot: str) -> Any:
+    """The robot's parsed config (cheap: no URDF loading); a bad package is a one-line error."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.kinematics.robot import RobotConfig
+
+    try:
+        return RobotConfig.load(robot)
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
+
+
+def _no_hand(cfg: Any, command: str) -> str:
+    return (f"--robot: robot {cfg.name!r} has no [hand] section (hand links, DOFs, eigengrasps, virtual contacts, "
+            f"approach direction): {command} needs one; see {HAND_DOCS}")  # fmt: skip
+
+
+def _rank_tcp(cfg: Any, robot: str, mesh: Path, object_pose: str, items: list, obstacles: Optional[Path],
+              sdf: Optional[Path], energy: str, reachable_only: bool, as_json: bool) -> None:
+    """``rank`` for a hand-less arm: grasps are TCP poses, ranked by the reachability SDF (no contact terms)."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.scene import SceneError, default_sdf, parse_pose
+
+    if energy != "sa-ours":
+        _fail(f"--energy: {energy} needs a hand model (contacts); robot {cfg.name!r} has only a [tcp]: ranked by reachability")
+    try:
+        T_obj = parse_pose(object_pose, "object.pose")
+    except SceneError as e:
+        _fail(f"--object-pose: {e.reason}")
+    if not mesh.is_file():
+        _fail(f"--mesh: file not found: {mesh}")
+    from reachgrasp.kinematics.robot import load_robot
+
+    try:
+        rb = load_robot(robot)
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
+    try:
+        if sdf is not None:
+            from reachgrasp.reachability.sdf import ReachabilitySDF
+
+            field = ReachabilitySDF.load(sdf)
+        else:
+            field = default_sdf(rb)
+        if obstacles is not None:
+            from reachgrasp.obstacles import load_obstacles
+
+            field = field.with_obstacles(load_obstacles(obstacles), hand_radius=cfg.hand_radius)
+    except SceneError as e:
+        _fail(f"--sdf: {e.reason}")
+    except ValueError as e:
+        _fail(f"{'--obstacles' if obstacles is not None else '--sdf'}: {e}")
+    from reachgrasp.grasping.tcp_rank import rank_tcp_grasps
+
+    try:
+        ranked = rank_tcp_grasps(field, T_obj, cfg.T_ee_tcp, items, reachable_only=reachable_only)
+    except ReachgraspError as e:
+        _fail(f"--grasps: {e}")
+    lines = ["rank  index  R        reachable"] + [f"{i:4d}  {r.index:5d}  {r.R:7.3f}  {r.reachable}" for i, r in enumerate(ranked)]
+    _emit({"energy": "reachability", "reachable_only": reachable_only, "tcp": True,
+           "ranked": [r.to_dict() for r in ranked]}, as_json, lines)  # fmt: skip
+
+
 def _emit(data: Any, as_json: bool, lines: list[str]) -> None:
     if as_json:
         typer.echo(json.dumps(data))
@@ -95,6 +158,9 @@ def plan_command(
         _fail(f"--n-grasps: must be >= 1, got {n_grasps}")
     if candidates is not None and candidates < n_grasps:
         _fail(f"--candidates: must be >= --n-grasps ({n_grasps}), got {candidates}")
+    cfg = _robot_config(robot)
+    if not cfg.has_hand:
+        _fail(_no_hand(cfg, "plan"))
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours")
     from reachgrasp.grasping.planner import plan
 
@@ -135,6 +201,12 @@ def rank_command(
     items = data.get("grasps") if isinstance(data, dict) else data
     if not isinstance(items, list):
         _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
+    cfg = _robot_config(robot)
+    if not cfg.has_hand:
+        if cfg.T_ee_tcp is None:
+            _fail(_no_hand(cfg, "rank") + "; or give the gripper's tool centre point as [tcp] pose (in ee_frame)")
+        _rank_tcp(cfg, robot, mesh, object_pose, items, obstacles, sdf, energy, reachable_only, as_json)
+        return
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=energy == "sa-ours" or reachable_only)
     from reachgrasp.grasping.planner import rank
 

@@ -56,7 +56,7 @@ def _load_robot(robot: str, group: Optional[str]) -> Any:
     except FileNotFoundError as e:
         _fail(f"--robot: {e}")
     except RobotConfigError as e:
-        _fail(f"--robot/--group: {e}")
+        _fail(f"{'--group' if e.field == 'planning.group' else '--robot'}: {e}")
     except ReachgraspError as e:
         _fail(f"--robot: {e}")
 

@@ -211,7 +211,8 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
                     try:
                         p = inside(root, rel, urdf, where)
                     except PackageError as e:
-                        raise PackageError(urdf, where, f"{e.reason} (filename {fn!r})") from None
+                        shown = f" (filename {fn!r})" if fn != rel else ""
+                        raise PackageError(urdf, where, f"{e.reason}{shown}") from None
                     if p.stat().st_size == 0:
                         raise PackageError(urdf, where, f"mesh file is empty: {rel}")
                     scale = _floats(m.get("scale"), 3, 1.0, urdf, f"{where}.scale")

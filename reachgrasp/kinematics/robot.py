@@ -146,10 +146,12 @@ def _check_keys(raw: dict[str, Any], path: Path) -> None:
 
 
 def _pose_to_matrix(v: Any, path: Path, field_name: str) -> NDArray[np.float64]:
+    if not isinstance(v, (list, tuple)):
+        raise RobotConfigError(path, field_name, f"expected a list of numbers, got {v!r}")
     try:
-        a = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise RobotConfigError(path, field_name, f"expected a list of numbers, got {v!r}") from None
+        a = np.asarray([parse_number(x, field_name) for x in v], dtype=np.float64)
+    except ReachgraspError as e:
+        raise RobotConfigError(path, field_name, e.reason) from None
     if a.shape == (6,) and np.all(np.isfinite(a)):
         return pose6_to_matrix(a)
     if a.shape == (7,) and np.all(np.isfinite(a)) and np.linalg.norm(a[3:]) > 1e-9:
@@ -197,6 +199,7 @@ class RobotConfig:
     default_grid: str
     T_ee_palm_override: NDArray[np.float64] | None = None
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
+    T_ee_tcp: NDArray[np.float64] | None = None  # ``[tcp] pose``: a hand-less arm's tool centre point in ee_frame
 
     @property
     def root(self) -> Path:
@@ -306,6 +309,11 @@ class RobotConfig:
         T_override = None
         if "T_ee_palm" in raw:
             T_override = _pose_to_matrix(raw["T_ee_palm"], path, "T_ee_palm")
+        T_tcp = None
+        if "tcp" in raw:
+            if not isinstance(raw["tcp"], dict) or "pose" not in raw["tcp"]:
+                raise RobotConfigError(path, "tcp.pose", "required field is missing ([tcp] pose = [x, y, z, r, p, y])")
+            T_tcp = _pose_to_matrix(raw["tcp"]["pose"], path, "tcp.pose")
 
         return cls(
             path=path.resolve(),
@@ -329,6 +337,7 @@ class RobotConfig:
             default_grid=default_grid,
             T_ee_palm_override=T_override,
             raw=raw,
+            T_ee_tcp=T_tcp,
         )
 
     @property
@@ -386,7 +395,7 @@ class Robot:
         self.q_full_fixed = q_full
 
         geom_full = _pin_call(config.urdf, lambda: pin.buildGeomFromUrdf(
-            mf, str(config.urdf), pin.COLLISION, package_dirs=[str(config.root)]))  # fmt: skip
+            mf, str(config.urdf), pin.COLLISION, package_dirs=[str(config.root)]), self.urdf_info.meshes)  # fmt: skip
         _check_geometry(geom_full, mf, config)
         self.mesh_files = sorted({o.meshPath for o in geom_full.geometryObjects if o.meshPath and Path(o.meshPath).is_file()})
         keep = {mf.getJointId(j) for j in config.joints}
@@ -534,16 +543,26 @@ class Robot:
             raise RobotConfigError(path, fname, f"joint with nq={nq} cannot be fixed to a single value")
 
 
-def _pin_call(urdf: Path, fn: Any) -> Any:
-    """Run a Pinocchio / coal loader; its (multi-line) errors become one RobotConfigError line."""
+def _pin_call(urdf: Path, fn: Any, meshes: Any = ()) -> Any:
+    """Run a Pinocchio / coal loader; its (multi-line) errors become one RobotConfigError line.
+
+    ``meshes`` (:class:`~reachgrasp.kinematics.package.UrdfMesh`): a mesh named in the error names its link.
+    """
     try:
         return fn()
     except (ValueError, RuntimeError, OSError) as e:
-        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+        text = str(e)
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
         msg = next((ln[len("message:"):].strip() for ln in lines if ln.startswith("message:")), lines[0] if lines else repr(e))
         extra = [ln for ln in lines if ln.startswith("Failed") or ln.startswith("Error")]
         reason = "; ".join([msg] + extra[:1])
-        raise RobotConfigError(urdf, "<file>", f"cannot load: {reason}") from None
+        field_name = "<file>"
+        for m in meshes:
+            if m.kind == "collision" and (str(m.path) in text or m.filename in text):
+                field_name = f"link[{m.link}].collision.mesh"
+                reason = f"unreadable mesh {m.filename!r} ({reason})"
+                break
+        raise RobotConfigError(urdf, field_name, f"cannot load: {reason}") from None
 
 
 def _check_geometry(geom: Any, model: Any, config: RobotConfig) -> None:

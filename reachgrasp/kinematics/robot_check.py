@@ -171,7 +171,7 @@ def _sdf_note(reach: float, step: float, n_dof: int) -> str:
 def check_robot(name_or_path: str | Path, grid_name: str | None = None, workers: int = 1) -> tuple[list[Problem], Any]:
     """Load a package and check it; returns (problems, robot or None). Load errors end the check (one problem)."""
     from reachgrasp.kinematics.collision import CollisionChecker
-    from reachgrasp.kinematics.robot import Robot, RobotConfig, find_robot_config
+    from reachgrasp.kinematics.robot import CONFIG_NAME, Robot, RobotConfig, bundled_robots_dir, find_robot_config
 
     try:
         cfg_path = find_robot_config(name_or_path)
@@ -181,6 +181,10 @@ def check_robot(name_or_path: str | Path, grid_name: str | None = None, workers:
         return [Problem("error", "", "", str(e))], None
     cfile = str(cfg.path)
     out: list[Problem] = []
+    bundled = bundled_robots_dir().resolve() / cfg.name
+    if (bundled / CONFIG_NAME).is_file() and bundled != cfg.root.resolve():
+        out.append(Problem("error", cfile, "name", f"{cfg.name!r} is the name of a bundled robot: a user package may "
+                           "not shadow it; rename the package (its directory and its name field)"))  # fmt: skip
     if cfg.licence == "unknown":
         out.append(Problem("warning", cfile, "licence", "not given: say under which licence the URDF and meshes may be "
                            "used (stored in every built space)"))  # fmt: skip

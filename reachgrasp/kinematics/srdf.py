@@ -102,7 +102,7 @@ def collision_matrix(
         raise ValueError(f"samples must be >= 1, got {samples}")
     info = read_urdf(urdf, root)
     model = _pin_call(urdf, lambda: pin.buildModelFromUrdf(str(urdf)))
-    geom = _pin_call(urdf, lambda: pin.buildGeomFromUrdf(model, str(urdf), pin.COLLISION, package_dirs=[str(root)]))
+    geom = _pin_call(urdf, lambda: pin.buildGeomFromUrdf(model, str(urdf), pin.COLLISION, package_dirs=[str(root)]), info.meshes)
     if geometry == "convex_hull":
         _to_convex_hulls(geom, keep=set(keep_mesh), frames=model.frames)
     objs = list(geom.geometryObjects)
