@@ -36,6 +36,7 @@ __all__ = [
 ]  # fmt: skip
 
 CONFIG_NAME = "robot.toml"
+MAX_CONFIG_BYTES = 1024 * 1024
 MAX_LINK_LENGTH = 10.0  # m; a joint offset or mesh extent over this is almost always a URDF in millimetres
 
 # Every key robot.toml may hold (per table); anything else is an error with a did-you-mean. "*" = any sub-table name.
@@ -209,9 +210,11 @@ class RobotConfig:
     def load(cls, name_or_path: str | Path, group: str | None = None) -> "RobotConfig":
         """Parse and validate a config file (file-level checks only; URDF checks happen in :class:`Robot`)."""
         path = find_robot_config(name_or_path)
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise RobotConfigError(path, "<file>", f"larger than {MAX_CONFIG_BYTES} bytes: not a robot.toml")
         try:
-            raw = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as e:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
             raise RobotConfigError(path, "<file>", f"not valid TOML: {e}") from None
         return cls.from_dict(raw, path, group=group)
 
@@ -224,6 +227,9 @@ class RobotConfig:
                 raise RobotConfigError(path, key, f"expected {kind.__name__}, got {type(raw[key]).__name__}")
             return raw[key]
 
+        for key in ("planning", "groups", "fixed_joints", "home", "collision", "hand", "grids", "tcp"):
+            if key in raw and not isinstance(raw[key], dict):
+                raise RobotConfigError(path, key, f"expected a table [{key}], got {type(raw[key]).__name__}")
         _check_keys(raw, path)
         root = path.parent
         check_name(req("name"), root.resolve(), path)
@@ -249,6 +255,8 @@ class RobotConfig:
                 raise RobotConfigError(path, f"groups.{g}", "joint names repeat")
             groups[g] = tuple(js)
         group = group or raw.get("planning", {}).get("group")
+        if group is not None and not isinstance(group, str):
+            raise RobotConfigError(path, "planning.group", f"expected a group name, got {group!r}")
         if not group:
             raise RobotConfigError(path, "planning.group", "required field is missing")
         if group not in groups:
@@ -303,7 +311,7 @@ class RobotConfig:
         if not grids:
             raise RobotConfigError(path, "grids", "at least one grid is required")
         default_grid = default_grid or next(iter(grids))
-        if default_grid not in grids:
+        if not isinstance(default_grid, str) or default_grid not in grids:
             raise RobotConfigError(path, "grids.default", f"unknown grid {default_grid!r}; grids: {sorted(grids)}")
 
         T_override = None
