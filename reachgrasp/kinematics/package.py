@@ -152,12 +152,6 @@ class UrdfInfo:
             out.setdefault(j.parent, []).append(j)
         return out
 
-    def collision_links(self) -> list[str]:
-        """Links with at least one collision geometry (file order)."""
-        return [link for link in self.links if link in self._links_with_collision]
-
-    _links_with_collision: frozenset[str] = field(default=frozenset(), repr=False)
-
 
 def _floats(text: str | None, n: int, default: float, path: Path, where: str) -> NDArray[np.float64]:
     if text is None:
@@ -191,7 +185,6 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
         raise PackageError(urdf, "<robot>", f"root element is <{tree.tag}>, expected <robot>")
     links: list[str] = []
     meshes: list[UrdfMesh] = []
-    with_collision: set[str] = set()
     for el in tree.findall("link"):
         name = el.get("name")
         if not name:
@@ -201,8 +194,6 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
         links.append(name)
         for kind in ("collision", "visual"):
             for geo in el.findall(f"{kind}/geometry"):
-                if kind == "collision" and len(geo):
-                    with_collision.add(name)
                 for m in geo.findall("mesh"):
                     fn = m.get("filename") or ""
                     where = f"link[{name}].{kind}.mesh"
@@ -224,8 +215,9 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
     for el in tree.findall("joint"):
         name = el.get("name") or ""
         jt = el.get("type") or ""
-        parent = (el.find("parent").get("link") if el.find("parent") is not None else None) or ""
-        child = (el.find("child").get("link") if el.find("child") is not None else None) or ""
+        pe, ce = el.find("parent"), el.find("child")
+        parent = (pe.get("link") if pe is not None else None) or ""
+        child = (ce.get("link") if ce is not None else None) or ""
         where = f"joint[{name or '?'}]"
         if not name:
             raise PackageError(urdf, "<joint>", "a joint has no name")
@@ -241,8 +233,7 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
             lower = float(_floats(lo, 1, 0.0, urdf, f"{where}.limit.lower")[0]) if lo is not None else None
             upper = float(_floats(hi, 1, 0.0, urdf, f"{where}.limit.upper")[0]) if hi is not None else None
         joints.append(UrdfJoint(name, jt, parent, child, xyz, lower, upper))
-    return UrdfInfo(urdf, tree.get("name") or "", tuple(links), tuple(joints), tuple(meshes),
-                    _links_with_collision=frozenset(with_collision))  # fmt: skip
+    return UrdfInfo(urdf, tree.get("name") or "", tuple(links), tuple(joints), tuple(meshes))
 
 
 def read_srdf(srdf: Path, links: set[str] | frozenset[str] | tuple[str, ...]) -> list[tuple[str, str]]:

@@ -377,9 +377,9 @@ class Robot:
         # Read the URDF / SRDF ourselves first: malformed XML, meshes outside the package, unknown SRDF links.
         self.urdf_info = read_urdf(config.urdf, config.root)
         self.srdf_pairs = read_srdf(config.srdf, self.urdf_info.links) if config.srdf is not None else []
-        for j in self.urdf_info.joints:
-            if float(np.linalg.norm(j.origin_xyz)) > MAX_LINK_LENGTH:
-                raise RobotConfigError(config.urdf, f"joint[{j.name}].origin", f"offset of {np.linalg.norm(j.origin_xyz):.1f} m "
+        for uj in self.urdf_info.joints:
+            if float(np.linalg.norm(uj.origin_xyz)) > MAX_LINK_LENGTH:
+                raise RobotConfigError(config.urdf, f"joint[{uj.name}].origin", f"offset of {np.linalg.norm(uj.origin_xyz):.1f} m "
                                        f"(over {MAX_LINK_LENGTH:g} m): is the URDF in millimetres? URDF lengths are metres")  # fmt: skip
         self.model_full = _pin_call(config.urdf, lambda: pin.buildModelFromUrdf(str(config.urdf)))
         mf = self.model_full
