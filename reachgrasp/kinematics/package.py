@@ -112,6 +112,7 @@ class UrdfJoint:
     origin_xyz: NDArray[np.float64]
     lower: float | None
     upper: float | None
+    mimic: str | None = None  # the joint this one follows (URDF <mimic>)
 
 
 @dataclass(frozen=True)
@@ -232,7 +233,8 @@ def read_urdf(urdf: Path, root: Path) -> UrdfInfo:
             lo, hi = lim.get("lower"), lim.get("upper")
             lower = float(_floats(lo, 1, 0.0, urdf, f"{where}.limit.lower")[0]) if lo is not None else None
             upper = float(_floats(hi, 1, 0.0, urdf, f"{where}.limit.upper")[0]) if hi is not None else None
-        joints.append(UrdfJoint(name, jt, parent, child, xyz, lower, upper))
+        mim = el.find("mimic")
+        joints.append(UrdfJoint(name, jt, parent, child, xyz, lower, upper, mim.get("joint") if mim is not None else None))
     return UrdfInfo(urdf, tree.get("name") or "", tuple(links), tuple(joints), tuple(meshes))
 
 

@@ -97,23 +97,27 @@ def init_robot(directory: Path, urdf: str | None = None, samples: int = DEFAULT_
     cm = collision_matrix(urdf_path, directory, samples=samples)
     write_srdf(cm, srdf_path, urdf_path.name)
     joints = {j.name: j for j in info.joints}
-    others = [j for j in info.joints if j.type in MOVABLE and j.name not in group]
+    others = [j for j in info.joints if j.type in MOVABLE and j.name not in group and j.mimic is None]
     reach = sum(float(np.linalg.norm(joints[g].origin_xyz)) for g in group[1:])
     step = suggest_position_step(reach, len(group)) if reach > 0 else 0.1
     r = max(0.2, math.ceil((reach + step) / step) * step)
     z0 = float(np.sum([joints[g].origin_xyz for g in group[:2]], axis=0)[2]) if group else 0.0
 
+    def kv(key: str, value: str, comment: str = "") -> str:
+        line = f"{key} = {value}"
+        return f"{line:<36}# {comment}" if comment else line
+
     L = [
         f"# Robot package skeleton written by `reachgrasp robot init` from {urdf_path.name}. Every value below is a",
         "# guess: check each one, then run `reachgrasp robot check .` and fix what it reports.",
         "# Units: metres, radians; poses [x, y, z, roll, pitch, yaw] or [x, y, z, qx, qy, qz, qw] in base_frame.",
-        f'name = "{name}"                 # must equal the directory name; [a-z0-9_-]+',
-        f'urdf = "{urdf_path.name}"',
-        f'srdf = "{srdf_rel}"            # generated self-collision matrix: review it (see its header)',
-        'licence = "unknown"             # CHECK: the licence of the URDF and meshes (stored in every built space)',
-        f'base_frame = "{base}"          # CHECK: the frame grids and poses are given in (the URDF root)',
-        f'ee_frame = "{ee}"              # CHECK: the frame whose poses the reachability space stores',
-        f'palm_frame = "{ee}"            # the hand model frame (rigidly attached to ee_frame)',
+        kv("name", f'"{name}"', "must equal the directory name; [a-z0-9_-]+"),
+        kv("urdf", f'"{urdf_path.name}"', "paths are relative to this directory and stay inside it"),
+        kv("srdf", f'"{srdf_rel}"', "generated self-collision matrix: review it (see its header)"),
+        kv("licence", '"unknown"', "CHECK: the licence of the URDF and meshes (stored in every built space)"),
+        kv("base_frame", f'"{base}"', "CHECK: the frame grids and poses are given in (the URDF root)"),
+        kv("ee_frame", f'"{ee}"', "CHECK: the frame whose poses the reachability space stores"),
+        kv("palm_frame", f'"{ee}"', "the hand model frame (rigidly attached to ee_frame)"),
         "",
         "[planning]",
         'group = "arm"',
@@ -124,6 +128,7 @@ def init_robot(directory: Path, urdf: str | None = None, samples: int = DEFAULT_
         "",
         "[fixed_joints]",
         "# Movable joints outside the planning group, held at these values (e.g. the open hand). CHECK them.",
+        "# (Joints with a URDF <mimic> follow their driving joint and are not listed.)",
     ]
     L += [f"{j.name} = {_fmt(_limits_value(j.lower, j.upper))}" for j in others]
     L += ["", "[home]", "# CHECK: a collision-free posture (robot check names any pair in collision here)."]
@@ -131,7 +136,7 @@ def init_robot(directory: Path, urdf: str | None = None, samples: int = DEFAULT_
     L += [
         "",
         "[collision]",
-        'geometry = "convex_hull"        # or "mesh" (exact, much slower); keep_mesh = ["concave_link"]',
+        kv("geometry", '"convex_hull"', 'or "mesh" (exact, much slower); keep_mesh = ["concave_link"]'),
         "",
         "# Static environment in base_frame (box / sphere / cylinder / mesh), e.g. a table:",
         "# [[environment]]",
