@@ -208,6 +208,14 @@ def test_barrett_on_tx60l_worked_example(tmp_path):
     assert _agreement(robot, space) >= 0.99
     hand = Hand.load(robot.config)
     assert hand.n_dof == 4 and hand.n_eigen == 2
+    # The onboarded robot plans like a shipped one (short annealing: this checks the wiring, not grasp quality).
+    sdf = tmp_path / "sdf.npz"
+    assert _cli("sdf", "build", out, "-o", sdf).exit_code == 0
+    mesh = ROOT / "objects" / "006_mustard_bottle" / "mesh.obj"
+    r = _cli("plan", "--robot", d, "--mesh", mesh, "--object-pose", "0.6 0 0.2 0 0 0 1", "--sdf", sdf, "--steps", "200",
+             "--n-grasps", "2", "--no-progress", "--json")
+    assert r.exit_code == 0, r.output
+    assert len(json.loads(r.stdout)["grasps"]) == 2
 
 
 # -- broken packages ------------------------------------------------------------------------------------------------

@@ -229,6 +229,9 @@ def check_robot(name_or_path: str | Path, grid_name: str | None = None, workers:
             Hand.load(cfg)
         except ReachgraspError as e:
             out.append(Problem("error", "", "", str(e)))
+        except (ValueError, TypeError, KeyError, IndexError) as e:  # a [hand] value of the wrong type
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            out.append(Problem("error", cfile, "hand", f"cannot load the hand model: {first}"))
     else:
         out.append(Problem("info", cfile, "hand", "no [hand] section: reachability, ik, sdf and rank (with a [tcp] "
                            "pose) work; plan needs one (README: 'The [hand] section')"))  # fmt: skip
