@@ -16,6 +16,7 @@ import typer
 from reachgrasp.cli._common import PLANNERS, fail as _fail, fail_for, progress_bar
 
 EMBEDDINGS = ("none", "paper", "hand", "arm")
+HAND_DOCS = "README.md, section 'The [hand] section'"
 
 
 def _read_obstacles(path: Path) -> list[Any]:
@@ -67,6 +68,69 @@ def _scene(robot: str, mesh: Path, object_pose: str, obstacles: Optional[Path], 
         fail_for(e)
 
 
+def _robot_config(robot: str) -> Any:
+    """The robot's parsed config (cheap: no URDF loading); a bad package is a one-line error."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.kinematics.robot import RobotConfig
+
+    try:
+        return RobotConfig.load(robot)
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
+
+
+def _no_hand(cfg: Any, command: str) -> str:
+    return (f"--robot: robot {cfg.name!r} has no [hand] section (hand links, DOFs, eigengrasps, virtual contacts, "
+            f"approach direction): {command} needs one; see {HAND_DOCS}")  # fmt: skip
+
+
+def _rank_tcp(cfg: Any, robot: str, mesh: Path, object_pose: str, items: list, obstacles: Optional[Path],
+              sdf: Optional[Path], energy: str, reachable_only: bool, as_json: bool) -> None:
+    """``rank`` for a hand-less arm: grasps are TCP poses, ranked by the reachability SDF (no contact terms)."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.resources import default_resources
+    from reachgrasp.scene import SceneError, parse_pose
+
+    if energy != "sa-ours":
+        _fail(f"--energy: {energy} needs a hand model (contacts); robot {cfg.name!r} has only a [tcp]: ranked by reachability")
+    try:
+        T_obj = parse_pose(object_pose, "object.pose")
+    except SceneError as e:
+        _fail(f"--object-pose: {e.reason}")
+    if not mesh.is_file():
+        _fail(f"--mesh: file not found: {mesh}")
+    from reachgrasp.kinematics.robot import load_robot
+
+    try:
+        rb = load_robot(robot)
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
+    try:
+        if sdf is not None:
+            from reachgrasp.reachability.sdf import ReachabilitySDF
+
+            field = ReachabilitySDF.load(sdf)
+        else:
+            field = default_resources().base_sdf(rb)
+        if obstacles is not None:
+            from reachgrasp.obstacles import load_obstacles
+
+            field = field.with_obstacles(load_obstacles(obstacles), hand_radius=cfg.hand_radius)
+    except SceneError as e:
+        _fail(f"--sdf: {e.reason}")
+    except ValueError as e:
+        _fail(f"{'--obstacles' if obstacles is not None else '--sdf'}: {e}")
+    from reachgrasp.grasping.tcp_rank import rank_tcp_grasps
+
+    try:
+        ranked = rank_tcp_grasps(field, T_obj, cfg.T_ee_tcp, items, reachable_only=reachable_only)
+    except ReachgraspError as e:
+        _fail(f"--grasps: {e}")
+    lines = ["rank  index  R        reachable"] + [f"{i:4d}  {r.index:5d}  {r.R:7.3f}  {r.reachable}" for i, r in enumerate(ranked)]
+    _emit({"energy": "reachability", "reachable_only": reachable_only, "tcp": True,
+           "ranked": [r.to_dict() for r in ranked]}, as_json, lines)  # fmt: skip
+
+
 def _emit(data: Any, as_json: bool, lines: list[str]) -> None:
     if as_json:
         typer.echo(json.dumps(data))
@@ -86,7 +150,7 @@ def plan_command(
     obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml with an 'obstacles' list), base frame."),
     embedding: str = typer.Option("none", "--embedding", help="How obstacles enter the reachability SDF: none, paper (the paper's: grown by the hand radius), hand, arm."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped reachability space)."),
-    planner: str = typer.Option("sa-ours", "--planner", help="sa-ours (reachability-aware) or sa-cp (GraspIt contacts + potential)."),
+    planner: str = typer.Option("sa-ours", "--planner", help="reachgrasp (sa-ours + every grasp closed and its arm verified by collision-free IK), sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt contacts + potential)."),
     steps: int = typer.Option(10000, "--steps", help="Annealing iterations (the paper: 10000 or 40000)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same inputs + seed = same grasps)."),
     n_grasps: int = typer.Option(20, "--n-grasps", help="Grasps returned (GraspIt: 20)."),
@@ -100,13 +164,17 @@ def plan_command(
     from reachgrasp.errors import ReachgraspError
     from reachgrasp.models import PlanRequest, validate
 
+    cfg = _robot_config(robot)
+    if not cfg.has_hand:
+        _fail(_no_hand(cfg, "plan"))
+
     try:
         req = validate(PlanRequest, {"planner": planner, "steps": steps, "n_grasps": n_grasps, "seed": seed, "candidates": candidates,
                                      "reachable_first": reachable_first, "closure_first": reachable_first,
                                      "pregrasp_distance": pregrasp_distance}, "request")  # fmt: skip
     except ReachgraspError as e:
         fail_for(e)
-    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours", embedding=embedding)
+    scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner in ("sa-ours", "reachgrasp"), embedding=embedding)
     from reachgrasp.grasping.planner import plan
 
     on_progress, close = progress_bar(progress)
@@ -155,6 +223,12 @@ def rank_command(
     items = data.get("grasps") if isinstance(data, dict) else data
     if not isinstance(items, list):
         _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
+    cfg = _robot_config(robot)
+    if not cfg.has_hand:
+        if cfg.T_ee_tcp is None:
+            _fail(_no_hand(cfg, "rank") + "; or give the gripper's tool centre point as [tcp] pose (in ee_frame)")
+        _rank_tcp(cfg, robot, mesh, object_pose, items, obstacles, sdf, energy, reachable_only, as_json)
+        return
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=energy == "sa-ours" or reachable_only, embedding=embedding)
     from reachgrasp.grasping.planner import rank
 

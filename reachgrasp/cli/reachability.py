@@ -102,6 +102,7 @@ def _check_poses_array(arr: Any, option: str = "--poses") -> Any:
 
 
 def _load_robot(robot: str, group: Optional[str]) -> Any:
+    from reachgrasp.errors import ReachgraspError
     from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
     try:
@@ -109,7 +110,9 @@ def _load_robot(robot: str, group: Optional[str]) -> Any:
     except FileNotFoundError as e:
         _fail(f"--robot: {e}")
     except RobotConfigError as e:
-        _fail(f"--robot/--group: {e}")
+        _fail(f"{'--group' if e.field == 'planning.group' else '--robot'}: {e}")
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
 
 
 def _load_space(path: Path) -> Any:
@@ -139,11 +142,13 @@ def build(
     no_cache: bool = typer.Option(False, "--no-cache", help="Neither read nor write the chunk cache."),
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help="Build a grid over the size cap ($REACHGRASP_MAX_POSES, default 50,000,000)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk.
 
-    A build served entirely from the chunk cache reports from_cache (and no build time or rate)."""
+    A build served entirely from the chunk cache reports from_cache (and no build time or rate). Fails (exit 2,
+    the file is still written for inspection) when fewer than 0.1 % of the poses are reachable."""
     if workers < 1:
         _fail(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
@@ -157,7 +162,17 @@ def build(
         _fail(f"--grid: {e.args[0]}")
     from dataclasses import replace
 
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.kinematics.robot_check import MIN_REACHABLE_SHARE, diagnose_low_reachability, estimate_grid
     from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
+
+    try:
+        est = estimate_grid(g, workers)
+    except ReachgraspError as e:
+        _fail(str(e))
+    if est.over_cap and not force:
+        _fail(f"--grid: {est.text()}: over the cap of {est.cap:,} poses (REACHGRASP_MAX_POSES); coarsen the grid or "
+              "pass --force")  # fmt: skip
 
     settings = DEFAULT_BUILD_SETTINGS if restarts is None else replace(DEFAULT_BUILD_SETTINGS, restarts=restarts)
     try:
@@ -169,10 +184,15 @@ def build(
     summary = _build_summary(space, out, cache_dir, use_cache=not no_cache)
     if as_json:
         _emit(summary, True)
-        return
-    if summary["from_cache"]:
-        typer.echo(f"from the cache: all {summary['chunks']} chunks read from {summary['cache_dir']} (no IK solved)")
-    _emit({k: v for k, v in summary.items() if v is not None}, False)
+    else:
+        if summary["from_cache"]:
+            typer.echo(f"from the cache: all {summary['chunks']} chunks read from {summary['cache_dir']} (no IK solved)")
+        _emit({k: v for k, v in summary.items() if v is not None}, False)
+    share = space.n_reachable / max(space.grid.n_poses, 1)
+    if share < MIN_REACHABLE_SHARE:
+        causes = "; ".join(diagnose_low_reachability(rb, space))
+        _fail(f"only {space.n_reachable} of {space.grid.n_poses} poses ({100 * share:.3f} %) are reachable, under "
+              f"{100 * MIN_REACHABLE_SHARE:g} %: the space is almost empty. Likely causes: {causes}")  # fmt: skip
 
 
 def _build_summary(space: Any, out: Path, cache_dir: Optional[Path], use_cache: bool) -> dict[str, Any]:
@@ -191,7 +211,7 @@ def _build_summary(space: Any, out: Path, cache_dir: Optional[Path], use_cache: 
         "chunks_computed": ex["chunks_computed"], "cache_dir": str(root) if use_cache and root is not None else None,
         "build_seconds": None if from_cache else info["build_seconds"],
         "poses_per_s": None if from_cache else ex["poses_computed"] / max(ex["wall_seconds"], 1e-9),
-        "wall_seconds": ex["wall_seconds"],
+        "wall_seconds": ex["wall_seconds"], "licence": info.get("licence"),
     }  # fmt: skip
 
 
