@@ -20,7 +20,7 @@ def serve_command(
         from service.settings import Settings
     except ImportError as e:
         typer.echo(f"error: the service needs its extra: pip install 'reachgrasp[service]' ({e})", err=True)
-        raise typer.Exit(code=2)
+        raise typer.Exit(code=2) from None
     from pydantic import ValidationError
 
     overrides = {k: v for k, v in {"host": host, "port": port, "data_dir": data_dir, "workers": workers}.items()
@@ -31,7 +31,7 @@ def serve_command(
         err = e.errors()[0]
         name = ".".join(str(x) for x in err["loc"])
         typer.echo(f"error: --{name.replace('_', '-')}: {err['msg']}", err=True)
-        raise typer.Exit(code=2)
+        raise typer.Exit(code=2) from None
     serve(settings)
 
 

@@ -11,7 +11,6 @@ the core's exception classes do not all pickle).
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import os
@@ -90,11 +89,10 @@ def _mesh_source(mesh_id: str) -> Any:
     data = st.mesh_bytes(mesh_id)
     if float(meta.get("scale", 1.0)) == 1.0:
         return (data, meta["format"])
-    import trimesh
 
-    m = trimesh.load(io.BytesIO(data), file_type=meta["format"], force="mesh", process=True)
-    m.apply_scale(float(meta["scale"]))
-    return m
+    from reachgrasp.grasping.objects import load_mesh
+
+    return load_mesh(data, meta["format"], float(meta["scale"]))
 
 
 def _prepared_object(mesh_id: str) -> Any:
@@ -108,9 +106,8 @@ def _prepared_object(mesh_id: str) -> Any:
 
     def build() -> Any:
         src = _mesh_source(mesh_id)
-        mesh = src if isinstance(src, trimesh.Trimesh) else trimesh.load(
-            io.BytesIO(src[0]), file_type=src[1], force="mesh", process=True)
-        obj = GraspObject(mesh=mesh, name=mesh_id[:12])
+        obj = (GraspObject.from_trimesh(src, name=mesh_id[:12]) if isinstance(src, trimesh.Trimesh)
+               else GraspObject.from_bytes(src[0], src[1], name=mesh_id[:12]))
         t = time.perf_counter()
         obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the ~5 s field
         marker = st.object_field_path(mesh_id)

@@ -90,7 +90,7 @@ async def create_plan_batch(body: PlanBatch, state: AppState = Depends(get_state
         raise ApiProblem(413, f"plans: {len(body.plans)} plans exceed the limit of {limit} (REACHGRASP_MAX_BATCH)",
                          "plans", limit="max_batch")
     resolved = [await run_in_threadpool(_resolve, state, p, f"plans[{i}]") for i, p in enumerate(body.plans)]
-    return JobBatch(jobs=[state.backend.submit(sid, sj, p.request) for (sid, sj), p in zip(resolved, body.plans)])
+    return JobBatch(jobs=[state.backend.submit(sid, sj, p.request) for (sid, sj), p in zip(resolved, body.plans, strict=True)])
 
 
 def _job_or_404(state: AppState, job_id: str) -> Job:

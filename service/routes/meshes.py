@@ -22,43 +22,41 @@ _LINKS = {"GetMesh": {"operationId": "getMesh", "parameters": {"mesh_id": "$resp
 
 
 def mesh_id_of(data: bytes, scale: float) -> str:
-    """sha256 hex of the bytes (scale 1), else of the bytes followed by ``\\0scale=<repr>``."""
+    """sha256 hex of the bytes (scale 1, the core's ``mesh_id``), else of the bytes followed by ``\\0scale=<repr>``."""
+    from reachgrasp.grasping.objects import mesh_id
+
     if scale == 1.0:
-        return hashlib.sha256(data).hexdigest()
+        return mesh_id(data)
     return hashlib.sha256(data + b"\0scale=" + repr(float(scale)).encode()).hexdigest()
 
 
-def _inspect(data: bytes, fmt: str, scale: float, max_faces: int) -> dict[str, Any]:
-    """Parse, then validate with the core's object checks (422 naming ``file``) and the face limit (413).
-
-    The raw vertices are checked first: trimesh's processing silently drops non-finite ones."""
+def _raw_vertices_finite(data: bytes, fmt: str) -> bool:
+    """trimesh's processing (which the core's reader uses) drops non-finite vertices silently; look first."""
     import numpy as np
     import trimesh
 
-    from reachgrasp.errors import ReachgraspError
-    from reachgrasp.grasping.objects import GraspObject
-
     try:
         raw = trimesh.load(io.BytesIO(data), file_type=fmt, force="mesh", process=False)
-    except Exception as e:  # noqa: BLE001 - trimesh raises many types for bad files
-        raise ApiProblem(422, f"file: cannot read the {fmt.upper()} file ({type(e).__name__})", "file") from None
-    if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0:
-        raise ApiProblem(422, f"file: no triangles found in the {fmt.upper()} file", "file")
-    if not np.all(np.isfinite(raw.vertices)):
-        raise ApiProblem(422, "file: the mesh has non-finite vertex coordinates (NaN or infinity)", "file")
-    if len(raw.faces) > max_faces:
-        raise ApiProblem(413, f"file: {len(raw.faces)} faces exceed the limit of {max_faces} (REACHGRASP_MAX_FACES)",
-                         "file", limit="max_faces")
-    mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
-    if scale != 1.0:
-        mesh.apply_scale(scale)
-    if len(mesh.faces) == 0 or min(mesh.extents) <= 1e-6:
-        raise ApiProblem(422, f"file: the mesh is degenerate (extents {[round(float(v), 9) for v in mesh.extents]} m)",
-                         "file")
+    except Exception:  # noqa: BLE001 - unreadable files are reported by the core's reader
+        return True
+    return not isinstance(raw, trimesh.Trimesh) or bool(np.all(np.isfinite(raw.vertices)))
+
+
+def _inspect(data: bytes, fmt: str, scale: float, max_faces: int) -> dict[str, Any]:
+    """Read and validate with the core (422 naming ``file``); more faces than the limit is a 413."""
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.grasping.objects import GraspObject, load_mesh
+
     try:
-        GraspObject(mesh=mesh, name="upload")
-    except (ReachgraspError, ValueError) as e:
-        raise ApiProblem(422, f"file: {getattr(e, 'reason', None) or e}", "file") from None
+        if not _raw_vertices_finite(data, fmt):
+            raise ReachgraspError("file", "the mesh has non-finite vertex coordinates (NaN or infinity)")
+        mesh = load_mesh(data, fmt, scale, field="file")
+        if len(mesh.faces) > max_faces:
+            raise ApiProblem(413, f"file: {len(mesh.faces)} faces exceed the limit of {max_faces} "
+                                  "(REACHGRASP_MAX_FACES)", "file", limit="max_faces")
+        GraspObject.from_trimesh(mesh, name="upload", max_faces=max_faces)
+    except ReachgraspError as e:
+        raise ApiProblem(422, f"file: {e.reason}", "file") from None
     return {"vertices": int(len(mesh.vertices)), "faces": int(len(mesh.faces)),
             "extents": [float(v) for v in mesh.extents], "watertight": bool(mesh.is_watertight)}
 
