@@ -11,6 +11,7 @@ Layout (``root`` = the ``data_dir`` setting)::
     cache/sdf/<key>.npz        ReachabilitySDF            cache: rebuilt from the scene on a miss
     cache/objects/<id>.json    'prepared' marker          cache: the mesh's distance field is built
     run/<job_id>/              progress.json, stop        live state shared with the runner processes
+    run/warm/<pid>.json        a runner is warm           live state (cleared at start)
 
 Deleting ``cache/`` loses nothing a client gave us. Ids are validated (hex / job-id charset) before they touch a
 path, so no request can name a file outside the directory.
@@ -166,6 +167,18 @@ class Storage:
 
     def stop_requested(self, job_id: str) -> bool:
         return (self.run_dir(job_id) / "stop").exists()
+
+    def mark_warm(self, pid: int, info: dict[str, Any]) -> None:
+        """A runner process finished warming up (read by ``/readyz``)."""
+        atomic_write(self.root / "run" / "warm" / f"{int(pid)}.json", json.dumps(info).encode())
+
+    def warm_pids(self) -> list[int]:
+        return sorted(int(p.stem) for p in (self.root / "run" / "warm").glob("*.json") if p.stem.isdigit())
+
+    def clear_warm(self, pids: list[int] | None = None) -> None:
+        for p in (self.root / "run" / "warm").glob("*.json"):
+            if pids is None or (p.stem.isdigit() and int(p.stem) in pids):
+                p.unlink(missing_ok=True)
 
     def clear_run(self, job_id: str) -> None:
         d = self.run_dir(job_id)

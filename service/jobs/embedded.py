@@ -46,7 +46,6 @@ class EmbeddedBackend:
         self._pending: deque[str] = deque()  # queued job ids, oldest first; _futures holds the running ones
         self._specs: dict[str, dict[str, Any]] = {}
         self._preparing: dict[str, Future] = {}
-        self._warm_pids: set[int] = set()
         self._executor: ProcessPoolExecutor | None = None
         self._generation = 0  # bumped whenever a broken pool is replaced
         self._closed = False
@@ -54,6 +53,8 @@ class EmbeddedBackend:
 
     # -- lifecycle --------------------------------------------------------------------------------------------
     def _new_executor(self) -> ProcessPoolExecutor:
+        """A pool whose processes all start now: one warm-up task per runner makes the pool spawn each (a
+        runner marks itself warm in the data directory when its initializer is done)."""
         ex = ProcessPoolExecutor(
             max_workers=self.settings.workers, mp_context=multiprocessing.get_context("spawn"),
             initializer=runner.init_runner, initargs=(str(self.storage.root), list(self.settings.warmup_robots)))
@@ -67,12 +68,11 @@ class EmbeddedBackend:
         except BaseException as e:  # noqa: BLE001 - a runner that cannot warm up is reported by /readyz
             log.error("runner warm-up failed: %r", e)
             return
-        with self._lock:
-            self._warm_pids.add(int(info["pid"]))
         log.info("runner %s warm in %.1f s (robots %s)", info["pid"], info["seconds"], info["robots"])
 
     def start(self) -> None:
         with self._lock:
+            self.storage.clear_warm()
             self._executor = self._new_executor()
             for d in self.storage.jobs():
                 try:
@@ -101,10 +101,17 @@ class EmbeddedBackend:
                     self.storage.request_stop(jid)  # running plans stop at their next check
             ex.shutdown(wait=True, cancel_futures=True)
 
+    @staticmethod
+    def _runner_pids(ex: ProcessPoolExecutor | None) -> list[int]:
+        procs = getattr(ex, "_processes", None) or {}  # the pool's live processes (CPython keeps them here)
+        return [int(pid) for pid, p in list(procs.items()) if p.is_alive()]
+
     def ready(self) -> dict[str, Any]:
         with self._lock:
-            return {"backend_reachable": self._executor is not None and not self._closed,
-                    "runners_warm": len(self._warm_pids)}
+            ex = self._executor
+            live = set(self._runner_pids(ex))
+            return {"backend_reachable": ex is not None and not self._closed,
+                    "runners_warm": sum(1 for pid in self.storage.warm_pids() if pid in live)}
 
     # -- jobs -------------------------------------------------------------------------------------------------
     def submit(self, scene_id: str, spec_json: dict[str, Any], request: PlanRequest) -> Job:
@@ -174,7 +181,6 @@ class EmbeddedBackend:
             old, self._executor = self._executor, None
             if old is not None:
                 old.shutdown(wait=False, cancel_futures=True)
-            self._warm_pids.clear()
             self._executor = self._new_executor()
         spec = self._specs.get(job.id)
         if not self._closed and spec is not None and job.attempts < self.settings.max_attempts:

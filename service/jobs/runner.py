@@ -44,6 +44,7 @@ def init_runner(data_dir: str, robots: list[str]) -> None:
     for name in robots:  # the base fields scene keys and plans use
         _STATE["resources"].base_sdf(_STATE["resources"].robot(name))
     _STATE["warmup"] = {"pid": os.getpid(), "seconds": time.perf_counter() - t, "robots": list(robots)}
+    _STATE["storage"].mark_warm(os.getpid(), _STATE["warmup"])
 
 
 def warm() -> dict[str, Any]:

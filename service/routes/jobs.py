@@ -21,7 +21,7 @@ router = APIRouter(prefix="/v1", tags=["plans"])
 
 _LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
           for name, op in (("GetJob", "getJob"), ("CancelJob", "cancelJob"), ("StreamJobEvents", "streamJobEvents"))}
-EVENT_POLL_S = 0.25
+EVENT_POLL_S = 0.05
 HEARTBEAT_S = 15.0
 
 
