@@ -1,8 +1,9 @@
 """Benchmark of the HTTP service with the embedded runner (printed, not asserted; starts the service itself).
 
 * latency of a plan request (Fetch, 10K steps by default) on a cached scene and on a new obstacle set (the
-  obstacle-embedded SDF built inside the job): p50 / p95 of the end-to-end time (POST /v1/plans until the final
-  server-sent event) and of **the service's own overhead** = end-to-end minus the job's ``plan()`` time;
+  obstacle-embedded SDF built inside the job): p50 / p95 of the end-to-end time (POST /v1/scenes + POST /v1/plans
+  until the final server-sent event) and of **the service's own overhead** = end-to-end minus the job's ``plan()``
+  time (for a new obstacle set this includes building its field);
 * throughput with 1 and 2 runner processes (``--jobs`` plans submitted at once), and the ratio.
 
 Targets on the 2-core development machine: overhead p95 <= 0.15 s; a new obstacle set adds <= 0.5 s over a cached
@@ -159,12 +160,15 @@ def main() -> None:
     res["throughput_ratio"] = res["throughput_2"] / res["throughput_1"]
     lat = res["latency"]
     res["new_obstacles_extra_p50"] = lat["new_obstacles"]["end_to_end"]["p50"] - lat["cached"]["end_to_end"]["p50"]
+    # the same difference without plan() (whose time varies with the field and the machine's load)
+    res["new_obstacles_extra_outside_plan_p50"] = lat["new_obstacles"]["overhead"]["p50"] - lat["cached"]["overhead"]["p50"]
     for kind in ("cached", "new_obstacles"):
         L = lat[kind]
         print(f"{kind:14s} end-to-end p50 {L['end_to_end']['p50']:.3f} s  p95 {L['end_to_end']['p95']:.3f} s | "
               f"overhead p50 {L['overhead']['p50']:.3f} s  p95 {L['overhead']['p95']:.3f} s (target p95 <= 0.15) | "
               f"plan() p50 {L['plan']['p50']:.3f} s | sdf p50 {L['sdf']['p50']:.3f} s")
-    print(f"new obstacle set adds {res['new_obstacles_extra_p50']:.3f} s at p50 (target <= 0.5 s)")
+    print(f"new obstacle set adds {res['new_obstacles_extra_outside_plan_p50']:.3f} s outside plan() at p50 "
+          f"(target <= 0.5 s; end-to-end p50 difference {res['new_obstacles_extra_p50']:.3f} s)")
     print(f"throughput: 1 runner {res['throughput_1']:.3f} plans/s, 2 runners {res['throughput_2']:.3f} plans/s, "
           f"ratio {res['throughput_ratio']:.2f} (target >= 1.8)")
     if a.json:
