@@ -23,7 +23,7 @@ import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any, Callable, Protocol, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,6 +53,17 @@ MeshSource = Union[str, Path, tuple[bytes, str], Any]
 ``trimesh.Trimesh``."""
 MeshResolver = Callable[[str], MeshSource]
 """Mesh reference (mesh id or path, as written in a SceneSpec) -> its source."""
+
+
+class CollisionWorldLike(Protocol):
+    """What a scene needs of its collision world (:class:`reachgrasp.kinematics.collision_world.CollisionWorld`;
+    tests pass small stand-ins)."""
+
+    def add(self, name: str, geometry: Any, T_world: Any) -> None: ...
+
+    def add_object(self, obj: Any, name: str = "object", T_world_object: Any = None) -> None: ...
+
+    def collides(self, geoms_with_T: Any, names: Any = None) -> bool: ...
 
 
 class SceneError(ReachgraspError):
@@ -116,7 +127,7 @@ class Scene:
     hand: Any | None = None
     object_path: str | None = None
     """The object's mesh reference (mesh id or file path)."""
-    world_factory: Callable[[], Any] | None = field(default=None, repr=False)
+    world_factory: Callable[[], "CollisionWorldLike"] | None = field(default=None, repr=False)
     """Makes an empty collision world (default: :class:`reachgrasp.kinematics.collision_world.CollisionWorld`)."""
     object_collision: tuple | None = field(default=None, repr=False)
     """Convex pieces (coal geometries, object frame) standing in for the object in collision checks; None = the
@@ -162,10 +173,8 @@ class Scene:
         if self.object_collision is not None:
             for i, g in enumerate(self.object_collision):
                 w.add("object" if i == 0 else f"object#{i}", g, self.T_base_object)
-        elif hasattr(w, "add_object"):
+        else:
             w.add_object(self.object, "object", self.T_base_object)
-        else:  # minimal worlds (tests): one geometry
-            w.add("object", self.object.geometry, self.T_base_object)
         for i, ob in enumerate(self.obstacles):
             g, _ = ob.to_coal()
             w.add(f"obstacle_{i}", g, np.asarray(ob.T_base_obstacle))
@@ -225,6 +234,9 @@ class Scene:
         res = resources if resources is not None else default_resources()
         resolve = meshes if meshes is not None else path_resolver(base_dir)
         robot = _load_robot(spec.robot, res)
+        if not getattr(robot.config, "has_hand", True):
+            raise SceneError("robot", f"robot {robot.name!r} has no [hand] section; planning and ranking with contacts "
+                                      "need one (README, section 'The [hand] section')")  # fmt: skip
         grasp_object, obj_key = _load_object(spec.object.mesh, resolve, res)
         pieces, coll_ref = _object_collision(spec, obj_key, resolve, res, meshes is None)
         obstacles = _build_obstacles(spec, resolve)

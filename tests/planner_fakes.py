@@ -43,6 +43,9 @@ class FakeWorld:
     def add(self, name, geometry, T_world):
         self.items.append((name, geometry, _tf(np.asarray(T_world, dtype=float))))
 
+    def add_object(self, obj, name="object", T_world_object=None):
+        self.add(name, obj.geometry, obj.T_base_object if T_world_object is None else T_world_object)
+
     def collides(self, geoms_with_T, names=None):
         for g, T in geoms_with_T:
             tf = _tf(T)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +21,9 @@ from reachgrasp.grasping.quality import grasp_quality
 from reachgrasp.grasping.search_space import states_to_poses
 from reachgrasp.models import Grasp, Pose, PlanRequest
 from reachgrasp.rotations import invert_transform
+
+if TYPE_CHECKING:
+    from reachgrasp.scene import Scene
 
 __all__ = ["GridClosest", "Closed", "Candidates", "close_one", "score_candidates", "make_grasp"]
 
@@ -63,7 +66,7 @@ class Closed:
     n_contacts: int
 
 
-def close_one(scene: Any, T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any) -> Closed:
+def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any) -> Closed:
     """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
     scaled by the object's max radius."""
     hand, obj = scene.hand, scene.object
@@ -90,7 +93,7 @@ def opt(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def approach_base(scene: Any, T_bp: NDArray[np.float64]) -> NDArray[np.float64]:
+def approach_base(scene: "Scene", T_bp: NDArray[np.float64]) -> NDArray[np.float64]:
     d = T_bp[:3, :3] @ np.asarray(scene.hand.T_palm_approach, dtype=np.float64)[:3, 2]
     return d / np.linalg.norm(d)
 
@@ -111,7 +114,7 @@ class Candidates:
     has_sdf: bool
 
 
-def score_candidates(scene: Any, states: NDArray[np.float64], energy: GraspEnergy, request: PlanRequest,
+def score_candidates(scene: "Scene", states: NDArray[np.float64], energy: GraspEnergy, request: PlanRequest,
                      reachable_first: bool) -> Candidates:  # fmt: skip
     """Energy terms of annealing states (N, 6 + n_eigen) and their selection order: energy ascending; with
     ``reachable_first`` the states the SDF calls reachable (R > 0) first, each group by energy."""
@@ -128,7 +131,7 @@ def score_candidates(scene: Any, states: NDArray[np.float64], energy: GraspEnerg
     return Candidates(T_op, pre, amps, terms, order, sdf_ok)
 
 
-def make_grasp(scene: Any, c: Candidates, i: int, T_bp: NDArray[np.float64], closed: Closed, request: PlanRequest) -> Grasp:
+def make_grasp(scene: "Scene", c: Candidates, i: int, T_bp: NDArray[np.float64], closed: Closed, request: PlanRequest) -> Grasp:
     """The result model of candidate ``i`` closed at ``T_bp`` (``T_base_palm``); reachability by the SDF."""
     T_palm_ee = invert_transform(np.asarray(scene.robot.T_ee_palm, dtype=np.float64))
     a = approach_base(scene, T_bp)

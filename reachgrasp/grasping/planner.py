@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +33,9 @@ from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
 from reachgrasp.grasping.closing import GridClosest, close_one, make_grasp, score_candidates
 from reachgrasp.grasping.search_space import SearchSpace
 from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
+
+if TYPE_CHECKING:
+    from reachgrasp.scene import Scene
 
 __all__ = ["PLANNERS", "PlanCancelled", "plan", "rank", "run_chain", "merge_best_lists"]
 
@@ -49,13 +52,13 @@ def _energy(planner: str, weights: EnergyWeights) -> GraspEnergy:
     return GraspEnergy.for_planner(planner, alpha1=weights.alpha1, alpha2=weights.alpha2, alpha3=weights.alpha3)
 
 
-def _r_obj_mm(scene: Any) -> float:
+def _r_obj_mm(scene: "Scene") -> float:
     r = float(scene.object.max_radius) * 1e3
     return r if r > 0 else 200.0  # GraspIt's fallback without a graspable body
 
 
 def run_chain(
-    scene: Any,
+    scene: "Scene",
     energy: GraspEnergy,
     steps: int,
     seed: np.random.SeedSequence | int,
@@ -85,7 +88,7 @@ def merge_best_lists(results: Sequence[tuple[NDArray[np.float64], NDArray[np.flo
 
 
 # -- closing the hand on the candidates ---------------------------------------------------------------------------
-def _close_and_score(scene: Any, states: NDArray[np.float64], energy: GraspEnergy, request: PlanRequest,
+def _close_and_score(scene: "Scene", states: NDArray[np.float64], energy: GraspEnergy, request: PlanRequest,
                      on_progress: ProgressFn | None, should_stop: StopFn | None) -> tuple[list[Grasp], int]:  # fmt: skip
     """SA-Ours / SA-C&P: close the hand on candidate states in selection order until ``n_grasps`` are collision-free.
 
@@ -129,7 +132,7 @@ class _VerifiedStats:
     ik_failed: int = 0
 
 
-def _close_and_verify(scene: Any, energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
+def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
                       progress: Callable[[int], None], on_progress: ProgressFn | None,
                       should_stop: StopFn | None) -> tuple[list[Grasp], _VerifiedStats, list[dict[str, Any]]]:  # fmt: skip
     """The ``reachgrasp`` planner: SA-Ours annealing, then every candidate closed, scored and its arm verified by
@@ -199,7 +202,7 @@ def _request(request: PlanRequest | dict | str | None, overrides: dict[str, Any]
 
 
 def plan(
-    scene: Any,
+    scene: "Scene",
     request: PlanRequest | dict | str | None = None,
     on_progress: ProgressFn | None = None,
     should_stop: StopFn | None = None,
@@ -249,6 +252,8 @@ def plan(
 
         if should_stop is not None and should_stop():
             raise PlanCancelled("stopped before annealing")
+        if on_progress is not None:  # a cold process compiles its kernels now: show the phase while it does
+            on_progress("annealing", 0.0)
         if req.planner == "reachgrasp":
             grasps, vst, stats = _close_and_verify(scene, energy, req, params, progress, on_progress, should_stop)
             t1 = t2 = time.perf_counter()
@@ -300,7 +305,7 @@ def plan(
     )
 
 
-def _timings(scene: Any, t0: float, t1: float, t2: float, verified: bool) -> dict[str, float]:
+def _timings(scene: "Scene", t0: float, t1: float, t2: float, verified: bool) -> dict[str, float]:
     d = {"sdf": float(getattr(scene, "embed_seconds", 0.0)), "total": t2 - t0}
     if verified:
         d["annealing_and_verification"] = t2 - t0

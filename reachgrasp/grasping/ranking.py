@@ -8,7 +8,7 @@ energies and verdicts.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +18,9 @@ from reachgrasp.grasping.closing import Closed, GridClosest, close_one, opt
 from reachgrasp.grasping.energy import GraspEnergy, grasp_energy_terms
 from reachgrasp.models import EnergyWeights, Grasp, GraspInput, Pose, RankedGrasp, RankRequest, validate
 from reachgrasp.rotations import pose7_to_matrix
+
+if TYPE_CHECKING:
+    from reachgrasp.scene import Scene
 
 __all__ = ["rank"]
 
@@ -70,7 +73,7 @@ def _grasp_arrays(hand: Any, req: RankRequest) -> tuple[NDArray[np.float64], NDA
     return pose7_to_matrix(poses), q
 
 
-def rank(scene: Any, grasps: Any, **overrides: Any) -> list[RankedGrasp]:
+def rank(scene: "Scene", grasps: Any, **overrides: Any) -> list[RankedGrasp]:
     """Score and sort given grasps by the planner's energy (default SA-Ours), ascending; batched.
 
     Args:

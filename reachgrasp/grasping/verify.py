@@ -26,13 +26,16 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason
 from reachgrasp.kinematics.robot_world import RobotWorld, object_pieces
+
+if TYPE_CHECKING:
+    from reachgrasp.scene import Scene
 
 __all__ = ["GraspIK", "verify_grasps", "VERIFY_SETTINGS", "GraspVerifier"]
 
@@ -72,7 +75,7 @@ class GraspVerifier:
     Not thread-safe (the worlds hold scratch data); one per call of :func:`reachgrasp.plan`.
     """
 
-    def __init__(self, scene: Any, settings: IKSettings | None = None, seed_home: bool = True) -> None:
+    def __init__(self, scene: "Scene", settings: IKSettings | None = None, seed_home: bool = True) -> None:
         self.scene = scene
         self.settings = settings or VERIFY_SETTINGS
         self.solver = IKSolver(scene.robot, self.settings)
@@ -107,7 +110,7 @@ class GraspVerifier:
         )
 
 
-def verify_grasps(scene: Any, grasps: Sequence[Any], settings: IKSettings | None = None,
+def verify_grasps(scene: "Scene", grasps: Sequence[Any], settings: IKSettings | None = None,
                   seed_home: bool = True) -> list[GraspIK]:  # fmt: skip
     """Collision-free IK for each grasp of ``scene`` (module docstring); deterministic for given settings."""
     v = GraspVerifier(scene, settings, seed_home)
