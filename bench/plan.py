@@ -63,6 +63,10 @@ def _scene(robot: str, mesh: Path):
     return Scene.from_dict(d, sdf="default")
 
 
+PLAN_TARGET_SECONDS = {"fetch": 1.0, "staubli_barrett": 2.0}
+"""Targets for the whole reachgrasp plan() call (annealing, closing, quality, IK verification) on one core."""
+
+
 def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
     from reachgrasp.grasping.energy import GraspEnergy
     from reachgrasp.grasping.planner import plan, run_chain
@@ -91,13 +95,15 @@ def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
         "best_energy": float(res.energies[0]) if len(res.energies) else None,
         "n_grasps": len(pr.grasps),
         "reachable_fraction": float(np.mean([g.R > 0 for g in pr.grasps])) if pr.grasps and pr.grasps[0].R is not None else None,
-        "force_closure_fraction": float(np.mean([g.epsilon > 0 for g in pr.grasps])) if pr.grasps else None,
+        "force_closure_fraction": float(np.mean([g.force_closure for g in pr.grasps])) if pr.grasps else None,
         "profiled_seconds": prof_total,
         "split_seconds": split,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
+    from reachgrasp.grasping.planner import plan
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
@@ -128,6 +134,16 @@ def main(argv: list[str] | None = None) -> int:
             for stage in rows["sa-ours"]["split_seconds"]:
                 vals = [rows[p]["split_seconds"][stage] for p in ("sa-ours", "sa-cp")]
                 print(f"  {stage:20s}" + "".join(f"{v:12.3f}" for v in vals))
+            t0 = time.perf_counter()
+            rg_res = plan(scene, "reachgrasp", steps=args.steps, seed=args.seed)
+            rg_s = time.perf_counter() - t0
+            rg_fc = float(np.mean([g.force_closure for g in rg_res.grasps])) if rg_res.grasps else None
+            print(f"reachgrasp (IK-verified) plan(): {rg_s:.3f} s for {rg_res.n_returned} grasps, force closure "
+                  f"{'-' if rg_fc is None else f'{rg_fc:.2f}'}, {len(rg_res.stats)} annealing round(s) "
+                  f"(target {PLAN_TARGET_SECONDS.get(robot, float('nan'))} s for the whole call)")
+            out[f"reachgrasp_{short}_plan_seconds"] = rg_s
+            out[f"reachgrasp_{short}_force_closure_fraction"] = rg_fc
+            out[f"reachgrasp_{short}_rounds"] = len(rg_res.stats)
             s = rows["sa-ours"]["seconds"]
             print(f"SA-Ours {args.steps} steps: {s:.3f} s (target {TARGET_SECONDS.get(robot, float('nan'))} s; "
                   f"paper GraspIt {PAPER_SECONDS.get(robot, float('nan'))} s -> {PAPER_SECONDS.get(robot, float('nan')) / s:.1f}x faster)")

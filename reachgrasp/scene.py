@@ -124,7 +124,7 @@ class Scene:
     T_base_object: NDArray[np.float64]
     obstacles: list = field(default_factory=list)
     sdf: Any | None = None
-    hand: Any | None = None
+    hand: Any = None
     object_path: str | None = None
     """The object's mesh reference (mesh id or file path)."""
     world_factory: Callable[[], "CollisionWorldLike"] | None = field(default=None, repr=False)
@@ -215,8 +215,8 @@ class Scene:
             resources: :class:`~reachgrasp.resources.Resources` to load robots, base SDFs and objects from (default:
                 the process-wide one).
             sdf: override of the field: a :class:`~reachgrasp.reachability.sdf.ReachabilitySDF` (obstacles are
-                embedded into it per ``spec.embedding``), None (no reachability term), or ``"spec"`` (use
-                ``spec.sdf``: the robot's shipped space, none, or a local file).
+                embedded into it per ``spec.embedding``), None (no reachability term), ``"default"`` or a file path,
+                or ``"spec"`` (use ``spec.sdf``: the robot's shipped space, none, or a local file).
             base_dir: directory relative paths in ``spec`` are read from (scene files: the file's directory).
 
         Raises:
@@ -240,8 +240,8 @@ class Scene:
         grasp_object, obj_key = _load_object(spec.object.mesh, resolve, res)
         pieces, coll_ref = _object_collision(spec, obj_key, resolve, res, meshes is None)
         obstacles = _build_obstacles(spec, resolve)
-        if isinstance(sdf, str) and sdf == "spec":
-            base = _load_sdf(spec.sdf, robot, res, base_dir)
+        if isinstance(sdf, (str, Path)):  # "spec": the spec's own entry; else "default" or a file path
+            base = _load_sdf(spec.sdf if sdf == "spec" else str(sdf), robot, res, base_dir)
         else:
             base = sdf
         if base is not None:
