@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reachgrasp.reachability.sdf import sdf_value_at_transform as _sdf_value
+from reachgrasp.reachability._sdf_kernels import sdf_value_at_transform as _sdf_value
 from reachgrasp.grasping.quality import ForceEdges, force_edges, potential_epsilon_kernel
 from reachgrasp.grasping.search_space import SearchSpace, amplitudes_to_dofs_into, state_to_pose_into
 

@@ -20,22 +20,32 @@ Frames and units (metres, radians):
 
 Model vs data as in Pinocchio: :class:`Hand` is immutable after :meth:`Hand.load`; the batched kernels allocate
 their outputs (no shared scratch buffers), so a ``Hand`` can be used from several threads.
+
+Split: :mod:`reachgrasp.grasping.hand_config` parses the ``[hand]`` section, :mod:`reachgrasp.grasping.autograsp`
+closes the hand; their public names are re-exported here.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numba as nb
 import numpy as np
-
-from reachgrasp.errors import ReachgraspError
 from numpy.typing import ArrayLike, NDArray
+
+from reachgrasp.grasping.autograsp import AutograspResult, _joint_reach, autograsp
+from reachgrasp.grasping.hand_config import (
+    DofSpec,
+    HandConfig,
+    HandConfigError,
+    HandContact,
+    config_without_contacts,
+    load_hand_contacts,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from reachgrasp.kinematics.collision_world import CollisionWorld
@@ -45,153 +55,6 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["Hand", "HandConfig", "DofSpec", "HandContact", "AutograspResult", "HandConfigError"]
 
 F64 = NDArray[np.float64]
-
-
-class HandConfigError(ReachgraspError):
-    """The ``[hand]`` section or the contacts file is malformed. The message names file, field and reason."""
-
-    def __init__(self, path: Path | str, field_name: str, reason: str) -> None:
-        self.path = str(path)
-        super().__init__(f"hand.{field_name}", reason, f"{path}: field 'hand.{field_name}': {reason}")
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Config ([hand] section of robot.toml)
-# ----------------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class DofSpec:
-    """One hand DOF: a driving URDF joint plus coupled joints (``joint = ratio * dof``).
-
-    ``graspit_scale``/``graspit_offset`` map GraspIt's DOF value d: ``dof = graspit_scale * d + graspit_offset``.
-    ``close_velocity`` is GraspIt's defaultVelocity (autograsp moves ``0.01 * close_velocity * graspit_scale``
-    per step; 0 = does not move). ``limits`` overrides the URDF limits of the driving joint if given.
-    """
-
-    name: str
-    drive: str
-    coupled: dict[str, float]
-    graspit_scale: float = 1.0
-    graspit_offset: float = 0.0
-    close_velocity: float = 1.0
-    breakaway: bool = False
-    limits: tuple[float, float] | None = None
-    # URDF joint values congruent with GraspIt's own kinematics at GraspIt DOF d: joint = ratio * d + offset.
-    # Used by the converter and tests to relate GraspIt link frames to URDF link frames.
-    graspit_joint_map: dict[str, tuple[float, float]] = field(default_factory=dict)
-
-    @property
-    def joints(self) -> dict[str, float]:
-        return {self.drive: 1.0, **self.coupled}
-
-
-@dataclass(frozen=True)
-class HandConfig:
-    """Parsed ``[hand]`` section. GraspIt-space eigengrasp data is kept as in GraspIt (converted by :class:`Hand`)."""
-
-    path: Path
-    name: str
-    links: tuple[str, ...]
-    dofs: tuple[DofSpec, ...]
-    eigengrasps_graspit: F64  # (n_eigen, n_dof), GraspIt DOF space, not normalised
-    eg_origin_graspit: F64  # (n_dof,)
-    amplitude_range_graspit: tuple[float, float]
-    approach_point: F64  # m, palm frame
-    approach_direction: F64  # unit, palm frame
-    mu: float
-    contacts_file: Path
-    radius: float
-
-    @classmethod
-    def from_robot_config(cls, cfg: "RobotConfig") -> "HandConfig":
-        path = cfg.path
-        h = cfg.raw.get("hand")
-        if not isinstance(h, dict):
-            raise HandConfigError(path, "<section>", "robot.toml has no [hand] table")
-
-        def req(key: str) -> Any:
-            if key not in h:
-                raise HandConfigError(path, key, "required field is missing")
-            return h[key]
-
-        links = req("links")
-        if not isinstance(links, list) or not links or not all(isinstance(s, str) for s in links):
-            raise HandConfigError(path, "links", "expected a non-empty list of URDF link names")
-        dofs_raw = req("dofs")
-        if not isinstance(dofs_raw, list) or not dofs_raw:
-            raise HandConfigError(path, "dofs", "expected an array of tables [[hand.dofs]]")
-        dofs = []
-        for i, d in enumerate(dofs_raw):
-            try:
-                lim = d.get("limits")
-                dofs.append(
-                    DofSpec(
-                        name=str(d["name"]),
-                        drive=str(d["drive"]),
-                        coupled={str(k): float(v) for k, v in d.get("coupled", {}).items()},
-                        graspit_scale=float(d.get("graspit_scale", 1.0)),
-                        graspit_offset=float(d.get("graspit_offset", 0.0)),
-                        close_velocity=float(d.get("close_velocity", 1.0)),
-                        breakaway=bool(d.get("breakaway", False)),
-                        limits=(float(lim[0]), float(lim[1])) if lim is not None else None,
-                        graspit_joint_map={str(k): (float(v[0]), float(v[1]))
-                                           for k, v in d.get("graspit_joint_map", {}).items()},
-                    )
-                )
-            except (KeyError, TypeError, ValueError, IndexError) as e:
-                raise HandConfigError(path, f"dofs[{i}]", f"bad DOF entry ({e!r})") from None
-            if dofs[-1].graspit_scale == 0:
-                raise HandConfigError(path, f"dofs[{i}].graspit_scale", "must be non-zero")
-        n = len(dofs)
-        E = np.asarray(req("eigengrasps"), dtype=np.float64)
-        if E.ndim != 2 or E.shape[1] != n or not np.all(np.isfinite(E)) or np.any(np.linalg.norm(E, axis=1) == 0):
-            raise HandConfigError(path, "eigengrasps", f"expected non-zero rows of {n} numbers (GraspIt DOF space)")
-        origin = np.asarray(req("eg_origin"), dtype=np.float64)
-        if origin.shape != (n,) or not np.all(np.isfinite(origin)):
-            raise HandConfigError(path, "eg_origin", f"expected {n} numbers (GraspIt DOF space)")
-        amp = h.get("amplitude_range", [-4.0, 4.0])
-        if len(amp) != 2 or not amp[0] < amp[1]:
-            raise HandConfigError(path, "amplitude_range", "expected [min, max] with min < max")
-        ap = np.asarray(req("approach_point"), dtype=np.float64)
-        ad = np.asarray(req("approach_direction"), dtype=np.float64)
-        if ap.shape != (3,) or ad.shape != (3,) or not np.linalg.norm(ad) > 0:
-            raise HandConfigError(path, "approach_direction", "expected 3-vectors, direction non-zero")
-        mu = float(h.get("mu", 0.5))
-        contacts = cfg.root / str(req("contacts"))
-        if not contacts.is_file():
-            raise HandConfigError(path, "contacts", f"file not found: {contacts}")
-        return cls(
-            path=path, name=str(h.get("name", cfg.name)), links=tuple(links), dofs=tuple(dofs),
-            eigengrasps_graspit=E, eg_origin_graspit=origin, amplitude_range_graspit=(float(amp[0]), float(amp[1])),
-            approach_point=ap, approach_direction=ad / np.linalg.norm(ad), mu=mu, contacts_file=contacts,
-            radius=float(h.get("radius", 0.1)),
-        )
-
-
-@dataclass(frozen=True)
-class HandContact:
-    """A GraspIt virtual contact on a URDF link: position (m) and outward unit normal in the link frame."""
-
-    link: str
-    position: F64
-    normal: F64
-    mu: float
-    edges: F64  # (E, 6) GraspIt friction edges (e0, e1, 0, 0, 0, e5)
-
-
-def load_hand_contacts(path: Path) -> tuple[list[HandContact], dict[str, Any]]:
-    """Read a converted ``hand_contacts.toml``; returns the contacts and the file's metadata table."""
-    raw = tomllib.loads(Path(path).read_text())
-    out = []
-    for i, c in enumerate(raw.get("contact", [])):
-        p = np.asarray(c["position"], dtype=np.float64)
-        n = np.asarray(c["normal"], dtype=np.float64)
-        e = np.asarray(c["edges"], dtype=np.float64).reshape(-1, 6)
-        if p.shape != (3,) or n.shape != (3,) or abs(np.linalg.norm(n) - 1) > 1e-6:
-            raise HandConfigError(path, f"contact[{i}]", "position/normal must be 3-vectors, normal of unit length")
-        out.append(HandContact(link=str(c["link"]), position=p, normal=n, mu=float(c["mu"]), edges=e))
-    if not out:
-        raise HandConfigError(path, "contact", "no contacts in file")
-    return out, {k: v for k, v in raw.items() if k != "contact"}
 
 
 def approach_frame(point: ArrayLike, direction: ArrayLike) -> F64:
@@ -409,27 +272,6 @@ def _joint_axis(model: Any, data: Any, jid: int) -> tuple[F64, bool]:
 # ----------------------------------------------------------------------------------------------------------
 # Hand
 # ----------------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class AutograspResult:
-    """Outcome of :meth:`Hand.autograsp`.
-
-    ``contact_points_world`` (M, 3) are points on the object surface (m, world frame) where a hand link touches
-    it; ``contact_normals_world`` (M, 3) are the object's **outward** unit surface normals there (the finger
-    pushes along -normal, into the object). ``contact_links`` names the hand link of each contact.
-    ``in_collision`` is True if the start posture was already in collision (nothing was moved then).
-    ``joint_values`` (J,) are the closed URDF hand joint values (order ``Hand.joint_names``): with breakaway DOFs
-    the coupled joints can stop at different values, which ``dofs`` alone does not show.
-    """
-
-    dofs: F64
-    contact_points_world: F64
-    contact_normals_world: F64
-    in_collision: bool
-    contact_links: tuple[str, ...] = ()
-    steps: int = 0
-    joint_values: F64 | None = None
-
-
 def _as_robot_config(robot: "str | Path | RobotConfig | Robot") -> "RobotConfig":
     from reachgrasp.kinematics.robot import Robot, RobotConfig
 
@@ -457,7 +299,7 @@ class Hand:
         import coal
 
         self.robot_config = robot_config
-        self.config = hc = HandConfig.from_robot_config(robot_config) if with_contacts else _config_no_contacts(robot_config)
+        self.config = hc = HandConfig.from_robot_config(robot_config) if with_contacts else config_without_contacts(robot_config)
         self.name = hc.name
         self.dof_names = tuple(d.name for d in hc.dofs)
         self.n_dof = len(hc.dofs)
@@ -677,7 +519,7 @@ class Hand:
     # -- closing ------------------------------------------------------------------------------------------
     def autograsp(self, T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld",
                   obj: "GraspObject | None" = None, **kw: Any) -> AutograspResult:
-        """Close the hand as GraspIt's static autoGrasp does; see :func:`reachgrasp.grasping.hand.autograsp`."""
+        """Close the hand as GraspIt's static autoGrasp does; see :func:`reachgrasp.grasping.autograsp.autograsp`."""
         return autograsp(self, T_world_palm, dofs, world, obj, **kw)
 
 
@@ -687,197 +529,3 @@ def _palm_in_reduced_world(model: Any, palm: str) -> F64:
     data = model.createData()
     pin.forwardKinematics(model, data, pin.neutral(model))
     return _se3(pin.updateFramePlacement(model, data, model.getFrameId(palm)))
-
-
-def _config_no_contacts(cfg: "RobotConfig") -> HandConfig:
-    """HandConfig for the converter, before the contacts file exists."""
-    raw = dict(cfg.raw)
-    h = dict(raw.get("hand", {}))
-    h["contacts"] = str(cfg.path.name)  # any existing file: ignored
-    raw["hand"] = h
-    from reachgrasp.kinematics.robot import RobotConfig
-
-    c2 = RobotConfig.from_dict(raw, cfg.path)
-    hc = HandConfig.from_robot_config(c2)
-    return HandConfig(**{**hc.__dict__, "contacts_file": cfg.root / str(cfg.raw.get("hand", {}).get("contacts", ""))})
-
-
-def autograsp(hand: Hand, T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld",
-              obj: "GraspObject | None" = None, *, max_steps: int = 500, resolution: float = 1e-4,
-              contact_tol: float = 1e-3, object_name: str | None = None) -> AutograspResult:
-    """Close the fingers until contact, as GraspIt's static ``Hand::autoGrasp`` (graspit_spec.md section 8).
-
-    Every DOF with a non-zero ``close_velocity`` moves toward its limit in steps of
-    ``0.01 * close_velocity * graspit_scale`` (Barrett: 0.01 rad, spread fixed; Fetch: 0.1 mm per finger).
-    When a step collides, the step is bisected until the motion left is below ``resolution`` (m, 0.1 mm);
-    the joints of each touching link and the joints proximal to it stop. Rigid DOFs stop as a whole;
-    breakaway DOFs (Barrett fingers) keep moving their distal joint after the proximal link is blocked.
-    Contacts with any world body (object or obstacle) stop the links; the reported contacts are those with
-    ``obj`` (points on its surface, world frame, outward object normals), found within ``contact_tol`` (m).
-    """
-    T_wp = np.asarray(T_world_palm, dtype=np.float64)
-    d0 = hand.clamp(np.asarray(dofs, dtype=np.float64).reshape(-1))
-    G = hand.geometries
-    aabb = hand.geom_aabb_local
-    kin = hand.kin
-    q = hand.joint_values(d0)[0]
-
-    def collides_q(qq: F64) -> set[int]:
-        T = T_wp @ hand._geometry_transforms_q(qq)
-        return world.colliding_geometries(G, T, aabb)
-
-    if collides_q(q):
-        return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
-
-    J = len(kin.joint_names)
-    # per joint: DOF, ratio, step; the chain (joint + its ancestors) of every link
-    dof_of = np.argmax(np.abs(hand.coupling) > 0, axis=1)
-    ratio = hand.coupling[np.arange(J), dof_of]
-    step_dof = 0.01 * hand.close_velocity * hand.graspit_scale
-    target = np.where(hand.close_velocity > 0, hand.dof_upper, hand.dof_lower)
-    ancestors = []
-    for li in range(len(hand.link_names)):
-        a, j = [], int(kin.link_joint[li])
-        while j >= 0:
-            a.append(j)
-            j = int(kin.parent[j])
-        ancestors.append(a)
-    reach = hand._joint_reach
-    dof_val = d0.copy()
-    joint_stopped = np.zeros(J, dtype=bool)
-    dof_done = hand.close_velocity == 0
-    steps = 0
-    while steps < max_steps and not np.all(dof_done):
-        steps += 1
-        new_dof = dof_val.copy()
-        for k in np.flatnonzero(~dof_done):
-            new_dof[k] = np.clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
-        q_new = q.copy()
-        moving = ~joint_stopped & ~dof_done[dof_of]
-        q_new[moving] = ratio[moving] * new_dof[dof_of[moving]]
-        hit = collides_q(q_new)
-        if hit:
-            lo_t, hi_t = 0.0, 1.0
-            motion = float(np.sum(np.abs(q_new - q) * reach))
-            while (hi_t - lo_t) * motion > resolution:
-                mid = 0.5 * (lo_t + hi_t)
-                h = collides_q(q + mid * (q_new - q))
-                if h:
-                    hi_t, hit = mid, h
-                else:
-                    lo_t = mid
-            q_new = q + lo_t * (q_new - q)
-            new_dof = dof_val + lo_t * (new_dof - dof_val)
-            for gi in hit:  # stop the touching links' joints and their proximal joints
-                for j in ancestors[int(hand.geom_link[gi])]:
-                    if hand.breakaway[dof_of[j]]:
-                        joint_stopped[j] = True
-                    else:
-                        dof_done[dof_of[j]] = True
-            for k in range(hand.n_dof):  # a breakaway DOF is done when all its joints stopped
-                js = np.flatnonzero(dof_of == k)
-                if hand.breakaway[k] and np.all(joint_stopped[js]):
-                    dof_done[k] = True
-        q = q_new
-        dof_val = new_dof
-        for k in np.flatnonzero(~dof_done):
-            if dof_val[k] == target[k]:
-                dof_done[k] = True
-    # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
-    dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
-    pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
-    if obj is not None:
-        pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
-    return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
-
-
-def _joint_reach(hand: Hand) -> F64:
-    """Per joint, a bound (m per rad, or 1 for prismatic) of how far any point of the links it moves travels:
-    the largest distance from the joint origin to the AABB corners of its descendant geometries, at q = 0."""
-    k = hand.kin
-    J = len(k.joint_names)
-    T = hand._geometry_transforms_q(np.zeros(J))
-    reach = np.ones(J)
-    for j in range(J):
-        if k.prismatic[j]:
-            continue
-        o = _joint_frame_q0(hand, j)[:3, 3]
-        r = 1e-3
-        for gi in range(len(hand.geometries)):
-            jj = int(hand._geom_joint[gi])
-            chain = []
-            while jj >= 0:
-                chain.append(jj)
-                jj = int(k.parent[jj])
-            if j not in chain:
-                continue
-            a = hand.geom_aabb_local[gi]
-            c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
-            pw = c @ T[gi][:3, :3].T + T[gi][:3, 3]
-            r = max(r, float(np.max(np.linalg.norm(pw - o, axis=1))))
-        reach[j] = r
-    return reach
-
-
-def _joint_frame_q0(hand: Hand, j: int) -> F64:
-    k = hand.kin
-    T = k.T_parent_joint[j].copy()
-    p = int(k.parent[j])
-    while p >= 0:
-        T = k.T_parent_joint[p] @ T
-        p = int(k.parent[p])
-    return T
-
-
-def _object_contacts(hand: Hand, T_world_palm: F64, q: F64, obj: "GraspObject", tol: float):
-    """Contacts between the hand link surfaces and the object (world frame).
-
-    Each link's mesh surface is sampled (~2 mm); samples within ``tol`` of the object surface give contact
-    points (the object's closest points) and the object's outward normals there. A touching link whose convex
-    hull reached the object before its (concave) mesh did reports its single nearest sample if within 5 mm.
-    The patch of each link is reduced to at most 8 spread-out points, like GraspIt's contact polygons.
-    """
-    T_wo = obj.T_base_object
-    T_ow = np.linalg.inv(T_wo)
-    Tl = hand.link_transforms_from_joints(q[None])[0]
-    lo_o, hi_o = obj.mesh.bounds
-    pts, nrm, links = [], [], []
-    for name, S in hand._link_samples.items():
-        li = hand.kin.link_index(name)
-        T_ol = T_ow @ T_world_palm @ Tl[li]
-        V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
-        if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
-            continue
-        _, dist, _ = obj.closest_points(V)
-        sel = np.abs(dist) < tol
-        if not np.any(sel):
-            k = int(np.argmin(dist))
-            if dist[k] >= 5e-3:
-                continue
-            sel = np.zeros(len(V), dtype=bool)
-            sel[k] = True
-        cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
-        P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
-        pts.append(P)
-        nrm.append(Nn)
-        links += [name] * len(P)
-    if not pts:
-        return np.zeros((0, 3)), np.zeros((0, 3)), ()
-    P, Nn = np.concatenate(pts), np.concatenate(nrm)
-    return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
-
-
-def _reduce_patch(P: F64, N: F64, cell: float, max_points: int) -> tuple[F64, F64]:
-    """Merge contact points closer than ``cell`` and keep at most ``max_points`` spread-out ones."""
-    key = np.floor(P / cell).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    P, N = P[np.sort(first)], N[np.sort(first)]
-    if len(P) <= max_points:
-        return P, N
-    keep = [int(np.argmax(np.linalg.norm(P - P.mean(0), axis=1)))]
-    d = np.linalg.norm(P - P[keep[0]], axis=1)
-    while len(keep) < max_points:  # farthest-point sampling
-        i = int(np.argmax(d))
-        keep.append(i)
-        d = np.minimum(d, np.linalg.norm(P - P[i], axis=1))
-    return P[keep], N[keep]

@@ -1,4 +1,4 @@
-"""Reachability signed distance field (SDF) on the 6-D pose grid, and embedding of obstacles into the mask.
+"""Reachability signed distance field (SDF) on the 6-D pose grid: the field, its generation and persistence.
 
 Metric (the paper's): a pose difference ``(dxyz, drpy)`` has length
 ``sqrt(|dxyz / res_lin|^2 + r * |drpy / res_rot|^2)``, so the field is dimensionless: 1.0 is one ``res_lin`` of
@@ -32,34 +32,48 @@ Degenerate masks (no reachable cell, or all reachable) have no boundary; the fie
 Lookup (:meth:`ReachabilitySDF.query`) is 6-D multilinear interpolation over the 64 corners of the cell; angles
 wrap on periodic axes. Outside the grid box (beyond the first/last sample of a non-periodic axis) the value is
 ``min(v_edge, 0) - d_box`` where ``v_edge`` is the value at the nearest point of the box and ``d_box > 0`` its metric
-distance: strictly negative and decreasing away from the grid, so no pose outside the grid looks reachable.
+distance: strictly negative and decreasing away from the grid, so no pose outside the grid looks reachable. A pose
+with a NaN or infinite coordinate reads ``-inf`` (the limit of that rule), with gradient 0.
+
+Persistence: :meth:`ReachabilitySDF.save` / :meth:`~ReachabilitySDF.load` write and read ``.npz`` files;
+:meth:`~ReachabilitySDF.to_bytes` / :meth:`~ReachabilitySDF.from_bytes` a compact pickle-free blob (JSON header +
+zstd payload) for caches and the wire. Both record the robot the field was built for (name and
+:attr:`reachgrasp.kinematics.robot.Robot.hash`) and refuse to load a field for another robot when one is given.
+
+The array kernels live in :mod:`reachgrasp.reachability._sdf_kernels`, obstacle embedding in
+:mod:`reachgrasp.reachability.embedding` (both re-exported here).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reachgrasp.errors import ReachgraspError
+from reachgrasp.reachability._sdf_kernels import HAVE_NUMBA, _edt_signed, _query_numpy, numba
+from reachgrasp.reachability.embedding import _check_mask, embed_obstacles, obstacle_cells
 from reachgrasp.reachability.grid import GridSpec
 
-try:  # numba is optional: without it the numpy routes below are used (slower, same results).
-    import numba
-    from numba import njit, prange
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    numba = None
-    HAVE_NUMBA = False
+if HAVE_NUMBA:
+    from reachgrasp.reachability._sdf_kernels import (
+        _gather_rows,
+        _query_numba,
+        _scatter_rows,
+        _xyz_bucket_order,
+        sdf_value_at_transform,
+    )
 
 __all__ = [
     "ReachabilitySDF",
+    "SDFParams",
     "metric_steps",
     "signed_distance_grid",
     "embed_obstacles",
@@ -69,10 +83,11 @@ __all__ = [
 ]
 
 Method = Literal["edt", "fmm"]
-_BIG = 1e30  # "no feature yet" in squared-distance arrays
-_BRUTE_MAX_N = 8  # lines this short use a direct O(n^2) minimum (less overhead than the envelope)
-_EDGE_TOL = 1e-9  # grid-index units: a pose this close to the box counts as on it (float noise in poses())
-_FORMAT = "reachgrasp.reachability.sdf/1"
+_FORMAT = "reachgrasp.reachability.sdf/1"  # .npz files (save/load)
+BYTES_MAGIC = b"RGSDF\n"
+"""First bytes of a :meth:`ReachabilitySDF.to_bytes` blob."""
+BYTES_VERSION = 1
+"""Format version of :meth:`ReachabilitySDF.to_bytes` blobs, also part of :meth:`ReachabilitySDF.digest`."""
 _warned_no_numba = False
 
 
@@ -84,7 +99,7 @@ def _warn_no_numba(what: str) -> None:
 
 
 # =============================================================================================================
-# metric
+# metric and generation
 # =============================================================================================================
 def metric_steps(grid: GridSpec, res_lin: float = 0.10, res_rot: float = math.pi / 4, r: float = 1.0) -> NDArray[np.float64]:
     """(6,) length of one grid step along each axis in SDF units: ``step/res_lin`` or ``sqrt(r)*step/res_rot``."""
@@ -101,166 +116,6 @@ def metric_steps(grid: GridSpec, res_lin: float = 0.10, res_rot: float = math.pi
 def _degenerate_cap(grid: GridSpec, a: NDArray[np.float64]) -> float:
     """Metric length of the grid box diagonal (the constant used for degenerate masks)."""
     return float(np.sqrt(np.sum((np.asarray(grid.shape) * a) ** 2)))
-
-
-# =============================================================================================================
-# exact EDT: numba kernels
-# =============================================================================================================
-if HAVE_NUMBA:
-
-    @njit(cache=True, nogil=True)
-    def _line_half_edt(line, n, periodic, h2, g, v, z, e):  # pragma: no cover - compiled
-        """In place: line[p] <- h2 * min_q (line[q]/h2 + max(|p-q| - 1/2, 0)^2).
-
-        Periodic lines are padded by ``n//2 + 1`` wrapped samples on each side: the nearest periodic image of
-        any site is at most n/2 away, so this is exact (and cheaper than tiling the line three times).
-        """
-        pad = n // 2 + 1 if periodic else 0
-        m = n + 2 * pad
-        inv = 1.0 / h2
-        for i in range(m):
-            x = line[(i - pad) % n]
-            g[i] = _BIG if x >= _BIG else x * inv
-        # Felzenszwalb-Huttenlocher lower envelope of parabolas (x - q)^2 + g[q] over finite sites.
-        k = -1
-        for q in range(m):
-            gq = g[q]
-            if gq >= _BIG:
-                continue
-            s = -np.inf
-            while k >= 0:
-                vk = v[k]
-                s = ((gq + q * q) - (g[vk] + vk * vk)) / (2.0 * (q - vk))
-                if s <= z[k]:
-                    k -= 1
-                else:
-                    break
-            if k < 0:
-                s = -np.inf
-            k += 1
-            v[k] = q
-            z[k] = s
-        if k < 0:
-            return  # no feature on this line yet: stays BIG
-        z[k + 1] = np.inf
-        p0 = pad
-        kk = 0
-        for j in range(n + 1):  # envelope at x = p0 - 1/2 + j (both half-step neighbours of each cell)
-            x = p0 - 0.5 + j
-            while z[kk + 1] < x:
-                kk += 1
-            d = x - v[kk]
-            e[j] = d * d + g[v[kk]]
-        for j in range(n):
-            best = g[p0 + j]
-            if e[j] < best:
-                best = e[j]
-            if e[j + 1] < best:
-                best = e[j + 1]
-            line[j] = _BIG if best >= _BIG else best * h2
-
-    @njit(cache=True, nogil=True)
-    def _line_half_brute(line, n, kw, tmp):  # pragma: no cover - compiled
-        """Same as :func:`_line_half_edt` by direct O(n^2) minimum; faster for short lines. kw[p*n+q] = kernel."""
-        for j in range(n):
-            tmp[j] = line[j]
-        for p in range(n):
-            best = tmp[p]
-            for q in range(n):
-                x = tmp[q]
-                if x < _BIG:
-                    val = x + kw[p * n + q]
-                    if val < best:
-                        best = val
-            line[p] = best
-
-    @njit(parallel=True, cache=True)
-    def _axis_pass_numba(A, B, pre, n, post, periodic, h2):  # pragma: no cover - compiled
-        """One separable pass along the middle axis of A and B viewed as (pre, n, post), flat C order, in place."""
-        nlines = pre * post
-        nchunks = min(nlines, 512)
-        m = n + 2 * (n // 2 + 1) if periodic else n
-        for c in prange(nchunks):
-            lo = c * nlines // nchunks
-            hi = (c + 1) * nlines // nchunks
-            la = np.empty(n)
-            lb = np.empty(n)
-            g = np.empty(m)
-            v = np.empty(m, dtype=np.int64)
-            z = np.empty(m + 1)
-            e = np.empty(n + 1)
-            brute = n <= _BRUTE_MAX_N
-            kw = np.empty(n * n)
-            for p in range(n):  # kernel table for the short-line route
-                for q in range(n):
-                    d = abs(p - q)
-                    if periodic:
-                        d = min(d, n - d)
-                    kw[p * n + q] = 0.0 if d == 0 else h2 * (d - 0.5) * (d - 0.5)
-            for li in range(lo, hi):
-                i = li // post
-                kq = li - i * post
-                base = i * n * post + kq
-                for j in range(n):
-                    la[j] = A[base + j * post]
-                    lb[j] = B[base + j * post]
-                if brute:
-                    _line_half_brute(la, n, kw, e)
-                    _line_half_brute(lb, n, kw, e)
-                else:
-                    _line_half_edt(la, n, periodic, h2, g, v, z, e)
-                    _line_half_edt(lb, n, periodic, h2, g, v, z, e)
-                for j in range(n):
-                    A[base + j * post] = la[j]
-                    B[base + j * post] = lb[j]
-
-
-def _sq_edt_numba(
-    features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Squared metric distance from every cell centre to the nearest voxel of ``features`` and of ``~features``."""
-    A = np.where(features, 0.0, _BIG).ravel()
-    B = np.where(features, _BIG, 0.0).ravel()
-    shape = features.shape
-    for ax in range(features.ndim):
-        n = shape[ax]
-        if n == 1:
-            continue
-        pre = int(np.prod(shape[:ax], dtype=np.int64))
-        post = int(np.prod(shape[ax + 1 :], dtype=np.int64))
-        _axis_pass_numba(A, B, pre, n, post, bool(periodic[ax]), float(a[ax]) ** 2)
-    return A.reshape(shape), B.reshape(shape)
-
-
-def _sq_edt_numpy(features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]) -> NDArray[np.float64]:
-    """Same result as :func:`_sq_edt_numba` by brute-force 1-D min-convolution per axis (O(cells * sum(n)))."""
-    D = np.where(features, 0.0, _BIG)
-    for ax in range(D.ndim):
-        n = D.shape[ax]
-        if n == 1:
-            continue
-        h2 = float(a[ax]) ** 2
-        src = np.moveaxis(D, ax, 0)
-        out = src.copy()
-        for k in range(1, n):
-            if periodic[ax]:
-                kk = min(k, n - k)
-                np.minimum(out, np.roll(src, k, axis=0) + h2 * (kk - 0.5) ** 2, out=out)
-            else:
-                w = h2 * (k - 0.5) ** 2
-                np.minimum(out[k:], src[:-k] + w, out=out[k:])
-                np.minimum(out[:-k], src[k:] + w, out=out[:-k])
-        D = np.moveaxis(out, 0, ax)
-    return np.minimum(D, _BIG)
-
-
-def _edt_signed(mask: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool], use_numba: bool) -> NDArray[np.float64]:
-    # d_in: reachable cells' distance to the nearest unreachable voxel; d_out: the reverse.
-    if use_numba:
-        d_in, d_out = _sq_edt_numba(~mask, a, periodic)
-    else:
-        d_in, d_out = _sq_edt_numpy(~mask, a, periodic), _sq_edt_numpy(mask, a, periodic)
-    return np.where(mask, np.sqrt(d_in), -np.sqrt(d_out))
 
 
 def _fmm_signed(mask: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool], order: int) -> NDArray[np.float64]:
@@ -303,249 +158,12 @@ def signed_distance_grid(
     return _edt_signed(mask, a, grid.periodic, HAVE_NUMBA)
 
 
-def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
-    m = np.asarray(mask)
-    if m.dtype != np.bool_:
-        raise ValueError(f"mask must be a boolean array, got dtype {m.dtype}")
-    if m.shape != tuple(grid.shape):
-        raise ValueError(f"mask shape {m.shape} does not match the grid shape {tuple(grid.shape)}")
-    return np.ascontiguousarray(m)
-
-
-# =============================================================================================================
-# lookup: multilinear interpolation
-# =============================================================================================================
-if HAVE_NUMBA:
-
-    @njit(parallel=True, cache=True, fastmath=False)
-    def _query_numba(vals, shape, mins, steps, a, periodic, poses, want_grad, out, grad):  # pragma: no cover
-        N = poses.shape[0]
-        strides = np.empty(6, dtype=np.int64)
-        s = 1
-        for ax in range(5, -1, -1):
-            strides[ax] = s
-            s *= shape[ax]
-        chunk = 2048
-        nchunks = (N + chunk - 1) // chunk
-        for c in prange(nchunks):
-            lo_i = np.empty(6, dtype=np.int64)
-            hi_i = np.empty(6, dtype=np.int64)
-            t = np.empty(6)
-            ex = np.empty(6)
-            gv = np.empty(6)
-            dw = np.empty((4, 4))
-            for q in range(c * chunk, min((c + 1) * chunk, N)):
-                d2 = 0.0
-                for ax in range(6):
-                    n = shape[ax]
-                    x = (poses[q, ax] - mins[ax]) / steps[ax]
-                    if periodic[ax]:
-                        x = x - math.floor(x / n) * n
-                        f = math.floor(x)
-                        i0 = int(f)
-                        tt = x - f
-                        if i0 >= n:
-                            i0 -= n
-                        i1 = i0 + 1
-                        if i1 >= n:
-                            i1 -= n
-                        ex[ax] = 0.0
-                    elif n == 1:
-                        i0 = 0
-                        i1 = 0
-                        tt = 0.0
-                        ex[ax] = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
-                    else:
-                        xc = min(max(x, 0.0), n - 1.0)
-                        i0 = min(int(math.floor(xc)), n - 2)
-                        tt = xc - i0
-                        i1 = i0 + 1
-                        dx = x - xc
-                        ex[ax] = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
-                    d2 += ex[ax] * ex[ax]
-                    lo_i[ax] = i0 * strides[ax]
-                    hi_i[ax] = i1 * strides[ax]
-                    t[ax] = tt
-                v = 0.0
-                if want_grad:
-                    # Same nesting as below, carrying d(weight)/du_j for the axes already fixed (dw[level, j]).
-                    l5 = lo_i[5]
-                    h5 = hi_i[5]
-                    t5 = t[5]
-                    for ax in range(6):
-                        gv[ax] = 0.0
-                    for b0 in range(2):
-                        j0 = hi_i[0] if b0 else lo_i[0]
-                        w0 = t[0] if b0 else 1.0 - t[0]
-                        dw[0, 0] = 1.0 if b0 else -1.0
-                        for b1 in range(2):
-                            j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                            f1 = t[1] if b1 else 1.0 - t[1]
-                            w1 = w0 * f1
-                            dw[1, 0] = dw[0, 0] * f1
-                            dw[1, 1] = w0 if b1 else -w0
-                            for b2 in range(2):
-                                j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                                f2 = t[2] if b2 else 1.0 - t[2]
-                                w2 = w1 * f2
-                                for j in range(2):
-                                    dw[2, j] = dw[1, j] * f2
-                                dw[2, 2] = w1 if b2 else -w1
-                                for b3 in range(2):
-                                    j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                                    f3 = t[3] if b3 else 1.0 - t[3]
-                                    w3 = w2 * f3
-                                    for j in range(3):
-                                        dw[3, j] = dw[2, j] * f3
-                                    dw[3, 3] = w2 if b3 else -w2
-                                    for b4 in range(2):
-                                        j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                                        f4 = t[4] if b4 else 1.0 - t[4]
-                                        w4 = w3 * f4
-                                        va = float(vals[j4 + l5])
-                                        vb = float(vals[j4 + h5])
-                                        lerp = (1.0 - t5) * va + t5 * vb
-                                        v += w4 * lerp
-                                        for j in range(4):
-                                            gv[j] += dw[3, j] * f4 * lerp
-                                        gv[4] += (w3 if b4 else -w3) * lerp
-                                        gv[5] += w4 * (vb - va)
-                else:
-                    # Nested over the first five axes, the last (contiguous) axis as one lerp.
-                    l5 = lo_i[5]
-                    h5 = hi_i[5]
-                    t5 = t[5]
-                    for b0 in range(2):
-                        j0 = hi_i[0] if b0 else lo_i[0]
-                        w0 = t[0] if b0 else 1.0 - t[0]
-                        for b1 in range(2):
-                            j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                            w1 = w0 * (t[1] if b1 else 1.0 - t[1])
-                            for b2 in range(2):
-                                j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                                w2 = w1 * (t[2] if b2 else 1.0 - t[2])
-                                for b3 in range(2):
-                                    j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                                    w3 = w2 * (t[3] if b3 else 1.0 - t[3])
-                                    for b4 in range(2):
-                                        j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                                        w4 = w3 * (t[4] if b4 else 1.0 - t[4])
-                                        v += w4 * ((1.0 - t5) * vals[j4 + l5] + t5 * vals[j4 + h5])
-                if d2 > 0.0:
-                    db = math.sqrt(d2)
-                    out[q] = min(v, 0.0) - db
-                    if want_grad:
-                        for ax in range(6):
-                            gu = gv[ax] if (v < 0.0 and ex[ax] == 0.0) else 0.0
-                            grad[q, ax] = (gu - ex[ax] * a[ax] / db) / steps[ax]
-                else:
-                    out[q] = v
-                    if want_grad:
-                        for ax in range(6):
-                            grad[q, ax] = gv[ax] / steps[ax]
-
-    @njit(cache=True)
-    def _xyz_bucket_order(poses, mins, steps, shape):  # pragma: no cover
-        """Permutation grouping poses by their (x, y, z) grid cell (counting sort, O(N))."""
-        N = poses.shape[0]
-        key = np.empty(N, dtype=np.int64)
-        nk = shape[0] * shape[1] * shape[2]
-        cnt = np.zeros(nk + 1, dtype=np.int64)
-        for i in range(N):
-            k = 0
-            for ax in range(3):
-                x = (poses[i, ax] - mins[ax]) / steps[ax]
-                j = int(math.floor(x)) if x > 0.0 else 0
-                if j > shape[ax] - 1:
-                    j = shape[ax] - 1
-                k = k * shape[ax] + j
-            key[i] = k
-            cnt[k + 1] += 1
-        for j in range(nk):
-            cnt[j + 1] += cnt[j]
-        order = np.empty(N, dtype=np.int64)
-        for i in range(N):
-            order[cnt[key[i]]] = i
-            cnt[key[i]] += 1
-        return order
-
-    @njit(parallel=True, cache=True)
-    def _gather_rows(x, order):  # pragma: no cover
-        out = np.empty((order.shape[0], x.shape[1]))
-        for i in prange(order.shape[0]):
-            for j in range(x.shape[1]):
-                out[i, j] = x[order[i], j]
-        return out
-
-    @njit(parallel=True, cache=True)
-    def _scatter_rows(src, order, dst):  # pragma: no cover
-        for i in prange(order.shape[0]):
-            for j in range(src.shape[1]):
-                dst[order[i], j] = src[i, j]
-
-
 SORT_MIN_QUERIES = 16384
 """Batched lookups of at least this many poses on a field larger than ``SORT_MIN_FIELD_BYTES`` are evaluated in
 (x, y, z)-cell order: the 64 corners of neighbouring queries then share cache lines. On the 21.6 M-cell dense grid
 (86 MB) this turned random-pose lookups from cache-miss bound (~2 M/s) into ~4-8 M/s; small fields fit in cache and
 skip the sort."""
 SORT_MIN_FIELD_BYTES = 16 * 2**20
-
-
-def _query_numpy(vals, shape, mins, steps, a, periodic, poses, want_grad):
-    """Vectorised twin of :func:`_query_numba` (loop over the 64 corners)."""
-    shape = np.asarray(shape)
-    N = len(poses)
-    strides = np.array([int(np.prod(shape[ax + 1 :])) for ax in range(6)], dtype=np.int64)
-    x = (poses - mins) / steps
-    lo = np.empty((N, 6), np.int64)
-    hi = np.empty((N, 6), np.int64)
-    t = np.zeros((N, 6))
-    ex = np.zeros((N, 6))
-    for ax in range(6):
-        n = int(shape[ax])
-        xa = x[:, ax]
-        if periodic[ax]:
-            xa = np.mod(xa, n)
-            f = np.floor(xa)
-            i0 = f.astype(np.int64) % n
-            t[:, ax] = xa - f
-            i1 = (i0 + 1) % n
-        elif n == 1:
-            i0 = i1 = np.zeros(N, np.int64)
-            ex[:, ax] = np.where(np.abs(xa) > _EDGE_TOL, xa * a[ax], 0.0)
-        else:
-            xc = np.clip(xa, 0.0, n - 1.0)
-            i0 = np.minimum(np.floor(xc).astype(np.int64), n - 2)
-            t[:, ax] = xc - i0
-            i1 = i0 + 1
-            ex[:, ax] = np.where(np.abs(xa - xc) > _EDGE_TOL, (xa - xc) * a[ax], 0.0)
-        lo[:, ax] = i0 * strides[ax]
-        hi[:, ax] = i1 * strides[ax]
-    v = np.zeros(N)
-    gv = np.zeros((N, 6))
-    for corner in range(64):
-        bits = [(corner >> ax) & 1 for ax in range(6)]
-        idx = np.zeros(N, np.int64)
-        wc = np.empty((N, 6))
-        for ax, b in enumerate(bits):
-            idx += hi[:, ax] if b else lo[:, ax]
-            wc[:, ax] = t[:, ax] if b else 1.0 - t[:, ax]
-        val = vals[idx].astype(np.float64)
-        v += np.prod(wc, axis=1) * val
-        if want_grad:
-            for ax, b in enumerate(bits):
-                others = np.prod(np.delete(wc, ax, axis=1), axis=1)
-                gv[:, ax] += (1.0 if b else -1.0) * others * val
-    d = np.sqrt(np.sum(ex * ex, axis=1))
-    outside = d > 0
-    out = np.where(outside, np.minimum(v, 0.0) - d, v)
-    grad = None
-    if want_grad:
-        keep = ~outside[:, None] | ((v < 0)[:, None] & (ex == 0))
-        safe = np.where(outside, d, 1.0)[:, None]
-        grad = (np.where(keep, gv, 0.0) - np.where(outside[:, None], ex * a / safe, 0.0)) / steps
-    return out, grad
 
 
 # =============================================================================================================
@@ -756,237 +374,3 @@ def classify(sdf: ReachabilitySDF, poses: ArrayLike) -> NDArray[np.bool_]:
     return sdf.query(poses) > 0.0  # type: ignore[operator]
 
 
-# =============================================================================================================
-# obstacle embedding
-# =============================================================================================================
-def _grid_positions(grid: GridSpec) -> NDArray[np.float64]:
-    """(nx*ny*nz, 3) sample positions in C order of the first three axes."""
-    xs, ys, zs = grid.axes()[:3]
-    X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
-    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
-
-
-def obstacle_cells(grid: GridSpec, obstacles: Sequence[Any], inflate: float = 0.0) -> NDArray[np.bool_]:
-    """(nx, ny, nz) True where the grid POSITION lies inside any obstacle grown by ``inflate`` metres."""
-    pts = _grid_positions(grid)
-    hit = np.zeros(len(pts), dtype=bool)
-    for ob in obstacles:
-        hit |= ob.contains(pts, inflate=inflate)
-    return hit.reshape(grid.shape[:3])
-
-
-def _hand_reach(hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]]) -> float:
-    """Radius (m) of a ball about the end-effector origin that encloses all hand geometry."""
-    reach = 0.0
-    for geom, T in hand_geometry:
-        geom.computeLocalAABB()
-        c = 0.5 * (np.asarray(geom.aabb_local.min_) + np.asarray(geom.aabb_local.max_))
-        centre = np.asarray(T)[:3, :3] @ c + np.asarray(T)[:3, 3]
-        reach = max(reach, float(np.linalg.norm(centre) + geom.aabb_radius))
-    return reach
-
-
-def _coal_hand_collides(
-    hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]], obstacles: Sequence[Any]
-) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]]:
-    """Callable: (M, 4, 4) T_base_ee -> (M,) True where any hand geometry touches any obstacle (coal.collide)."""
-    import coal
-
-    obs = [ob.to_coal() for ob in obstacles]
-    hand = [(g, np.asarray(T, dtype=np.float64)) for g, T in hand_geometry]
-    req = coal.CollisionRequest()
-
-    def collides(T_base_ee: NDArray[np.float64]) -> NDArray[np.bool_]:
-        out = np.zeros(len(T_base_ee), dtype=bool)
-        for i, Tee in enumerate(T_base_ee):
-            for g, T_ee_g in hand:
-                Tg = Tee @ T_ee_g
-                tf = coal.Transform3s(np.ascontiguousarray(Tg[:3, :3]), np.ascontiguousarray(Tg[:3, 3]))
-                for og, otf in obs:
-                    res = coal.CollisionResult()
-                    if coal.collide(g, tf, og, otf, req, res):
-                        out[i] = True
-                        break
-                if out[i]:
-                    break
-        return out
-
-    return collides
-
-
-def embed_obstacles(
-    space_or_mask: Any,
-    grid: GridSpec | None,
-    obstacles: Sequence[Any],
-    hand_radius: float = 0.0,
-    mode: Literal["paper", "hand", "arm"] = "paper",
-    *,
-    hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]] | None = None,
-    hand_collides: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
-    arm_collides: Callable[[NDArray[np.int64]], NDArray[np.bool_]] | None = None,
-    reach: float | None = None,
-    chunk: int = 65536,
-) -> NDArray[np.bool_]:
-    """Return a NEW reachability mask with cells blocked by obstacles set False (the input is not modified).
-
-    ``space_or_mask``: a bool array of ``grid.shape`` or an object with ``.mask`` and ``.grid`` (then ``grid`` may be
-    None). ``obstacles``: shapes from :mod:`reachgrasp.obstacles` in the robot base frame. Distances in metres.
-
-    * ``mode="paper"``: every cell whose POSITION lies inside an obstacle grown by ``hand_radius`` becomes
-      unreachable, for all orientations (tested once per unique xyz, then broadcast).
-    * ``mode="hand"``: the hand's collision geometry is tested at each reachable cell's full 6-D pose. Give either
-      ``hand_geometry`` = list of ``(coal.CollisionGeometry, T_ee_geom 4x4)`` in the end-effector frame, or
-      ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``. Only cells whose position is within ``reach`` (m) of an
-      obstacle are tested; ``reach`` defaults to the enclosing radius of ``hand_geometry`` (required with a
-      callable). Cells whose position is inside an obstacle are blocked without a test. ``hand_radius`` is
-      ignored.
-    * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
-      solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
-      reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``
-      is None. Called in chunks of at most ``chunk`` cells.
-    """
-    if grid is None:
-        if not hasattr(space_or_mask, "grid"):
-            raise ValueError("grid is None and the first argument has no .grid")
-        grid = space_or_mask.grid
-    mask = space_or_mask.mask if hasattr(space_or_mask, "mask") else space_or_mask
-    mask = _check_mask(mask, grid).copy()
-    obstacles = list(obstacles)
-    hand_radius = float(hand_radius)
-    if not math.isfinite(hand_radius) or hand_radius < 0:
-        raise ValueError(f"hand_radius must be finite and >= 0 (m), got {hand_radius!r}")
-    if not obstacles:
-        return mask
-    if mode == "paper":
-        blocked = obstacle_cells(grid, obstacles, inflate=hand_radius)
-        mask &= ~blocked[:, :, :, None, None, None]
-        return mask
-    if mode == "hand":
-        if hand_collides is None:
-            if hand_geometry is None:
-                raise ValueError("mode='hand' needs hand_geometry=[(coal geometry, T_ee_geom), ...] or hand_collides=callable")
-            hand_collides = _coal_hand_collides(hand_geometry, obstacles)
-            if reach is None:
-                reach = _hand_reach(hand_geometry)
-        if reach is None:
-            raise ValueError("mode='hand' with a hand_collides callable needs reach= (m), the hand's enclosing radius")
-        # The end-effector origin lies on the hand: a position inside an obstacle always collides (this also
-        # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
-        mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
-        cand = _candidates(mask, grid, obstacles, reach)
-        from reachgrasp.rotations import pose6_to_matrix
-
-        for s in range(0, len(cand), chunk):
-            idx = cand[s : s + chunk]
-            hit = np.asarray(hand_collides(pose6_to_matrix(grid.poses(idx))), dtype=bool)
-            _apply(mask, idx, hit, "hand_collides")
-        return mask
-    if mode == "arm":
-        if arm_collides is None:
-            raise ValueError("mode='arm' needs arm_collides=callable(flat_cell_indices) -> bool array")
-        cand = _candidates(mask, grid, obstacles, reach) if reach is not None else np.flatnonzero(mask.ravel())
-        for s in range(0, len(cand), chunk):
-            idx = cand[s : s + chunk]
-            _apply(mask, idx, np.asarray(arm_collides(idx), dtype=bool), "arm_collides")
-        return mask
-    raise ValueError(f"mode must be 'paper', 'hand' or 'arm', got {mode!r}")
-
-
-def _candidates(mask: NDArray[np.bool_], grid: GridSpec, obstacles: Sequence[Any], reach: float) -> NDArray[np.int64]:
-    """Flat indices of reachable cells whose position is within ``reach`` metres of an obstacle."""
-    near = obstacle_cells(grid, obstacles, inflate=float(reach))
-    sel = mask & near[:, :, :, None, None, None]
-    return np.flatnonzero(sel.ravel())
-
-
-def _apply(mask: NDArray[np.bool_], idx: NDArray[np.int64], hit: NDArray[np.bool_], name: str) -> None:
-    if hit.shape != idx.shape:
-        raise ValueError(f"{name} returned shape {hit.shape}, expected {idx.shape}")
-    mask.reshape(-1)[idx[hit]] = False
-
-
-if HAVE_NUMBA:
-
-    @njit(cache=True)
-    def sdf_value_at_transform(vals, shape, mins, steps, a, periodic, T) -> float:
-        """Value of the field at one 4x4 pose ``T_base_ee``, for callers inside numba code (the planner's inner loop).
-
-        Same result as :meth:`ReachabilitySDF.query` (value only); ``vals`` is the flat field, ``a`` the metric steps.
-        """
-        # RPY as reachgrasp.rotations.matrix_to_rpy (pitch in [-pi/2, pi/2], roll = 0 at gimbal lock).
-        sp = -T[2, 0]
-        if sp > 1.0:
-            sp = 1.0
-        elif sp < -1.0:
-            sp = -1.0
-        pitch = math.asin(sp)
-        cp = math.sqrt(T[2, 1] * T[2, 1] + T[2, 2] * T[2, 2])
-        if cp < 1e-9:
-            roll = 0.0
-            yaw = math.atan2(-T[0, 1], T[1, 1])
-        else:
-            roll = math.atan2(T[2, 1], T[2, 2])
-            yaw = math.atan2(T[1, 0], T[0, 0])
-        pose = (T[0, 3], T[1, 3], T[2, 3], roll, pitch, yaw)
-        lo_i = np.empty(6, dtype=np.int64)
-        hi_i = np.empty(6, dtype=np.int64)
-        t = np.empty(6)
-        s = 1
-        strides = np.empty(6, dtype=np.int64)
-        for ax in range(5, -1, -1):
-            strides[ax] = s
-            s *= shape[ax]
-        d2 = 0.0
-        for ax in range(6):
-            n = shape[ax]
-            x = (pose[ax] - mins[ax]) / steps[ax]
-            if periodic[ax]:
-                x = x - math.floor(x / n) * n
-                f = math.floor(x)
-                i0 = int(f)
-                tt = x - f
-                if i0 >= n:
-                    i0 -= n
-                i1 = i0 + 1
-                if i1 >= n:
-                    i1 -= n
-                e = 0.0
-            elif n == 1:
-                i0 = 0
-                i1 = 0
-                tt = 0.0
-                e = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
-            else:
-                xc = min(max(x, 0.0), n - 1.0)
-                i0 = min(int(math.floor(xc)), n - 2)
-                tt = xc - i0
-                i1 = i0 + 1
-                dx = x - xc
-                e = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
-            d2 += e * e
-            lo_i[ax] = i0 * strides[ax]
-            hi_i[ax] = i1 * strides[ax]
-            t[ax] = tt
-        v = 0.0
-        l5 = lo_i[5]
-        h5 = hi_i[5]
-        t5 = t[5]
-        for b0 in range(2):
-            j0 = hi_i[0] if b0 else lo_i[0]
-            w0 = t[0] if b0 else 1.0 - t[0]
-            for b1 in range(2):
-                j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                w1 = w0 * (t[1] if b1 else 1.0 - t[1])
-                for b2 in range(2):
-                    j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                    w2 = w1 * (t[2] if b2 else 1.0 - t[2])
-                    for b3 in range(2):
-                        j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                        w3 = w2 * (t[3] if b3 else 1.0 - t[3])
-                        for b4 in range(2):
-                            j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                            w4 = w3 * (t[4] if b4 else 1.0 - t[4])
-                            v += w4 * ((1.0 - t5) * vals[j4 + l5] + t5 * vals[j4 + h5])
-        if d2 > 0.0:
-            return min(v, 0.0) - math.sqrt(d2)
-        return v

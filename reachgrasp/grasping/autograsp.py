@@ -1,0 +1,225 @@
+"""Closing the hand as GraspIt's static ``Hand::autoGrasp`` does, and the contacts it ends with.
+
+:func:`autograsp` moves every closing DOF of a :class:`reachgrasp.grasping.hand.Hand` toward its limit until the
+links touch the collision world, then reports the contacts with the target object (world frame, metres).
+:meth:`Hand.autograsp` is the usual entry point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from reachgrasp.grasping.hand import Hand
+    from reachgrasp.grasping.objects import GraspObject
+    from reachgrasp.kinematics.collision_world import CollisionWorld
+
+__all__ = ["AutograspResult", "autograsp"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AutograspResult:
+    """Outcome of :meth:`Hand.autograsp`.
+
+    ``contact_points_world`` (M, 3) are points on the object surface (m, world frame) where a hand link touches
+    it; ``contact_normals_world`` (M, 3) are the object's **outward** unit surface normals there (the finger
+    pushes along -normal, into the object). ``contact_links`` names the hand link of each contact.
+    ``in_collision`` is True if the start posture was already in collision (nothing was moved then).
+    ``joint_values`` (J,) are the closed URDF hand joint values (order ``Hand.joint_names``): with breakaway DOFs
+    the coupled joints can stop at different values, which ``dofs`` alone does not show.
+    """
+
+    dofs: F64
+    contact_points_world: F64
+    contact_normals_world: F64
+    in_collision: bool
+    contact_links: tuple[str, ...] = ()
+    steps: int = 0
+    joint_values: F64 | None = None
+
+
+def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld",
+              obj: "GraspObject | None" = None, *, max_steps: int = 500, resolution: float = 1e-4,
+              contact_tol: float = 1e-3, object_name: str | None = None) -> AutograspResult:
+    """Close the fingers until contact, as GraspIt's static ``Hand::autoGrasp`` (graspit_spec.md section 8).
+
+    Every DOF with a non-zero ``close_velocity`` moves toward its limit in steps of
+    ``0.01 * close_velocity * graspit_scale`` (Barrett: 0.01 rad, spread fixed; Fetch: 0.1 mm per finger).
+    When a step collides, the step is bisected until the motion left is below ``resolution`` (m, 0.1 mm);
+    the joints of each touching link and the joints proximal to it stop. Rigid DOFs stop as a whole;
+    breakaway DOFs (Barrett fingers) keep moving their distal joint after the proximal link is blocked.
+    Contacts with any world body (object or obstacle) stop the links; the reported contacts are those with
+    ``obj`` (points on its surface, world frame, outward object normals), found within ``contact_tol`` (m).
+    """
+    T_wp = np.asarray(T_world_palm, dtype=np.float64)
+    d0 = hand.clamp(np.asarray(dofs, dtype=np.float64).reshape(-1))
+    G = hand.geometries
+    aabb = hand.geom_aabb_local
+    kin = hand.kin
+    q = hand.joint_values(d0)[0]
+
+    def collides_q(qq: F64) -> set[int]:
+        T = T_wp @ hand._geometry_transforms_q(qq)
+        return world.colliding_geometries(G, T, aabb)
+
+    if collides_q(q):
+        return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
+
+    J = len(kin.joint_names)
+    # per joint: DOF, ratio, step; the chain (joint + its ancestors) of every link
+    dof_of = np.argmax(np.abs(hand.coupling) > 0, axis=1)
+    ratio = hand.coupling[np.arange(J), dof_of]
+    step_dof = 0.01 * hand.close_velocity * hand.graspit_scale
+    target = np.where(hand.close_velocity > 0, hand.dof_upper, hand.dof_lower)
+    ancestors = []
+    for li in range(len(hand.link_names)):
+        a, j = [], int(kin.link_joint[li])
+        while j >= 0:
+            a.append(j)
+            j = int(kin.parent[j])
+        ancestors.append(a)
+    reach = hand._joint_reach
+    dof_val = d0.copy()
+    joint_stopped = np.zeros(J, dtype=bool)
+    dof_done = hand.close_velocity == 0
+    steps = 0
+    while steps < max_steps and not np.all(dof_done):
+        steps += 1
+        new_dof = dof_val.copy()
+        for k in np.flatnonzero(~dof_done):
+            new_dof[k] = np.clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
+        q_new = q.copy()
+        moving = ~joint_stopped & ~dof_done[dof_of]
+        q_new[moving] = ratio[moving] * new_dof[dof_of[moving]]
+        hit = collides_q(q_new)
+        if hit:
+            lo_t, hi_t = 0.0, 1.0
+            motion = float(np.sum(np.abs(q_new - q) * reach))
+            while (hi_t - lo_t) * motion > resolution:
+                mid = 0.5 * (lo_t + hi_t)
+                h = collides_q(q + mid * (q_new - q))
+                if h:
+                    hi_t, hit = mid, h
+                else:
+                    lo_t = mid
+            q_new = q + lo_t * (q_new - q)
+            new_dof = dof_val + lo_t * (new_dof - dof_val)
+            for gi in hit:  # stop the touching links' joints and their proximal joints
+                for j in ancestors[int(hand.geom_link[gi])]:
+                    if hand.breakaway[dof_of[j]]:
+                        joint_stopped[j] = True
+                    else:
+                        dof_done[dof_of[j]] = True
+            for k in range(hand.n_dof):  # a breakaway DOF is done when all its joints stopped
+                js = np.flatnonzero(dof_of == k)
+                if hand.breakaway[k] and np.all(joint_stopped[js]):
+                    dof_done[k] = True
+        q = q_new
+        dof_val = new_dof
+        for k in np.flatnonzero(~dof_done):
+            if dof_val[k] == target[k]:
+                dof_done[k] = True
+    # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
+    dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
+    pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
+    if obj is not None:
+        pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
+    return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
+
+
+def _joint_reach(hand: "Hand") -> F64:
+    """Per joint, a bound (m per rad, or 1 for prismatic) of how far any point of the links it moves travels:
+    the largest distance from the joint origin to the AABB corners of its descendant geometries, at q = 0."""
+    k = hand.kin
+    J = len(k.joint_names)
+    T = hand._geometry_transforms_q(np.zeros(J))
+    reach = np.ones(J)
+    for j in range(J):
+        if k.prismatic[j]:
+            continue
+        o = _joint_frame_q0(hand, j)[:3, 3]
+        r = 1e-3
+        for gi in range(len(hand.geometries)):
+            jj = int(hand._geom_joint[gi])
+            chain = []
+            while jj >= 0:
+                chain.append(jj)
+                jj = int(k.parent[jj])
+            if j not in chain:
+                continue
+            a = hand.geom_aabb_local[gi]
+            c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+            pw = c @ T[gi][:3, :3].T + T[gi][:3, 3]
+            r = max(r, float(np.max(np.linalg.norm(pw - o, axis=1))))
+        reach[j] = r
+    return reach
+
+
+def _joint_frame_q0(hand: "Hand", j: int) -> F64:
+    k = hand.kin
+    T = k.T_parent_joint[j].copy()
+    p = int(k.parent[j])
+    while p >= 0:
+        T = k.T_parent_joint[p] @ T
+        p = int(k.parent[p])
+    return T
+
+
+def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject", tol: float):
+    """Contacts between the hand link surfaces and the object (world frame).
+
+    Each link's mesh surface is sampled (~2 mm); samples within ``tol`` of the object surface give contact
+    points (the object's closest points) and the object's outward normals there. A touching link whose convex
+    hull reached the object before its (concave) mesh did reports its single nearest sample if within 5 mm.
+    The patch of each link is reduced to at most 8 spread-out points, like GraspIt's contact polygons.
+    """
+    T_wo = obj.T_base_object
+    T_ow = np.linalg.inv(T_wo)
+    Tl = hand.link_transforms_from_joints(q[None])[0]
+    lo_o, hi_o = obj.mesh.bounds
+    pts, nrm, links = [], [], []
+    for name, S in hand._link_samples.items():
+        li = hand.kin.link_index(name)
+        T_ol = T_ow @ T_world_palm @ Tl[li]
+        V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
+        if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
+            continue
+        _, dist, _ = obj.closest_points(V)
+        sel = np.abs(dist) < tol
+        if not np.any(sel):
+            k = int(np.argmin(dist))
+            if dist[k] >= 5e-3:
+                continue
+            sel = np.zeros(len(V), dtype=bool)
+            sel[k] = True
+        cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
+        P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
+        pts.append(P)
+        nrm.append(Nn)
+        links += [name] * len(P)
+    if not pts:
+        return np.zeros((0, 3)), np.zeros((0, 3)), ()
+    P, Nn = np.concatenate(pts), np.concatenate(nrm)
+    return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
+
+
+def _reduce_patch(P: F64, N: F64, cell: float, max_points: int) -> tuple[F64, F64]:
+    """Merge contact points closer than ``cell`` and keep at most ``max_points`` spread-out ones."""
+    key = np.floor(P / cell).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    P, N = P[np.sort(first)], N[np.sort(first)]
+    if len(P) <= max_points:
+        return P, N
+    keep = [int(np.argmax(np.linalg.norm(P - P.mean(0), axis=1)))]
+    d = np.linalg.norm(P - P[keep[0]], axis=1)
+    while len(keep) < max_points:  # farthest-point sampling
+        i = int(np.argmax(d))
+        keep.append(i)
+        d = np.minimum(d, np.linalg.norm(P - P[i], axis=1))
+    return P[keep], N[keep]
