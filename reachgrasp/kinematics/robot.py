@@ -12,6 +12,7 @@ continuous joints as (cos, sin); :meth:`Robot.to_pin_q` converts.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 import tomllib
@@ -340,14 +341,26 @@ class Robot:
 
     @cached_property
     def hash(self) -> str:
-        """sha256 (16 hex) of the config, URDF, SRDF, collision meshes and planning group."""
+        """The robot hash: sha256 (16 hex) of what decides reachability.
+
+        Covers the URDF, SRDF and collision mesh files (names and bytes) and the ``robot.toml`` fields base/ee
+        frame, planning joints (the group), fixed joint values, collision settings (geometry, kept meshes) and the
+        static environment. Edits elsewhere in ``robot.toml`` (the hand model, grids, palm frame) leave it
+        unchanged. Reachability spaces and SDFs are keyed on it (``reachgrasp.reachability.space.robot_hash`` is
+        the same value). Computed once per :class:`Robot`.
+        """
+        c = self.config
         h = hashlib.sha256()
-        files = [self.config.path, self.config.urdf] + ([self.config.srdf] if self.config.srdf else [])
-        files += [Path(p) for p in self.mesh_files]
+        files = [c.urdf] + ([c.srdf] if c.srdf else []) + [Path(f) for f in self.mesh_files]
         for f in files:
             h.update(Path(f).name.encode())
             h.update(Path(f).read_bytes())
-        h.update(",".join(self.joint_names).encode())
+        fields = {
+            "base_frame": c.base_frame, "ee_frame": c.ee_frame, "joints": list(self.joint_names),
+            "fixed_joints": c.fixed_joints, "collision_geometry": c.collision_geometry,
+            "keep_mesh": list(c.collision_keep_mesh), "environment": list(c.environment),
+        }  # fmt: skip
+        h.update(json.dumps(fields, sort_keys=True, default=str).encode())
         return h.hexdigest()[:16]
 
     @cached_property

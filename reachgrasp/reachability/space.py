@@ -17,7 +17,6 @@ import json
 import os
 import tempfile
 import time
-import weakref
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,30 +68,10 @@ class ReachabilityFileError(ReachgraspError):
 
 
 def robot_hash(robot: "Robot") -> str:
-    """sha256 (16 hex) of what decides reachability: URDF, SRDF, collision meshes, and the config fields
-    base/ee frame, planning joints, fixed joint values, collision settings and the static environment.
-    (Edits elsewhere in robot.toml, e.g. the hand model, do not invalidate a space.)"""
-    import hashlib
-
-    if robot in _HASHES:
-        return _HASHES[robot]
-    c = robot.config
-    h = hashlib.sha256()
-    files = [c.urdf] + ([c.srdf] if c.srdf else []) + [Path(f) for f in robot.mesh_files]
-    for f in files:
-        h.update(Path(f).name.encode())
-        h.update(Path(f).read_bytes())
-    fields = {
-        "base_frame": c.base_frame, "ee_frame": c.ee_frame, "joints": list(robot.joint_names),
-        "fixed_joints": c.fixed_joints, "collision_geometry": c.collision_geometry,
-        "keep_mesh": list(c.collision_keep_mesh), "environment": list(c.environment),
-    }  # fmt: skip
-    h.update(json.dumps(fields, sort_keys=True, default=str).encode())
-    _HASHES[robot] = h.hexdigest()[:16]
-    return _HASHES[robot]
-
-
-_HASHES: "weakref.WeakKeyDictionary[Robot, str]" = weakref.WeakKeyDictionary()
+    """Alias of :attr:`reachgrasp.kinematics.robot.Robot.hash`, the robot hash spaces are keyed on (what decides
+    reachability: URDF, SRDF, collision meshes, base/ee frame, planning joints, fixed joints, collision settings
+    and the static environment)."""
+    return robot.hash
 
 
 def default_chunk_size(grid: GridSpec, target: int = 5000) -> int:
