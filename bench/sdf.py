@@ -133,6 +133,11 @@ def main() -> None:
     R["embed_plus_regen_paper_seconds"], _ = timed(lambda: sdf.with_obstacles(obs, hand_radius=0.05), args.repeats)
     say(f"  embed table + 2 boxes (hand radius 0.05 m): {R['embed_paper_seconds'] * 1e3:.1f} ms, "
         f"{R['embed_cells_removed']:,} cells removed; embed + EDT regen {R['embed_plus_regen_paper_seconds']:.3f} s")
+    R["to_bytes_paper_seconds"], blob = timed(sdf.to_bytes, args.repeats)
+    R["from_bytes_paper_seconds"], _ = timed(lambda: ReachabilitySDF.from_bytes(blob), args.repeats)
+    R["to_bytes_paper_bytes"] = len(blob)
+    say(f"  to_bytes {len(blob) / 1e3:.0f} kB in {R['to_bytes_paper_seconds'] * 1e3:.1f} ms, "
+        f"from_bytes {R['from_bytes_paper_seconds'] * 1e3:.1f} ms")
 
     # -- lookup ----------------------------------------------------------------------------------------------
     n = args.lookup_n

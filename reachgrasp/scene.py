@@ -110,7 +110,7 @@ def _load_sdf(value: Any, robot: Any, base_dir: Path | None) -> Any:
     from reachgrasp.reachability.sdf import ReachabilitySDF
 
     try:
-        return ReachabilitySDF.load(p)
+        return ReachabilitySDF.load(p, robot=robot)
     except ValueError as e:
         raise SceneError("sdf", str(e)) from None
 

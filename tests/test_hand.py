@@ -250,3 +250,15 @@ def test_bad_hand_config(tmp_path: Path) -> None:
     bad = RobotConfig.from_dict(raw, cfg.path)
     with pytest.raises(HandConfigError, match="eigengrasps"):
         Hand.load(bad)
+
+
+def test_split_modules_are_re_exported_from_hand():
+    """hand.py keeps exporting what moved to hand_config.py and autograsp.py (same objects)."""
+    from reachgrasp.grasping import autograsp as A
+    from reachgrasp.grasping import hand as H
+    from reachgrasp.grasping import hand_config as C
+
+    for name in ("HandConfig", "DofSpec", "HandContact", "HandConfigError", "load_hand_contacts"):
+        assert getattr(H, name) is getattr(C, name)
+    for name in ("AutograspResult", "autograsp"):
+        assert getattr(H, name) is getattr(A, name)

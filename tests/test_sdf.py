@@ -249,10 +249,73 @@ def test_cell_ordered_batch_lookup_gives_the_same_values(blob_sdf, monkeypatch):
 
 
 def test_query_rejects_bad_poses(blob_sdf):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="N x 6"):
         blob_sdf.query(np.zeros((3, 5)))
-    with pytest.raises(ValueError, match="non-finite"):
-        blob_sdf.query(np.full((1, 6), np.nan))
+    with pytest.raises(ValueError, match="N x 6"):
+        blob_sdf.query(np.zeros((2, 3, 3)))
+
+
+BAD = [np.nan, np.inf, -np.inf]
+
+
+def _with_bad_rows(grid, n=40, seed=5):
+    """Random poses in and around the grid, every third row with one NaN/inf entry; returns (poses, bad rows)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(grid.mins), np.asarray(grid.maxs)
+    p = rng.uniform(lo - 0.3, hi + 0.3, (n, 6))
+    bad = np.zeros(n, bool)
+    for i in range(0, n, 3):
+        p[i, i % 6] = BAD[i % 3]
+        bad[i] = True
+    return p, bad
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_non_finite_poses_read_minus_inf(blob_sdf, grid, backend, monkeypatch):
+    if backend == "numba":
+        pytest.importorskip("numba")
+    p, bad = _with_bad_rows(grid)
+    ref, gref = blob_sdf.query(p[~bad], return_gradient=True, backend=backend)
+    for sort in (False, True):  # the cell-order route too (NaN/inf keys must stay inside the bucket table)
+        if sort:
+            if backend == "numpy":
+                continue
+            monkeypatch.setattr(S, "SORT_MIN_QUERIES", 1)
+            monkeypatch.setattr(S, "SORT_MIN_FIELD_BYTES", 0)
+        v, g = blob_sdf.query(p, return_gradient=True, backend=backend)
+        assert np.all(v[bad] == -np.inf) and np.all(g[bad] == 0.0)
+        np.testing.assert_array_equal(v[~bad], ref)
+        np.testing.assert_array_equal(g[~bad], gref)
+        np.testing.assert_array_equal(blob_sdf.query(p, backend=backend), v)
+    # 4x4 and quaternion inputs: a non-finite entry anywhere in the row (rotation included) gives -inf
+    T = pose6_to_matrix(np.nan_to_num(p, posinf=0.0, neginf=0.0, nan=0.0))
+    T[bad, 0, 0] = np.inf
+    vT = blob_sdf.query(T, backend=backend)
+    assert np.all(vT[bad] == -np.inf) and np.all(np.isfinite(vT[~bad]))
+    q7 = np.tile([0.3, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], (3, 1))
+    q7[1, 4] = np.nan
+    v7 = blob_sdf.query(q7, backend=backend)
+    assert v7[1] == -np.inf and v7[0] == v7[2] == blob_sdf.query(q7[:1], backend=backend)[0]
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_huge_finite_poses_stay_in_range(blob_sdf, grid, backend):
+    """Angles of 1e300 rad wrap to some valid cell; positions far outside decay to -inf, never read out of bounds."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    p = np.tile([0.25, 0.0, 0.15, 0.1, 0.2, 0.3], (8, 1))
+    p[0, 3:] = 1e300
+    p[1, 3:] = -1e300
+    p[2, 5] = 1e17
+    p[3, 0] = 1e300
+    p[4, :3] = -1e300
+    p[5, 5] = -5e-324  # subnormal angle offsets
+    p[6, 4] = np.nextafter(-PI, 0.0)
+    p[7, 2] = 1e-300
+    v = blob_sdf.query(p, backend=backend)
+    lo, hi = blob_sdf.values.min(), blob_sdf.values.max()
+    assert np.all((v[[0, 1, 2, 5, 6, 7]] >= lo - 1e-6) & (v[[0, 1, 2, 5, 6, 7]] <= hi + 1e-6))
+    assert v[3] == -np.inf and v[4] == -np.inf  # d_box overflows: the limit of the outside rule
 
 
 def test_classify(blob_sdf, grid, blob):
@@ -277,8 +340,152 @@ def test_from_space_uses_mask_and_grid(grid, blob):
     space = types.SimpleNamespace(mask=blob, grid=grid, joint_solutions=None)
     a = ReachabilitySDF.from_space(space, method="edt")
     np.testing.assert_array_equal(a.values, ReachabilitySDF.from_mask(blob, grid).values)
+    assert a.robot_name is None and a.robot_hash is None
     with pytest.raises(ValueError, match="mask"):
         ReachabilitySDF.from_space(object())
+
+
+def test_from_space_records_the_robot_of_the_space(grid, blob):
+    space = types.SimpleNamespace(mask=blob, grid=grid, robot_name="fetch", robot_hash="0123456789abcdef")
+    a = ReachabilitySDF.from_space(space)
+    assert (a.robot_name, a.robot_hash) == ("fetch", "0123456789abcdef")
+    b = a.with_obstacles([Sphere(0.1, pose6_to_matrix([0.25, 0, 0.15, 0, 0, 0]))])
+    assert (b.robot_name, b.robot_hash) == ("fetch", "0123456789abcdef")
+    assert a.info()["robot_name"] == "fetch" and a.info()["robot_hash"] == "0123456789abcdef"
+
+
+def test_shipped_space_gives_an_sdf_keyed_on_the_robot_hash():
+    """ReachabilitySpace stores the robot hash; Robot.hash (and its alias space.robot_hash) is that same hash."""
+    from pathlib import Path
+
+    from reachgrasp.kinematics.robot import Robot
+    from reachgrasp.reachability.space import ReachabilitySpace, robot_hash
+
+    robot = Robot.load("fetch")
+    path = Path(robot.config.root) / "reachability" / "paper.npz"
+    sdf = ReachabilitySDF.from_space(ReachabilitySpace.load(path))
+    assert sdf.robot_name == "fetch" and sdf.robot_hash == robot.hash == robot_hash(robot)
+    assert ReachabilitySDF.from_bytes(sdf.to_bytes(), robot=robot).robot_hash == robot.hash
+
+
+FETCH = types.SimpleNamespace(name="fetch", hash="0123456789abcdef")
+OTHER_HASH = types.SimpleNamespace(name="fetch", hash="fedcba9876543210")
+OTHER_NAME = types.SimpleNamespace(name="ur5", hash="0123456789abcdef")
+
+
+@pytest.fixture(scope="module")
+def fetch_sdf(grid, blob) -> ReachabilitySDF:
+    return ReachabilitySDF.from_mask(blob, grid, res_lin=0.1, res_rot=PI / 4, r=2.0, robot_name=FETCH.name,
+                                     robot_hash=FETCH.hash)
+
+
+def _same_field(a: ReachabilitySDF, b: ReachabilitySDF) -> None:
+    """Bit-identical values and mask, same grid, parameters and robot."""
+    assert a.values.dtype == b.values.dtype
+    assert a.values.tobytes() == b.values.tobytes()
+    np.testing.assert_array_equal(a.mask, b.mask)
+    assert a.grid == b.grid and a.params == b.params
+    assert (a.robot_name, a.robot_hash) == (b.robot_name, b.robot_hash)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_bytes_round_trip_is_bit_identical(grid, blob, fetch_sdf, dtype):
+    sdf = fetch_sdf if dtype is np.float32 else ReachabilitySDF(
+        fetch_sdf.values, grid, blob, fetch_sdf.params, np.float64, robot_name="fetch", robot_hash=FETCH.hash)
+    data = sdf.to_bytes()
+    assert isinstance(data, bytes) and data.startswith(S.BYTES_MAGIC) and b"pickle" not in data
+    for back in (ReachabilitySDF.from_bytes(data), ReachabilitySDF.from_bytes(bytearray(data), robot=FETCH),
+                 ReachabilitySDF.from_bytes(memoryview(data))):
+        _same_field(back, sdf)
+        assert back.digest() == sdf.digest()
+    unknown = ReachabilitySDF(sdf.values, grid, blob, sdf.params, dtype)
+    back = ReachabilitySDF.from_bytes(unknown.to_bytes(), robot=FETCH)  # robot unknown: loads, not checked
+    _same_field(back, unknown)
+    assert back.robot_name is None and back.robot_hash is None
+
+
+def _header(data: bytes) -> tuple[dict, bytes]:
+    import json
+    import struct
+
+    n0 = len(S.BYTES_MAGIC) + 4
+    (hlen,) = struct.unpack("<I", data[len(S.BYTES_MAGIC) : n0])
+    return json.loads(data[n0 : n0 + hlen]), data[n0 + hlen :]
+
+
+def _pack(header: dict, payload: bytes) -> bytes:
+    import json
+    import struct
+
+    hb = json.dumps(header).encode()
+    return S.BYTES_MAGIC + struct.pack("<I", len(hb)) + hb + payload
+
+
+def test_from_bytes_refuses_bad_blobs(fetch_sdf):
+    from reachgrasp.errors import ReachgraspError
+
+    data = fetch_sdf.to_bytes()
+    header, payload = _header(data)
+    flipped = bytearray(data)
+    flipped[-10] ^= 0x01
+    v2 = dict(header, version=2)
+    cases = {
+        "digest": bytes(flipped),
+        "digest ": data[:-1],  # truncated payload
+        "bad magic": b"PK\x03\x04" + data[4:],
+        "format version 2": _pack(v2, payload),
+        "corrupt SDF blob header": data[: len(S.BYTES_MAGIC) + 4] + b"x" + data[len(S.BYTES_MAGIC) + 5 :],
+        "truncated": data[: len(S.BYTES_MAGIC) + 10],
+        "expected bytes": "a string",
+    }
+    for what, blob in cases.items():
+        with pytest.raises(ReachgraspError, match=what.strip()) as e:
+            ReachabilitySDF.from_bytes(blob)  # type: ignore[arg-type]
+        assert e.value.field == "sdf"
+    # a header that lies about the grid is caught even with a matching digest
+    lie = dict(header, shape=[1, 2, 3, 4, 5, 6])
+    with pytest.raises(ReachgraspError, match="shape"):
+        ReachabilitySDF.from_bytes(_pack(lie, payload))
+
+
+def test_from_bytes_and_load_refuse_another_robot(tmp_path, fetch_sdf):
+    from reachgrasp.errors import ReachgraspError
+
+    data = fetch_sdf.to_bytes()
+    path = fetch_sdf.save(tmp_path / "f.npz")
+    for robot in (OTHER_HASH, OTHER_NAME):
+        with pytest.raises(ReachgraspError, match="built for robot 'fetch'") as e:
+            ReachabilitySDF.from_bytes(data, robot=robot)
+        assert e.value.field == "sdf"
+        with pytest.raises(ReachgraspError, match="built for robot 'fetch'"):
+            ReachabilitySDF.load(path, robot=robot)
+    _same_field(ReachabilitySDF.load(path, robot=FETCH), fetch_sdf)
+    _same_field(ReachabilitySDF.from_bytes(data, robot=FETCH), fetch_sdf)
+
+
+def test_load_reads_files_written_before_the_robot_was_recorded(tmp_path, fetch_sdf):
+    import json
+
+    meta = {"format": "reachgrasp.reachability.sdf/1", "grid": fetch_sdf.grid.to_dict(), "params": fetch_sdf.params.to_dict()}
+    np.savez_compressed(tmp_path / "old.npz", values=fetch_sdf.values, mask_bits=np.packbits(fetch_sdf.mask.ravel()),
+                        meta=np.array(json.dumps(meta)))
+    old = ReachabilitySDF.load(tmp_path / "old.npz", robot=OTHER_NAME)  # robot unknown: not checked
+    assert old.robot_name is None and old.robot_hash is None
+    assert old.values.tobytes() == fetch_sdf.values.tobytes() and old.digest() == fetch_sdf.digest()
+
+
+def test_digest_covers_grid_params_and_mask_only(grid, blob, fetch_sdf):
+    d = fetch_sdf.digest()
+    assert len(d) == 64 and int(d, 16) >= 0
+    same = ReachabilitySDF(fetch_sdf.values, grid, blob.copy(), fetch_sdf.params, np.float64)  # dtype/robot differ
+    assert same.digest() == d
+    flipped = blob.copy()
+    flipped.flat[123] = not flipped.flat[123]
+    assert ReachabilitySDF(fetch_sdf.values, grid, flipped, fetch_sdf.params).digest() != d
+    other_r = S.SDFParams(fetch_sdf.params.res_lin, fetch_sdf.params.res_rot, 1.0, "edt", 1)
+    assert ReachabilitySDF(fetch_sdf.values, grid, blob, other_r).digest() != d
+    g2 = small_grid(nx=6, ny=5, nz=4, n_roll=2, n_pitch=4, n_yaw=6)
+    assert g2 == grid and ReachabilitySDF(fetch_sdf.values, g2, blob, fetch_sdf.params).digest() == d
 
 
 # -- obstacles ------------------------------------------------------------------------------------------------
@@ -452,3 +659,47 @@ def test_single_transform_kernel_matches_batched_query(blob_sdf, grid):
     )
     one = np.array([S.sdf_value_at_transform(*args, np.ascontiguousarray(t)) for t in T])
     np.testing.assert_allclose(one, blob_sdf.query(T), atol=1e-5)
+    # non-finite transforms read -inf (translation or rotation entry), huge ones stay in range
+    for r, c, x in [(0, 3, np.nan), (1, 3, np.inf), (2, 3, -np.inf), (0, 0, np.nan), (2, 1, np.inf), (1, 0, -np.inf)]:
+        Tb = T[0].copy()
+        Tb[r, c] = x
+        assert S.sdf_value_at_transform(*args, Tb) == -np.inf
+        assert blob_sdf.query(Tb[None])[0] == -np.inf
+    Tf = T[0].copy()
+    Tf[0, 3] = 1e300
+    assert S.sdf_value_at_transform(*args, Tf) == -np.inf
+
+
+def test_scene_refuses_an_sdf_file_of_another_robot(tmp_path, fetch_sdf):
+    from pathlib import Path
+
+    from reachgrasp.kinematics.robot import Robot
+    from reachgrasp.scene import Scene, SceneError
+
+    mug = Path(__file__).resolve().parents[1] / "objects" / "025_mug" / "mesh.obj"
+    fetch = Robot.load("fetch")
+    ours = ReachabilitySDF(fetch_sdf.values, fetch_sdf.grid, fetch_sdf.mask, fetch_sdf.params,
+                           robot_name="fetch", robot_hash=fetch.hash)
+    ours.save(tmp_path / "ours.npz")
+    fetch_sdf.save(tmp_path / "theirs.npz")  # "fetch" with another hash: other robot files
+    scene = {"robot": "fetch", "object": {"mesh": str(mug), "pose": [0.7, 0, 0.75, 0, 0, 0, 1]}}
+    assert Scene.from_dict(scene, sdf=tmp_path / "ours.npz").sdf.robot_hash == fetch.hash
+    with pytest.raises(SceneError, match="built for robot") as e:
+        Scene.from_dict(scene, sdf=tmp_path / "theirs.npz")
+    assert e.value.field == "sdf"
+
+
+def test_split_modules_are_re_exported_from_sdf():
+    """sdf.py keeps exporting what moved to _sdf_kernels.py and embedding.py (same objects)."""
+    from reachgrasp.reachability import _sdf_kernels as K
+    from reachgrasp.reachability import embedding as E
+
+    for name in ("embed_obstacles", "obstacle_cells"):
+        assert getattr(S, name) is getattr(E, name)
+    for name in ("HAVE_NUMBA", "_edt_signed", "_query_numpy") + (
+        ("sdf_value_at_transform", "_query_numba", "_xyz_bucket_order") if K.HAVE_NUMBA else ()
+    ):
+        assert getattr(S, name) is getattr(K, name)
+    import reachgrasp.reachability as R
+
+    assert R.embed_obstacles is E.embed_obstacles and R.ReachabilitySDF is ReachabilitySDF

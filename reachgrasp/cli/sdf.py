@@ -105,7 +105,10 @@ def build(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            sdf = ReachabilitySDF.from_mask(mask, grid, res_lin=rl, res_rot=rr, r=rv, method=method, order=order)  # type: ignore[arg-type]
+            sdf = ReachabilitySDF.from_mask(
+                mask, grid, res_lin=rl, res_rot=rr, r=rv, method=method, order=order,  # type: ignore[arg-type]
+                robot_name=getattr(sp, "robot_name", None), robot_hash=getattr(sp, "robot_hash", None),
+            )
         except ValueError as e:
             _fail(str(e))
     t2 = time.perf_counter()

@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import struct
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,6 +87,7 @@ Method = Literal["edt", "fmm"]
 _FORMAT = "reachgrasp.reachability.sdf/1"  # .npz files (save/load)
 BYTES_MAGIC = b"RGSDF\n"
 """First bytes of a :meth:`ReachabilitySDF.to_bytes` blob."""
+_BYTES_NAME = "reachgrasp.reachability.sdf-bytes"  # the "magic" entry of the blob's JSON header
 BYTES_VERSION = 1
 """Format version of :meth:`ReachabilitySDF.to_bytes` blobs, also part of :meth:`ReachabilitySDF.digest`."""
 _warned_no_numba = False
@@ -188,7 +190,8 @@ class ReachabilitySDF:
 
     ``values`` has ``grid.shape``; stored as float32 by default (halves memory; ~1e-6 relative rounding), the
     interpolation always accumulates in float64. ``mask`` is the boolean reachability the field was built from
-    (kept so obstacles can be embedded again with :meth:`with_obstacles`).
+    (kept so obstacles can be embedded again with :meth:`with_obstacles`). ``robot_name`` / ``robot_hash`` name the
+    robot the field was built for (:attr:`reachgrasp.kinematics.robot.Robot.hash`); None when unknown.
     """
 
     def __init__(
@@ -198,7 +201,15 @@ class ReachabilitySDF:
         mask: NDArray[np.bool_],
         params: SDFParams = SDFParams(),
         dtype: type = np.float32,
+        *,
+        robot_name: str | None = None,
+        robot_hash: str | None = None,
     ) -> None:
+        for name, val in (("robot_name", robot_name), ("robot_hash", robot_hash)):
+            if val is not None and not isinstance(val, str):
+                raise ValueError(f"{name} must be a string or None, got {val!r}")
+        self.robot_name = robot_name
+        self.robot_hash = robot_hash
         v = np.ascontiguousarray(values, dtype=dtype)
         if v.shape != tuple(grid.shape):
             raise ValueError(f"values shape {v.shape} does not match the grid shape {tuple(grid.shape)}")
@@ -224,17 +235,27 @@ class ReachabilitySDF:
         method: Method = "edt",
         order: int = 1,
         dtype: type = np.float32,
+        *,
+        robot_name: str | None = None,
+        robot_hash: str | None = None,
     ) -> "ReachabilitySDF":
         """Build from a boolean mask of ``grid.shape`` (True = reachable)."""
         values = signed_distance_grid(mask, grid, res_lin, res_rot, r, method, order)
-        return cls(values, grid, mask, SDFParams(float(res_lin), float(res_rot), float(r), method, int(order)), dtype)
+        params = SDFParams(float(res_lin), float(res_rot), float(r), method, int(order))
+        return cls(values, grid, mask, params, dtype, robot_name=robot_name, robot_hash=robot_hash)
 
     @classmethod
     def from_space(cls, space: Any, **kwargs: Any) -> "ReachabilitySDF":
-        """Build from any object with ``.mask`` (bool, ``grid.shape``) and ``.grid`` (GridSpec), e.g. a ReachabilitySpace."""
+        """Build from any object with ``.mask`` (bool, ``grid.shape``) and ``.grid`` (GridSpec), e.g. a ReachabilitySpace.
+
+        The robot (``robot_name``, ``robot_hash``) is taken from the space when it has them (a
+        :class:`~reachgrasp.reachability.space.ReachabilitySpace` does); ``kwargs`` go to :meth:`from_mask`.
+        """
         for attr in ("mask", "grid"):
             if not hasattr(space, attr):
                 raise ValueError(f"space has no '{attr}' attribute (need .mask and .grid)")
+        kwargs.setdefault("robot_name", getattr(space, "robot_name", None))
+        kwargs.setdefault("robot_hash", getattr(space, "robot_hash", None))
         return cls.from_mask(np.asarray(space.mask), space.grid, **kwargs)
 
     # -- properties ------------------------------------------------------------------------------------
@@ -263,15 +284,20 @@ class ReachabilitySDF:
         ``poses``: N x 6 (x y z roll pitch yaw; m, rad), N x 7 (xyz + quaternion xyzw) or N x 4 x 4. Returns (N,)
         float64 in SDF units; with ``return_gradient`` also the (N, 6) gradient in SDF units per metre (x, y, z)
         and per radian (roll, pitch, yaw). 4x4 / quaternion inputs are converted to RPY with pitch in
-        [-pi/2, pi/2].
+        [-pi/2, pi/2]. A pose with any NaN or infinite entry reads ``-inf`` (gradient 0): never reachable.
         """
         from reachgrasp.rotations import as_pose6
 
-        p = np.ascontiguousarray(as_pose6(poses), dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 6:
+        raw = np.asarray(poses, dtype=np.float64)
+        if raw.ndim == 1:
+            raw = raw[None]
+        if not ((raw.ndim == 2 and raw.shape[1] in (6, 7)) or (raw.ndim == 3 and raw.shape[1:] == (4, 4))):
             raise ValueError(f"poses must be N x 6, N x 7 or N x 4 x 4, got shape {np.shape(poses)}")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses contain non-finite values")
+        bad = ~np.all(np.isfinite(raw), axis=tuple(range(1, raw.ndim)))  # (N,) any entry NaN/inf
+        if bad.any() and raw.shape[-1] != 6:  # N x 6 goes to the kernels as is (they give -inf)
+            raw = raw.copy()
+            raw[bad] = np.eye(4) if raw.ndim == 3 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        p = np.ascontiguousarray(as_pose6(raw), dtype=np.float64)
         use_numba = backend == "numba" or (backend == "auto" and HAVE_NUMBA)
         if backend == "numba" and not HAVE_NUMBA:
             raise RuntimeError("backend='numba' requested but numba is not installed")
@@ -295,6 +321,10 @@ class ReachabilitySDF:
                 _query_numba(self._flat, shape, mins, steps, self._a, per, p, return_gradient, out, grad)
         else:
             out, grad = _query_numpy(self._flat, shape, mins, steps, self._a, per, p, return_gradient)
+        if bad.any():
+            out[bad] = -np.inf
+            if return_gradient:
+                grad[bad] = 0.0
         return (out, grad) if return_gradient else out
 
     def __call__(self, poses: ArrayLike) -> NDArray[np.float64]:
@@ -303,15 +333,21 @@ class ReachabilitySDF:
     # -- obstacles ------------------------------------------------------------------------------------
     def with_obstacles(self, obstacles: Sequence[Any], hand_radius: float = 0.0, mode: str = "paper", **kwargs: Any) -> "ReachabilitySDF":
         """New field from this field's mask with obstacles embedded (see :func:`embed_obstacles`), same settings."""
-        mask = embed_obstacles(self.mask, self.grid, obstacles, hand_radius, mode, **kwargs)
+        mask = embed_obstacles(self.mask, self.grid, obstacles, hand_radius, mode, **kwargs)  # type: ignore[arg-type]
         p = self.params
-        return ReachabilitySDF.from_mask(mask, self.grid, p.res_lin, p.res_rot, p.r, p.method, p.order, self._values.dtype.type)  # type: ignore[arg-type]
+        return ReachabilitySDF.from_mask(
+            mask, self.grid, p.res_lin, p.res_rot, p.r, p.method, p.order, self._values.dtype.type,  # type: ignore[arg-type]
+            robot_name=self.robot_name, robot_hash=self.robot_hash,
+        )
 
     # -- persistence ----------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write a compressed .npz (values, packed mask, grid, params)."""
+        """Write a compressed .npz (values, packed mask, grid, params, robot name and hash); returns the path."""
         path = Path(path)
-        meta = {"format": _FORMAT, "grid": self.grid.to_dict(), "params": self.params.to_dict()}
+        meta = {
+            "format": _FORMAT, "grid": self.grid.to_dict(), "params": self.params.to_dict(),
+            "robot": {"name": self.robot_name, "hash": self.robot_hash},
+        }  # fmt: skip
         np.savez_compressed(
             path,
             values=self._values,
@@ -321,34 +357,171 @@ class ReachabilitySDF:
         return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
 
     @classmethod
-    def load(cls, path: str | Path) -> "ReachabilitySDF":
-        """Read a file written by :meth:`save`; errors say what is wrong with the file."""
+    def load(cls, path: str | Path, robot: Any = None) -> "ReachabilitySDF":
+        """Read a file written by :meth:`save`.
+
+        Args:
+            path: the .npz file.
+            robot: if given (a :class:`~reachgrasp.kinematics.robot.Robot`), refuse a field recorded for another
+                robot (name or :attr:`~reachgrasp.kinematics.robot.Robot.hash` differ). Files written before the
+                robot was recorded load with ``robot_name = robot_hash = None`` and are not checked.
+
+        Raises:
+            ReachgraspError: field "sdf", the reason names the file and what is wrong with it.
+        """
         path = Path(path)
         if not path.is_file():
-            raise ValueError(f"SDF file not found: {path}")
+            raise ReachgraspError("sdf", f"SDF file not found: {path}")
         try:
             z = np.load(path, allow_pickle=False)
         except Exception as e:
-            raise ValueError(f"{path}: not a readable .npz file ({type(e).__name__})") from None
+            raise ReachgraspError("sdf", f"{path}: not a readable .npz file ({type(e).__name__})") from None
         with z:
             missing = [k for k in ("values", "mask_bits", "meta") if k not in z.files]
             if missing:
-                raise ValueError(f"{path}: not a reachability SDF file (missing {missing})")
+                raise ReachgraspError("sdf", f"{path}: not a reachability SDF file (missing {missing})")
             try:
                 meta = json.loads(str(z["meta"]))
                 values = z["values"]
                 bits = z["mask_bits"]
             except Exception as e:
-                raise ValueError(f"{path}: corrupt SDF file ({e})") from None
-        if meta.get("format") != _FORMAT:
-            raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
+                raise ReachgraspError("sdf", f"{path}: corrupt SDF file ({e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            got = meta.get("format") if isinstance(meta, dict) else None
+            raise ReachgraspError("sdf", f"{path}: unknown format {got!r}, expected {_FORMAT!r}")
         try:
             grid = GridSpec.from_dict(meta["grid"])
             mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(grid.shape)
             params = SDFParams(**meta["params"])
+            rob = meta.get("robot") or {}
+            name, rhash = rob.get("name"), rob.get("hash")
+            sdf = cls(values, grid, mask, params, values.dtype.type, robot_name=name, robot_hash=rhash)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ReachgraspError("sdf", f"{path}: corrupt SDF metadata ({e})") from None
+        sdf._check_robot(robot, f"{path}: ")
+        return sdf
+
+    def _check_robot(self, robot: Any, where: str = "") -> None:
+        """ReachgraspError if ``robot`` is given and the field is recorded for another robot (name or hash)."""
+        if robot is None:
+            return
+        name_bad = self.robot_name is not None and self.robot_name != robot.name
+        hash_bad = self.robot_hash is not None and self.robot_hash != robot.hash
+        if name_bad or hash_bad:
+            raise ReachgraspError(
+                "sdf",
+                f"{where}the field was built for robot {self.robot_name!r} (hash {self.robot_hash}), not for "
+                f"{robot.name!r} (hash {robot.hash}); rebuild it from that robot's reachability space",
+            )
+
+    def digest(self) -> str:
+        """The base-field digest: sha256 hex of (bytes-format version, grid, SDF parameters, mask bits).
+
+        The values follow from these, so equal digests mean equal fields (for cache keys). The robot is not
+        covered: key on ``robot_hash`` as well where fields of several robots meet.
+        """
+        p = self.params
+        head = {
+            "version": BYTES_VERSION, "grid": self.grid.to_dict(),
+            "params": {"res_lin": float(p.res_lin), "res_rot": float(p.res_rot), "r": float(p.r),
+                       "method": str(p.method), "order": int(p.order)},
+        }  # fmt: skip
+        h = hashlib.sha256(json.dumps(head, sort_keys=True, separators=(",", ":")).encode())
+        h.update(np.packbits(self.mask.ravel()).tobytes())
+        return h.hexdigest()
+
+    def to_bytes(self, level: int = 3) -> bytes:
+        """The field as a compact pickle-free blob (for caches and the wire); read back with :meth:`from_bytes`.
+
+        Layout: :data:`BYTES_MAGIC`, the header length (uint32 little-endian), a JSON header (magic, format
+        version, grid, SDF parameters, robot name and hash, value dtype, shape, section sizes, sha256 of the
+        payload), then the payload: one zstd frame (``level``) of the values (C order, the field's dtype, float32
+        by default) followed by the mask as packed bits (``numpy.packbits``, C order). About 0.25 MB for the
+        paper grid.
+        """
+        import zstandard
+
+        vals = np.ascontiguousarray(self._values)
+        bits = np.packbits(self.mask.ravel())
+        raw = vals.tobytes() + bits.tobytes()
+        payload = zstandard.ZstdCompressor(level=level).compress(raw)
+        header = {
+            "magic": _BYTES_NAME, "version": BYTES_VERSION, "grid": self.grid.to_dict(),
+            "params": self.params.to_dict(), "robot_name": self.robot_name, "robot_hash": self.robot_hash,
+            "dtype": vals.dtype.name, "shape": list(vals.shape), "values_bytes": vals.nbytes,
+            "mask_bytes": bits.nbytes, "payload_bytes": len(payload),
+            "payload_sha256": hashlib.sha256(payload).hexdigest(),
+        }  # fmt: skip
+        hb = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+        return BYTES_MAGIC + struct.pack("<I", len(hb)) + hb + payload
+
+    @classmethod
+    def from_bytes(cls, data: bytes | bytearray | memoryview, robot: Any = None) -> "ReachabilitySDF":
+        """Read a blob written by :meth:`to_bytes`; values and mask come back bit-identical.
+
+        Args:
+            data: the blob.
+            robot: if given, refuse a field recorded for another robot (as :meth:`load`).
+
+        Raises:
+            ReachgraspError: field "sdf": not such a blob, unknown format version, corrupt header or payload
+                (sha256 mismatch), or built for another robot.
+        """
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise ReachgraspError("sdf", f"expected bytes, got {type(data).__name__}")
+        buf = memoryview(data).cast("B")
+        n0 = len(BYTES_MAGIC) + 4
+        if len(buf) < n0 or bytes(buf[: len(BYTES_MAGIC)]) != BYTES_MAGIC:
+            raise ReachgraspError("sdf", "not a reachability SDF blob (bad magic)")
+        (hlen,) = struct.unpack("<I", buf[len(BYTES_MAGIC) : n0])
+        if len(buf) < n0 + hlen:
+            raise ReachgraspError("sdf", "truncated SDF blob (header)")
+        try:
+            header = json.loads(bytes(buf[n0 : n0 + hlen]).decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ReachgraspError("sdf", f"corrupt SDF blob header ({e})") from None
+        if not isinstance(header, dict) or header.get("magic") != _BYTES_NAME:
+            raise ReachgraspError("sdf", "not a reachability SDF blob (header magic)")
+        if header.get("version") != BYTES_VERSION:
+            raise ReachgraspError(
+                "sdf", f"unknown SDF blob format version {header.get('version')!r} (this reader knows {BYTES_VERSION})"
+            )
+        payload = bytes(buf[n0 + hlen :])
+        try:
+            sizes_ok = len(payload) == int(header["payload_bytes"])
+            digest_ok = hashlib.sha256(payload).hexdigest() == header["payload_sha256"]
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{path}: corrupt SDF metadata ({e})") from None
-        return cls(values, grid, mask, params, values.dtype.type)
+            raise ReachgraspError("sdf", f"corrupt SDF blob header ({e})") from None
+        if not (sizes_ok and digest_ok):
+            raise ReachgraspError("sdf", "corrupt SDF blob payload (size or sha256 digest mismatch)")
+        import zstandard
+
+        try:
+            grid = GridSpec.from_dict(header["grid"])
+            dtype = np.dtype(header["dtype"])
+            if dtype not in (np.float32, np.float64):
+                raise ValueError(f"value dtype {dtype} is not float32 or float64")
+            shape = tuple(int(x) for x in header["shape"])
+            if shape != tuple(grid.shape):
+                raise ValueError(f"shape {shape} does not match the grid shape {tuple(grid.shape)}")
+            nv, nm = int(header["values_bytes"]), int(header["mask_bytes"])
+            if nv != grid.n_poses * dtype.itemsize or nm != (grid.n_poses + 7) // 8:
+                raise ValueError("section sizes do not match the grid")
+            if zstandard.frame_content_size(payload) not in (-1, nv + nm):
+                raise ValueError("the zstd frame's content size does not match the header")
+            raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=nv + nm)
+            if len(raw) != nv + nm:
+                raise ValueError(f"payload holds {len(raw)} bytes, expected {nv + nm}")
+            values = np.frombuffer(raw, dtype=dtype, count=grid.n_poses).reshape(shape)
+            bits = np.frombuffer(raw, dtype=np.uint8, offset=nv, count=nm)
+            mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(shape)
+            params = SDFParams(**header["params"])
+            sdf = cls(values, grid, mask, params, dtype.type, robot_name=header.get("robot_name"),
+                      robot_hash=header.get("robot_hash"))
+        except (KeyError, TypeError, ValueError, zstandard.ZstdError) as e:
+            raise ReachgraspError("sdf", f"corrupt SDF blob ({e})") from None
+        sdf._check_robot(robot)
+        return sdf
 
     def info(self) -> dict[str, Any]:
         """Summary numbers (JSON-friendly)."""
@@ -366,6 +539,8 @@ class ReachabilitySDF:
             "max": float(v.max()),
             "positive_cells": int(np.count_nonzero(v > 0)),
             "bytes": int(v.nbytes),
+            "robot_name": self.robot_name,
+            "robot_hash": self.robot_hash,
         }
 
 
