@@ -201,14 +201,16 @@ if HAVE_NUMBA:
 
     @njit(inline="always")
     def _axis_cell(x, n, periodic, a_ax):  # pragma: no cover - compiled
-        """Corner indices along one axis for a FINITE grid-index coordinate ``x = (u - min) / step``.
+        """Corner indices along one axis for the grid-index coordinate ``x = (u - min) / step``.
 
-        Returns ``(i0, i1, t, e)``: the two corner indices (both in ``[0, n)``), the weight ``t`` of ``i1``, and the
-        signed metric distance ``e`` (SDF units) of ``x`` beyond the box on a non-periodic axis (0 inside).
+        Returns ``(i0, i1, t, e)``: the two corner indices, the weight ``t`` of ``i1``, and the signed metric distance
+        ``e`` (SDF units) of ``x`` beyond the box on a non-periodic axis (0 inside). The indices are in ``[0, n)``
+        for ANY float ``x``, NaN and inf included (the comparisons are written so NaN falls to index 0); the
+        value for a non-finite ``x`` is meaningless, so callers flag those themselves.
         """
         if periodic:
             x = x - math.floor(x / n) * n
-            if x < 0.0 or x >= n:  # rounding: x = k*n - tiny gives -tiny or n; huge angles give anything
+            if not (x >= 0.0 and x < n):  # NaN/inf; rounding to n or to a subnormal below 0; huge angles
                 x = 0.0
             f = math.floor(x)
             i0 = int(f)
@@ -223,7 +225,9 @@ if HAVE_NUMBA:
             tt = 0.0
             e = x * a_ax if abs(x) > _EDGE_TOL else 0.0
         else:
-            xc = min(max(x, 0.0), n - 1.0)
+            xc = x if x > 0.0 else 0.0  # clamp into [0, n - 1]; NaN -> 0
+            if xc > n - 1.0:
+                xc = n - 1.0
             i0 = min(int(math.floor(xc)), n - 2)
             tt = xc - i0
             i1 = i0 + 1
@@ -327,19 +331,17 @@ if HAVE_NUMBA:
             dw = np.empty((4, 4))
             for q in range(c * chunk, min((c + 1) * chunk, N)):
                 d2 = 0.0
-                finite = True
+                nonfinite = False
                 for ax in range(6):
                     x = (poses[q, ax] - mins[ax]) / steps[ax]
-                    if not math.isfinite(x):
-                        finite = False
-                        x = 0.0  # any in-range cell; the result is -inf below
+                    nonfinite |= (x - x) != 0.0  # NaN for NaN/inf (no fastmath); no branch in the axis loop
                     i0, i1, tt, e = _axis_cell(x, shape[ax], periodic[ax], a[ax])
                     ex[ax] = e
                     d2 += e * e
                     lo_i[ax] = i0 * strides[ax]
                     hi_i[ax] = i1 * strides[ax]
                     t[ax] = tt
-                if not finite:
+                if nonfinite:
                     out[q] = -np.inf
                     if want_grad:
                         for ax in range(6):
@@ -369,10 +371,12 @@ if HAVE_NUMBA:
         Same result as :meth:`ReachabilitySDF.query` (value only); ``vals`` is the flat field, ``a`` the metric steps.
         A non-finite entry in ``T[:3, :4]`` gives ``-inf``.
         """
+        z = 0.0
         for r in range(3):
             for c in range(4):
-                if not math.isfinite(T[r, c]):
-                    return -np.inf
+                z += T[r, c] * 0.0  # NaN once any entry is NaN/inf
+        if z != 0.0:
+            return -np.inf
         # RPY as reachgrasp.rotations.matrix_to_rpy (pitch in [-pi/2, pi/2], roll = 0 at gimbal lock).
         sp = -T[2, 0]
         if sp > 1.0:
@@ -397,15 +401,17 @@ if HAVE_NUMBA:
             strides[ax] = s
             s *= shape[ax]
         d2 = 0.0
+        nonfinite = False
         for ax in range(6):
             x = (pose[ax] - mins[ax]) / steps[ax]
-            if not math.isfinite(x):
-                return -np.inf
+            nonfinite |= (x - x) != 0.0  # overflow of a huge coordinate
             i0, i1, tt, e = _axis_cell(x, shape[ax], periodic[ax], a[ax])
             d2 += e * e
             lo_i[ax] = i0 * strides[ax]
             hi_i[ax] = i1 * strides[ax]
             t[ax] = tt
+        if nonfinite:
+            return -np.inf
         v = _corners(vals, lo_i, hi_i, t)
         if d2 > 0.0:
             return min(v, 0.0) - math.sqrt(d2)

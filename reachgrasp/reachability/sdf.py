@@ -293,10 +293,12 @@ class ReachabilitySDF:
             raw = raw[None]
         if not ((raw.ndim == 2 and raw.shape[1] in (6, 7)) or (raw.ndim == 3 and raw.shape[1:] == (4, 4))):
             raise ValueError(f"poses must be N x 6, N x 7 or N x 4 x 4, got shape {np.shape(poses)}")
-        bad = ~np.all(np.isfinite(raw), axis=tuple(range(1, raw.ndim)))  # (N,) any entry NaN/inf
-        if bad.any() and raw.shape[-1] != 6:  # N x 6 goes to the kernels as is (they give -inf)
-            raw = raw.copy()
-            raw[bad] = np.eye(4) if raw.ndim == 3 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        bad = None  # (N,) rows with a NaN/inf entry; the per-row test only runs when the cheap global one fails
+        if not np.isfinite(raw).all():
+            bad = ~np.all(np.isfinite(raw), axis=tuple(range(1, raw.ndim)))
+            if raw.shape[-1] != 6:  # N x 6 goes to the kernels as is (they give -inf)
+                raw = raw.copy()
+                raw[bad] = np.eye(4) if raw.ndim == 3 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
         p = np.ascontiguousarray(as_pose6(raw), dtype=np.float64)
         use_numba = backend == "numba" or (backend == "auto" and HAVE_NUMBA)
         if backend == "numba" and not HAVE_NUMBA:
@@ -321,7 +323,7 @@ class ReachabilitySDF:
                 _query_numba(self._flat, shape, mins, steps, self._a, per, p, return_gradient, out, grad)
         else:
             out, grad = _query_numpy(self._flat, shape, mins, steps, self._a, per, p, return_gradient)
-        if bad.any():
+        if bad is not None:
             out[bad] = -np.inf
             if return_gradient:
                 grad[bad] = 0.0
