@@ -682,7 +682,7 @@ def test_scene_refuses_an_sdf_file_of_another_robot(tmp_path, fetch_sdf):
                            robot_name="fetch", robot_hash=fetch.hash)
     ours.save(tmp_path / "ours.npz")
     fetch_sdf.save(tmp_path / "theirs.npz")  # "fetch" with another hash: other robot files
-    scene = {"robot": "fetch", "object": {"mesh": str(mug), "pose": [0.7, 0, 0.75, 0, 0, 0, 1]}}
+    scene = {"robot": "fetch", "object": {"mesh": str(mug), "pose": [0.3, 0, 0.2, 0, 0, 0, 1]}}  # inside the small grid
     assert Scene.from_dict(scene, sdf=tmp_path / "ours.npz").sdf.robot_hash == fetch.hash
     with pytest.raises(SceneError, match="built for robot") as e:
         Scene.from_dict(scene, sdf=tmp_path / "theirs.npz")

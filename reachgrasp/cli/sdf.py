@@ -13,13 +13,12 @@ from typing import Any, Optional
 
 import typer
 
+from reachgrasp.cli._common import fail as _fail
+
 sdf_app = typer.Typer(help="Reachability signed distance fields: build from a reachability space, inspect, plot, evaluate.",
                       no_args_is_help=True)
 
 
-def _fail(msg: str) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code=2)
 
 
 def _number(text: str, name: str, positive: bool = True) -> float:
@@ -315,7 +314,7 @@ def sweep(
     seed: int = typer.Option(0, "--seed", help="Seed of the random poses."),
     method: str = typer.Option("edt", "--method", help="edt or fmm."),
     workers: int = typer.Option(1, "--workers", "-w", help="Worker processes for reachability builds."),
-    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Reachability chunk cache (default $REACHGRASP_CACHE or ./.reachgrasp_cache)."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Reachability chunk cache (default $REACHGRASP_CACHE, else $XDG_CACHE_HOME/reachgrasp, else ~/.cache/reachgrasp)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
