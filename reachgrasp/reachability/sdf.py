@@ -59,6 +59,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
+# Re-exported for existing imports: numba, obstacle_cells, sdf_value_at_transform, the kernels tests call.
 from reachgrasp.reachability._sdf_kernels import HAVE_NUMBA, _edt_signed, _query_numpy, numba
 from reachgrasp.reachability.embedding import _check_mask, embed_obstacles, obstacle_cells
 from reachgrasp.reachability.grid import GridSpec
