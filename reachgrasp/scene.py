@@ -465,6 +465,10 @@ def _check_robot_of_sdf(sdf: Any, robot: Any) -> None:
     name = getattr(sdf, "robot_name", None)
     if name is not None and name != robot.name:
         raise SceneError("sdf", f"the reachability SDF was built for robot {name!r}, not {robot.name!r}")
+    rhash = getattr(sdf, "robot_hash", None)  # Robot.hash: what decides reachability
+    if rhash is not None and rhash != robot.hash:
+        raise SceneError("sdf", f"the reachability SDF was built for robot {name!r} with hash {rhash}, but the loaded "
+                                f"robot has hash {robot.hash} (its files changed); rebuild the SDF")  # fmt: skip
 
 
 def _check_object_in_grid(spec: Any, sdf: Any) -> None:
