@@ -47,8 +47,12 @@ def field_digest(sdf: "ReachabilitySDF") -> str:
 def _embedding_params(robot: "Robot", embedding: str) -> dict[str, Any]:
     if embedding == "paper":
         return {"hand_radius": round(float(robot.config.hand_radius), 6)}
-    if embedding in ("hand", "arm"):
+    if embedding == "arm":
         return {"robot_hash": robot.hash}
+    if embedding == "hand":  # robot.hash covers the URDF, meshes and fixed joints, not the [hand] model or palm
+        c = robot.config
+        hand = json.dumps({"hand": c.raw.get("hand"), "palm_frame": c.palm_frame}, sort_keys=True, default=str)
+        return {"robot_hash": robot.hash, "hand": hashlib.sha256(hand.encode()).hexdigest()[:16]}
     return {}
 
 
