@@ -160,13 +160,18 @@ class Storage:
     def put_progress(self, job_id: str, data: dict[str, Any]) -> None:
         atomic_write(self.run_dir(job_id) / "progress.json", json.dumps(data).encode())
 
-    def request_stop(self, job_id: str) -> None:
-        d = self.run_dir(job_id)
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "stop").touch()
+    def request_stop(self, job_id: str, reason: str = "cancel") -> None:
+        """Ask the runner to stop the job: ``cancel`` (the client's) or ``shutdown`` (the server's, re-run later)."""
+        atomic_write(self.run_dir(job_id) / "stop", reason.encode())
 
     def stop_requested(self, job_id: str) -> bool:
         return (self.run_dir(job_id) / "stop").exists()
+
+    def stop_reason(self, job_id: str) -> str | None:
+        try:
+            return (self.run_dir(job_id) / "stop").read_text() or "cancel"
+        except FileNotFoundError:
+            return None
 
     def mark_warm(self, pid: int, info: dict[str, Any]) -> None:
         """A runner process finished warming up (read by ``/readyz``)."""

@@ -19,7 +19,8 @@ from ..schemas import Job, Progress
 __all__ = ["JobBackend", "new_job_id", "Outcome"]
 
 Outcome = dict[str, Any]
-"""What a runner returns for a job: ``status``, ``started_at``, ``finished_at``, ``timings``, ``result_json`` or
+"""What a runner returns for a job: ``status`` (a final status, or ``interrupted`` when the server's shutdown
+stopped it), ``started_at``, ``finished_at``, ``timings``, ``result_json`` or
 ``error`` (a problem dict). Plain data, so it crosses process (or network) boundaries as it is."""
 
 

@@ -98,7 +98,7 @@ class EmbeddedBackend:
         if ex is not None:
             for jid, fut in list(self._futures.items()):
                 if not fut.done():
-                    self.storage.request_stop(jid)  # running plans stop at their next check
+                    self.storage.request_stop(jid, "shutdown")  # stop at the next check; re-run after a restart
             ex.shutdown(wait=True, cancel_futures=True)
 
     @staticmethod
@@ -165,6 +165,10 @@ class EmbeddedBackend:
             self._runner_died(job, exc, generation)
             return
         out = fut.result()
+        if out["status"] == "interrupted":  # stopped by the server's shutdown: stays unfinished on disk
+            job.status, job.progress = "queued", Progress()
+            self._save(job)
+            return
         job.started_at = out.get("started_at")
         job.timings = JobTimings.model_validate({k: v for k, v in out.get("timings", {}).items()
                                                  if k in JobTimings.model_fields})

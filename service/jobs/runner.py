@@ -212,9 +212,12 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
         out["timings"]["total"] = out["finished_at"] - submitted_at
         return out
 
+    def stopped() -> dict[str, Any]:
+        return finish("interrupted" if st.stop_reason(job_id) == "shutdown" else "cancelled")
+
     progress("preparing", 0.0)
     if st.stop_requested(job_id):
-        return finish("cancelled")
+        return stopped()
     try:
         spec = SceneSpec.model_validate(spec_json)
         request = PlanRequest.model_validate(request_json)
@@ -232,7 +235,7 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
         return finish("succeeded", result_json=result.model_dump_json())
     except reachgrasp.PlanCancelled:
         if st.stop_requested(job_id):
-            return finish("cancelled")
+            return stopped()
         return finish("failed", error=_problem(
             422, f"timeout_s: the job exceeded its time limit of {timeout_s:g} s and was stopped",
             "request.timeout_s", "timeout", "Time limit exceeded"))

@@ -113,6 +113,16 @@ def test_end_to_end(client):
     nxt = client.get("/v1/jobs", params={"limit": 1, "cursor": listed["next_cursor"]}).json()
     assert nxt["jobs"][0]["id"] != listed["jobs"][0]["id"]
 
+    # batch: one job per entry (an inline scene is stored as well)
+    r = client.post("/v1/plans:batch", json={"plans": [
+        {"scene_id": scene["scene_id"], "request": {"steps": 300, "n_grasps": 3, "seed": 5}},
+        {"scene": scene_body(mesh["mesh_id"], x=0.7), "request": {"steps": 300, "n_grasps": 3}}]})
+    assert r.status_code == 202, r.text
+    batch = r.json()["jobs"]
+    assert len(batch) == 2 and batch[0]["scene_id"] == scene["scene_id"]
+    assert client.get(f"/v1/scenes/{batch[1]['scene_id']}").status_code == 200
+    assert [wait_job(client, j["id"])["status"] for j in batch] == ["succeeded", "succeeded"]
+
     # finished: cancelling is a conflict; the idempotency key with another body is refused
     is_problem(client.delete(f"/v1/jobs/{job['id']}"), 409, "job_id")
     other = {"scene_id": scene["scene_id"], "request": {"steps": 700, "n_grasps": 3, "seed": 1}}

@@ -18,11 +18,11 @@ def _scene_id(client) -> str:
     return client.post("/v1/scenes", json=body).json()["scene_id"]
 
 
-def _wait_running(client, job_id: str, timeout: float = 120.0) -> dict:
+def _wait_running(client, job_id: str, timeout: float = 120.0, attempts: int | None = None) -> dict:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         j = client.get(f"/v1/jobs/{job_id}").json()
-        if j["status"] == "running" and j["progress"]["phase"] == "annealing":
+        if j["status"] == "running" and j["progress"]["phase"] == "annealing" and attempts in (None, j["attempts"]):
             return j
         assert j["status"] in ("queued", "running"), j
         time.sleep(0.1)
@@ -74,5 +74,36 @@ def test_restarted_server_keeps_finished_jobs(tmp_path):
             assert again["timings"] == done["timings"]
             assert c.get(f"/v1/scenes/{scene_id}").status_code == 200
             assert [j["id"] for j in c.get("/v1/jobs").json()["jobs"]] == [job["id"]]
+    finally:
+        s2.stop()
+
+
+def test_interrupted_and_crashed_jobs_run_again(tmp_path):
+    """A job running when the server stops is run again by the next server; a runner that dies under a job is
+    replaced and the job runs again (attempts count the runs, up to REACHGRASP_MAX_ATTEMPTS)."""
+    import json
+    import os
+    import signal
+
+    data = tmp_path / "data"
+    s = Server(data, REACHGRASP_MAX_ATTEMPTS="3").start()
+    try:
+        with s.client() as c:
+            scene_id = _scene_id(c)
+            job = c.post("/v1/plans", json={"scene_id": scene_id, "request": LONG}).json()
+            _wait_running(c, job["id"], attempts=1)
+    finally:
+        s.stop()  # graceful: the runner stops the plan at its next check, the job stays unfinished on disk
+    assert json.loads((data / "jobs" / f"{job['id']}.json").read_text())["status"] in ("queued", "running")
+    s2 = Server(data, REACHGRASP_MAX_ATTEMPTS="3").start()
+    try:
+        with s2.client() as c:
+            _wait_running(c, job["id"], attempts=2)
+            pid = json.loads((data / "run" / job["id"] / "progress.json").read_text())["pid"]
+            os.kill(pid, signal.SIGKILL)
+            _wait_running(c, job["id"], attempts=3)
+            assert c.get("/readyz").status_code == 200  # the new runner is warm (it is running the job)
+            assert c.delete(f"/v1/jobs/{job['id']}").status_code == 202
+            assert wait_job(c, job["id"], timeout=60)["status"] == "cancelled"
     finally:
         s2.stop()
