@@ -24,6 +24,8 @@ log = logging.getLogger("service")
 
 API_VERSION = "1.0.0"
 OPEN_PATHS = ("/healthz",)
+UPLOAD_SLACK = 64 * 1024
+"""Bytes of multipart framing and form fields allowed beyond the mesh upload limit in ``Content-Length``."""
 
 
 def _warm_api_resources(state: Any) -> None:
@@ -91,6 +93,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not any(hmac.compare_digest(token.encode(), k) for k in keys):
                     return problem_response(ApiProblem(403, "Authorization: the API key is not valid",
                                                        "Authorization").problem(request.url.path))
+            if request.method == "POST" and request.url.path == "/v1/meshes":
+                size = request.headers.get("content-length", "")
+                if size.isdigit() and int(size) > settings.max_upload_bytes + UPLOAD_SLACK:  # refuse before parsing
+                    return problem_response(ApiProblem(
+                        413, f"file: larger than the upload limit of {settings.max_upload_bytes} bytes "
+                             "(REACHGRASP_MAX_UPLOAD_BYTES)", "file", limit="max_upload_bytes").problem(request.url.path))
             response = await call_next(request)
             route = request.scope.get("route")
             st = getattr(request.app.state, "reachgrasp", None)

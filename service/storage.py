@@ -8,7 +8,7 @@ Layout (``root`` = the ``data_dir`` setting)::
     jobs/<job_id>.json         job record                 user data
     results/<job_id>.json      PlanResult                 user data
     idempotency/<sha256>.json  Idempotency-Key -> job     user data
-    cache/sdf/<key>.npz        ReachabilitySDF            cache: rebuilt from the scene on a miss
+    cache/sdf/<key>.bin        ReachabilitySDF.to_bytes() cache: rebuilt from the scene on a miss
     cache/objects/<id>.json    'prepared' marker          cache: the mesh's distance field is built
     run/<job_id>/              progress.json, stop        live state shared with the runner processes
     run/warm/<pid>.json        a runner is warm           live state (cleared at start)
@@ -137,7 +137,7 @@ class Storage:
     # -- cache ------------------------------------------------------------------------------------------------
     def sdf_path(self, key: str) -> Path:
         assert HEX64.match(key), key
-        return self.root / "cache" / "sdf" / f"{key}.npz"
+        return self.root / "cache" / "sdf" / f"{key}.bin"
 
     def has_sdf(self, key: str) -> bool:
         return HEX64.match(key) is not None and self.sdf_path(key).is_file()

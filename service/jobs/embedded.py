@@ -13,6 +13,7 @@ import asyncio
 from collections import deque
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -54,7 +55,11 @@ class EmbeddedBackend:
     # -- lifecycle --------------------------------------------------------------------------------------------
     def _new_executor(self) -> ProcessPoolExecutor:
         """A pool whose processes all start now: one warm-up task per runner makes the pool spawn each (a
-        runner marks itself warm in the data directory when its initializer is done)."""
+        runner marks itself warm in the data directory when its initializer is done). Each runner gets its share
+        of the cores for numba's parallel kernels (children inherit the environment; a value already set wins)."""
+        threads = str(max(1, (os.cpu_count() or 1) // self.settings.workers))
+        for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, threads)
         ex = ProcessPoolExecutor(
             max_workers=self.settings.workers, mp_context=multiprocessing.get_context("spawn"),
             initializer=runner.init_runner, initargs=(str(self.storage.root), list(self.settings.warmup_robots)))

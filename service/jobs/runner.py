@@ -139,18 +139,6 @@ def _resolver(spec: Any) -> Callable[[str], Any]:
 
 
 # -- scenes and fields ------------------------------------------------------------------------------------------
-def _save_sdf(sdf: Any, path: Path) -> None:
-    """``sdf.save`` to a temporary name beside ``path``, then rename (readers never see a partial file)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem, suffix=".npz")
-    os.close(fd)
-    try:
-        written = sdf.save(tmp)
-        os.replace(written, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
     """Build the Scene. Its field comes from this runner's memory, else from the disk cache (``cache/sdf``), else
     the core builds it (obstacles embedded) and it is written to the disk cache. Returns the scene and timings."""
@@ -172,14 +160,14 @@ def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
         hit = ("key", key) in res.sdfs or path.is_file()
         if path.is_file() and ("key", key) not in res.sdfs:  # seed the core's memory cache from the disk cache
             try:
-                res.sdf(key, lambda: ReachabilitySDF.load(path))
-            except ValueError:  # a corrupt cache entry: the core rebuilds the field
+                res.sdf(key, lambda: ReachabilitySDF.from_bytes(path.read_bytes(), robot))
+            except ValueError:  # a corrupt or stale cache entry: the core rebuilds the field
                 hit = False
     elif spec.sdf is not None:
         hit = True  # the robot's base field, loaded at warm-up
     scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
     if path is not None and not hit and scene.sdf is not None:
-        _save_sdf(scene.sdf, path)
+        atomic_write(path, scene.sdf.to_bytes())
     timings.update(sdf=time.perf_counter() - t, sdf_cache_hit=hit)
     return scene, timings
 

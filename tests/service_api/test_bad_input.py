@@ -153,6 +153,8 @@ def test_api_keys_and_upload_limits(strict_server):
         before = stored(strict_server.data_dir)
         p = is_problem(upload(c, MESH), 413, "file")  # 5 KB > 4000 bytes
         assert p["limit"] == "max_upload_bytes"
+        p = is_problem(_up(c, "big.stl", b"\0" * 200_000), 413, "file")  # refused from its Content-Length
+        assert p["limit"] == "max_upload_bytes"
         p = is_problem(_up(c, "cube.obj", CUBE_OBJ.replace(b"f 2 3 4\n", b"f 2 3 4\nf 1 2 3\nf 1 3 4\nf 2 4 3\n")),
                        413, "file")  # 8 faces > 6
         assert p["limit"] == "max_faces"
