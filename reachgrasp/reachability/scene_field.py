@@ -37,11 +37,9 @@ SDF_KEY_VERSION = 1
 
 
 def field_digest(sdf: "ReachabilitySDF") -> str:
-    """sha256 hex of what decides a field: grid, SDF parameters and the mask bits."""
-    h = hashlib.sha256()
-    h.update(json.dumps({"grid": sdf.grid.to_dict(), "params": sdf.params.to_dict()}, sort_keys=True).encode())
-    h.update(np.packbits(np.ascontiguousarray(sdf.mask, dtype=bool).ravel()).tobytes())
-    return h.hexdigest()
+    """sha256 hex of what decides a field (:meth:`ReachabilitySDF.digest`: format version, grid, SDF parameters
+    and the mask bits)."""
+    return sdf.digest()
 
 
 def _embedding_params(robot: "Robot", embedding: str) -> dict[str, Any]:
