@@ -95,6 +95,7 @@ def plan_command(
     pregrasp_distance: float = typer.Option(0.10, "--pregrasp-distance", help="Pre-grasp: the palm backed off along the approach by this distance (m)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    glb: Optional[Path] = typer.Option(None, "--glb", help="Also write the scene as glTF binary: robot, arm per grasp (IK), object, obstacles, hands named grasp_00... (base frame, m; root node turns z-up into glTF's y-up)."),
 ) -> None:
     """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (SDF-reachable first for sa-ours, then closed force closure, then energy)."""
     from reachgrasp.errors import ReachgraspError
@@ -106,6 +107,8 @@ def plan_command(
                                      "pregrasp_distance": pregrasp_distance}, "request")  # fmt: skip
     except ReachgraspError as e:
         fail_for(e)
+    if glb is not None and not glb.parent.is_dir():
+        _fail(f"--glb: directory not found: {glb.parent}")
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner == "sa-ours", embedding=embedding)
     from reachgrasp.grasping.planner import plan
 
@@ -125,7 +128,21 @@ def plan_command(
                      f"{_fmt(g.epsilon, '8.4f', '    -   ')}  {_fmt(g.volume, '9.3e', '    -    ')}  {p}")  # fmt: skip
     if res.shortfall_reason:
         lines.append(f"note: {res.shortfall_reason}")
+    if glb is not None:
+        _write_glb(glb, scene, res)
     _emit(res.model_dump(mode="json"), as_json, lines)
+
+
+def _write_glb(path: Path, scene: Any, res: Any) -> None:
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.export import scene_glb
+
+    try:
+        path.write_bytes(scene_glb(scene, res))
+    except ReachgraspError as e:
+        fail_for(e)
+    except OSError as e:
+        _fail(f"--glb: cannot write {path} ({e.strerror})")
 
 
 def rank_command(
