@@ -7,7 +7,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 
 const params = new URLSearchParams(window.location.search);
-const state = { ready: false, selected: -1, grasps: [], error: null, select: null, camera: null, controls: null };
+const state = { ready: false, selected: -1, grasps: [], error: null, select: null, camera: null, controls: null, frames: 0, render: null };
 window.__viewer = state;
 
 const statusEl = document.getElementById('status');
@@ -49,7 +49,15 @@ function resize() {
   renderer.setSize(view.clientWidth, view.clientHeight);
 }
 window.addEventListener('resize', resize);
-renderer.setAnimationLoop(() => { controls.update(); renderer.render(scene, camera); });
+// render on demand (orbiting, selecting, toggling): no busy loop on software WebGL
+let pending = false;
+function render() {
+  if (pending) return;
+  pending = true;
+  requestAnimationFrame(() => { pending = false; renderer.render(scene, camera); state.frames += 1; });
+}
+controls.addEventListener('change', render);
+window.addEventListener('resize', render);
 
 function nodeName(obj) { return (obj.userData && obj.userData.name) || obj.name || ''; }
 function byName(root, name) {
@@ -179,6 +187,7 @@ async function main() {
     if (floorArrows) floorArrows.visible = floorCb.checked;
     root.children.forEach((c) => { if (/^(obstacle|environment)_/.test(nodeName(c))) c.visible = obsCb.checked; });
     select(state.selected);
+    render();
   }
   [sliceCb, floorCb, homeCb, allCb, obsCb].forEach((cb) => cb.addEventListener('change', applyToggles));
 
@@ -213,6 +222,7 @@ async function main() {
       homeLinks.forEach((obj, link) => { obj.visible = !moving.has(link); });
     }
     tbody.querySelectorAll('tr').forEach((tr) => tr.classList.toggle('selected', Number(tr.dataset.index) === k));
+    render();
     if (sel) status(`grasp ${sel.rank}: ${sel.reachable ? 'reachable' : 'not reachable'}, ε ${fmt(sel.epsilon, 3)}, R ${fmt(sel.R, 2)}, arm ${sel.hasArm ? 'shown' : 'none'}`);
   }
   state.select = select;
@@ -223,6 +233,7 @@ async function main() {
     : `${n} grasps`;
   applyToggles();
   select(state.grasps.length ? 0 : -1);
+  state.render = render;
   renderer.render(scene, camera);
   state.ready = true;
 }
