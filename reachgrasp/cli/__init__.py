@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from . import reachability, sdf, plan, plots, eval, base
+from . import reachability, sdf, plan, plots, eval, base, view
 
 app = typer.Typer(
     name="reachgrasp",
@@ -17,7 +17,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for _module in (reachability, sdf, plan, plots, eval, base):
+for _module in (reachability, sdf, plan, plots, eval, base, view):
     _module.register(app)
 
 

@@ -64,7 +64,12 @@ class ViewerServer:
         return self
 
     def serve_forever(self) -> None:
+        """Serve in this thread until interrupted; then :meth:`close`."""
         self._httpd.serve_forever()
+
+    def close(self) -> None:
+        """Release the socket (after :meth:`serve_forever`)."""
+        self._httpd.server_close()
 
     def stop(self) -> None:
         self._httpd.shutdown()
