@@ -5,7 +5,7 @@
 * **request**: a whole :func:`reachgrasp.base_placement.plan_base_placement` call on a table scene (candidate
   grid, footprint test, scoring, obstacles embedded for the top 20 candidates, suppression; target <= 0.5 s).
 
-The grasps are 20 side and top grasps of an object 0.8 m above the floor (palm poses in the object frame); each
+The grasps are 20 side (10 cm above the object frame) and top grasps of an object on a 0.76 m table (palm poses in the object frame); each
 figure is the median of ``--repeat`` runs after one untimed warm-up run (numba, robot and SDF loading).
 
 Usage: ``python bench/base_placement.py [--candidates 10000] [--grasps 20] [--repeat 5] [--json]``; ``--json``
@@ -34,10 +34,10 @@ def grasps(n: int) -> list[dict]:
         T = np.eye(4)
         if k % 4 == 3:
             T[:3, :3] = rpy_to_matrix(np.array([0.0, math.pi / 2, th]))
-            T[:3, 3] = (0.0, 0.0, 0.22)
+            T[:3, 3] = (0.0, 0.0, 0.30)
         else:
             T[:3, :3] = rpy_to_matrix(np.array([0.0, 0.0, th]))
-            T[:3, 3] = (-0.17 * math.cos(th), -0.17 * math.sin(th), 0.04)
+            T[:3, 3] = (-0.17 * math.cos(th), -0.17 * math.sin(th), 0.10)
         out.append({"pose_in_object": Pose.from_matrix(T).model_dump()})
     return out
 

@@ -20,7 +20,7 @@ Method, vectorised over candidates x grasps:
    obstacles embedded at the grasps' cells: a grasp with SDF value > 0 stays reachable only if its wrist is
    outside every obstacle grown by the hand radius (the paper's embedding, ``robot.toml`` ``hand.radius``) and
    the stored arm solution of its nearest reachable grid cell does not hit an obstacle (the ``arm`` embedding,
-   evaluated at that cell instead of regenerating the whole field; ~1 ms per candidate instead of ~0.1-0.4 s).
+   evaluated at that cell instead of regenerating the whole field; 3-5 ms per candidate instead of 0.1-0.4 s).
 5. **Ranking** by the number of reachable grasps (SDF value > 0), then the mean SDF value over the grasps (the
    margin); ``score = n_reachable + (1 + tanh(mean_margin)) / 2`` orders exactly so.
 6. **Spread**: greedy non-maximum suppression: a base is dropped if a better one lies within ``nms_radius``
@@ -654,8 +654,8 @@ def heatmap_png(result: BasePlacementResult, overlay: bool = False, dpi: int = 1
     cmap = colormaps["viridis"]
     pos = C >= 0
     rgba[pos] = cmap(C[pos] / G)
-    rgba[pos & (C == 0)] = (0.25, 0.25, 0.3, 0.55 if overlay else 1.0)
-    rgba[C == -1] = (0.55, 0.55, 0.55, 0.8 if overlay else 1.0)
+    rgba[pos & (C == 0)] = (0.25, 0.25, 0.3, 0.3 if overlay else 1.0)
+    rgba[C == -1] = (0.55, 0.55, 0.55, 0.25 if overlay else 1.0)
     if overlay:
         rgba[pos & (C > 0), 3] = 0.85
     if overlay:
