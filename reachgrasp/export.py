@@ -3,8 +3,8 @@
 :func:`scene_glb` writes, with trimesh:
 
 * ``robot``: the whole robot at its home configuration (``robot.toml`` ``[home]``, other joints at
-  ``fixed_joints``), from the URDF's visual meshes (a link whose visual mesh cannot be read falls back to its
-  collision mesh);
+  ``fixed_joints``), from the URDF's visual meshes (read by trimesh, or as loaded by Pinocchio / coal where trimesh
+  cannot read the format; a link without a readable visual falls back to its collision mesh);
 * ``arm_NN``: for grasp rank NN, the moving part of the robot (every link below the first planning joint, hand
   closed at the grasp's ``joint_values``) at that grasp's arm solution, only where one exists;
 * ``object``: the target object's mesh at ``T_base_object``;
@@ -62,7 +62,7 @@ COLOURS: dict[str, tuple[int, int, int, int]] = {
     "arm": (120, 150, 210, 255),
     "object": (230, 180, 40, 255),
     "obstacle": (140, 110, 90, 255),
-    "environment": (120, 120, 120, 255),
+    "environment": (120, 120, 120, 90),  # translucent: a cell's walls do not hide the robot
 }
 """RGBA (0-255) base colours of the materials, by material name."""
 
@@ -116,6 +116,21 @@ def _load_mesh(path: str, scale: NDArray[np.float64]) -> Any | None:
     return m
 
 
+def _coal_mesh(geometry: Any) -> Any | None:
+    """A coal BVH model's triangles (already scaled by the URDF's mesh scale) as a trimesh."""
+    import coal
+    import trimesh
+
+    if not isinstance(geometry, coal.BVHModelBase) or geometry.num_tris == 0:
+        return None
+    V = np.asarray(geometry.vertices(), dtype=np.float64)
+    F = np.empty((geometry.num_tris, 3), dtype=np.int64)
+    for i in range(geometry.num_tris):
+        t = geometry.tri_indices(i)
+        F[i] = (t[0], t[1], t[2])
+    return trimesh.Trimesh(V, F, process=False)
+
+
 class _RobotModel:
     """The full URDF model (every joint, hand included) with visual meshes, for posing the whole robot."""
 
@@ -154,9 +169,14 @@ class _RobotModel:
 
     @staticmethod
     def _mesh_of(o: Any) -> Any | None:
+        """The geometry as a trimesh (geometry frame, m): the mesh file (trimesh), else the triangles coal loaded
+        from it (e.g. COLLADA files, which trimesh reads only with pycollada), else a primitive shape."""
         path = getattr(o, "meshPath", "")
         if path and Path(path).is_file():
-            return _load_mesh(path, np.asarray(o.meshScale, dtype=np.float64))
+            m = _load_mesh(path, np.asarray(o.meshScale, dtype=np.float64))
+            if m is not None:
+                return m
+            return _coal_mesh(o.geometry)
         return _primitive_mesh(o.geometry)
 
     def _subtree(self, jid: int) -> set[int]:

@@ -128,10 +128,13 @@ async function main() {
 
   // the object's position (base frame) frames the camera
   const objPos = result ? result.object_pose.position : [0.7, 0, 0.8];
-  // look at the middle of robot and object from the robot's right, a little above
+  // look at the middle of robot and object from 60 degrees to the right of the robot-object line, a little above
   const mid = [objPos[0] / 2, objPos[1] / 2, 0.6 * objPos[2]];
+  const len = Math.hypot(objPos[0], objPos[1]) || 1;
+  const [dx, dy] = [objPos[0] / len, objPos[1] / len];
+  const [cx, cy] = [0.5 * dx + 0.866 * dy, -0.866 * dx + 0.5 * dy];
   controls.target.copy(root.localToWorld(new THREE.Vector3(...mid)));
-  camera.position.copy(root.localToWorld(new THREE.Vector3(mid[0] + 1.4, mid[1] - 2.3, mid[2] + 1.3)));
+  camera.position.copy(root.localToWorld(new THREE.Vector3(mid[0] + 2.7 * cx, mid[1] + 2.7 * cy, mid[2] + 1.3)));
   controls.update();
 
   // overlays
