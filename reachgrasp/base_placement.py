@@ -43,7 +43,7 @@ from functools import lru_cache
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from reachgrasp.errors import ReachgraspError
@@ -69,7 +69,7 @@ TORSO_JOINT = "torso_lift_joint"
 """The joint ``torso_height`` refers to (Fetch)."""
 DEFAULT_NMS_RADIUS = 0.3
 """Returned bases are at least this far apart in (x, y) (m): about the Fetch's base radius."""
-_EXAMPLE_POSE = {"position": [2.0, 1.0, 0.8], "quaternion_xyzw": [0.0, 0.0, 0.0, 1.0]}
+_EXAMPLE_POSE: dict[str, Any] = {"position": [2.0, 1.0, 0.8], "quaternion_xyzw": [0.0, 0.0, 0.0, 1.0]}
 
 
 class PlacementGrasp(BaseModel):
@@ -182,10 +182,24 @@ class Heatmap(BaseModel):
     footprints: list[list[tuple[float, float]]] = Field(description="obstacles' floor polygons (world, m) that block the base")
 
 
+_RESULT_EXAMPLE: dict[str, Any] = {
+    "robot": "fetch", "base_frame": "base_link", "world_frame": "world", "units": dict(UNITS), "torso_height": 0.0,
+    "object_pose": {"position": [0.8, 0.0, 0.8], "quaternion_xyzw": [0.0, 0.0, 0.0, 1.0]}, "n_grasps": 1,
+    "n_candidates": 52, "n_free": 32, "n_embedded": 0, "nms_radius": 0.3, "footprint_radius": 0.39, "footprint_height": 1.09,
+    "bases": [{"rank": 0, "x": 0.0, "y": 0.0, "yaw": 1.5707963, "pose": {"position": [0.0, 0.0, 0.0], "quaternion_xyzw": [0.0, 0.0, 0.7071068, 0.7071068]},
+               "n_reachable": 1, "n_reachable_free_space": 1, "mean_margin": 0.7975, "score": 1.8313, "reachable": [True],
+               "embedded": False, "distance": 0.8}],
+    "heatmap": {"x0": 0.0, "y0": -0.8, "step": 0.4, "nx": 5, "ny": 5, "extent": [-0.2, 1.8, -1.0, 1.0],
+                "counts": [[-2, -2, 0, -2, -2], [-2, 1, -1, 0, -2], [1, -1, -1, -1, 0], [-2, 1, -1, 0, -2], [-2, -2, 0, -2, -2]],
+                "footprints": [[[0.75, -0.05], [0.85, -0.05], [0.85, 0.05], [0.75, 0.05]]]},
+    "timings": {"candidates": 0.004, "score": 0.001, "embed": 0.0, "total": 0.006}, "shortfall_reason": None,
+}  # fmt: skip
+
+
 class BasePlacementResult(BaseModel):
     """Ranked, spread-out base poses for a request, with the floor heat map."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [_RESULT_EXAMPLE]})
 
     robot: str
     base_frame: str
@@ -292,8 +306,8 @@ def base_transform(x: float, y: float, yaw: float) -> NDArray[np.float64]:
     return T
 
 
-def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+def _wrap(a: ArrayLike) -> NDArray[np.float64]:
+    return (np.asarray(a, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _ee_world(ctx: PlacementContext, T_world_object: NDArray[np.float64], grasps: Sequence[PlacementGrasp]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -393,11 +407,12 @@ def _obstacles(specs: Sequence[Any], meshes: Callable[[str], Any] | None) -> lis
     return _build_obstacles(spec, meshes if meshes is not None else path_resolver(None))
 
 
-def _moved(obstacles: Sequence[Any], T_base_world: NDArray[np.float64]) -> list[Any]:
+def _moved(obstacles: Sequence[Any], T_base_world: ArrayLike) -> list[Any]:
     """World-frame obstacles re-posed in a base frame (``T_base_world @ T_world_obstacle``)."""
     import dataclasses
 
-    return [dataclasses.replace(ob, T_base_obstacle=T_base_world @ np.asarray(ob.T_base_obstacle)) for ob in obstacles]
+    T = np.asarray(T_base_world, dtype=np.float64)
+    return [dataclasses.replace(ob, T_base_obstacle=T @ np.asarray(ob.T_base_obstacle)) for ob in obstacles]
 
 
 def _corner_solutions(space: Any, poses: NDArray[np.float64]) -> NDArray[np.float64]:

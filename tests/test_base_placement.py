@@ -146,6 +146,17 @@ def test_returned_bases_are_spread_free_of_obstacles_and_inside_the_constraints(
     assert heatmap_png(res)[:8] == b"\x89PNG\r\n\x1a\n" and heatmap_png(res, overlay=True)[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_models_have_json_schemas_and_valid_examples():
+    from reachgrasp.base_placement import BasePlacementResult
+
+    for model in (BasePlacementRequest, BasePlacementResult):
+        schema = model.model_json_schema()
+        assert schema["examples"]
+        for ex in schema["examples"]:
+            model.model_validate(ex)
+    json.dumps(BasePlacementRequest.model_json_schema())
+
+
 def test_torso_height_only_where_a_space_exists(ctx, grasps):
     assert plan_base_placement(_request(grasps, torso_height=0.0), context=ctx).torso_height == 0.0
     with pytest.raises(ReachgraspError) as e:

@@ -51,7 +51,8 @@ class ViewerServer:
     @property
     def base_url(self) -> str:
         host, port = self._httpd.server_address[:2]
-        return f"http://{host}:{port}"
+        name = host.decode() if isinstance(host, bytes) else str(host)
+        return f"http://{name}:{port}"
 
     def page_url(self, **params: Any) -> str:
         """URL of the page with query parameters (e.g. ``glb="/files/scene.glb"``; None values are left out)."""
