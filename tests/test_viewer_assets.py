@@ -104,3 +104,42 @@ def test_slice_is_the_best_orientation_of_the_sdf_at_that_height():
 
     im = Image.open(io.BytesIO(png))
     assert im.mode == "RGBA" and im.size == (v.shape[1], v.shape[0]) and ext2 == ext
+
+
+def test_view_cli_serves_the_scene_and_its_slice(tmp_path):
+    import subprocess
+    import sys
+
+    from reachgrasp.base_placement import BasePlacementResult
+
+    result = tmp_path / "result.json"
+    glb = tmp_path / "scene.glb"
+    # a tiny but valid plan result and GLB (the page is not rendered here; the browser test does that)
+    from reachgrasp.models import PlanRequest, PlanResult, Pose
+
+    res = PlanResult(robot="fetch", base_frame="base_link", ee_frame="wrist_roll_link", palm_frame="wrist_roll_link",
+                     object_mesh="m.obj", object_pose=Pose.model_validate([0.75, 0, 0.8, 0, 0, 0, 1]), planner="sa-ours",
+                     request=PlanRequest(), version="0", grasps=[], n_requested=1, n_returned=0)  # fmt: skip
+    result.write_text(res.model_dump_json())
+    glb.write_bytes(b"glTF" + b"\0" * 16)
+    placement = tmp_path / "placement.json"
+    placement.write_text(json.dumps(BasePlacementResult.model_config["json_schema_extra"]["examples"][0]))  # type: ignore[index]
+    p = subprocess.Popen([sys.executable, "-m", "reachgrasp", "view", str(result), "--glb", str(glb), "--placement", str(placement), "--port", "0"],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        line = p.stdout.readline()  # type: ignore[union-attr]
+        assert line.startswith("viewer: http://127.0.0.1:"), (line, p.stderr.read() if p.poll() is not None else "")  # type: ignore[union-attr]
+        url = line.split()[1]
+        base = url.split("/viewer/")[0]
+        for path, ctype in (("/viewer/index.html", "text/html"), ("/files/scene.glb", "model/gltf-binary"),
+                            ("/files/slice.png", "image/png"), ("/files/floor.png", "image/png"),
+                            ("/files/result.json", "application/json")):  # fmt: skip
+            with urllib.request.urlopen(base + path, timeout=10) as r:
+                assert r.status == 200 and r.headers["Content-Type"].startswith(ctype), path
+        assert "slice_extent=0.0000,1.1000,-1.1000,1.0000" in url and "placement=/files/placement.json" in url
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
+    r = subprocess.run([sys.executable, "-m", "reachgrasp", "view", str(tmp_path / "none.json"), "--glb", str(glb)], cwd=ROOT,
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 2 and r.stderr.strip() == f"error: RESULT: file not found: {tmp_path / 'none.json'}"

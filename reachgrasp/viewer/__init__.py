@@ -4,7 +4,8 @@ shipped as package data, the overlay images it shows, and a small local server.
 The page takes everything from its query string (all URLs relative to the page or absolute):
 
 * ``glb``: the scene (:func:`reachgrasp.export.scene_glb`);
-* ``result``: the :class:`~reachgrasp.models.PlanResult` JSON (the grasp list: rank, epsilon, R, arm yes/no);
+* ``result``: the :class:`~reachgrasp.models.PlanResult` JSON, or a document holding it under ``"result"`` (the
+  grasp list: rank, epsilon, R, arm yes/no);
 * ``slice``, ``slice_extent=xmin,xmax,ymin,ymax``, ``slice_z``: a reachability cross-section PNG
   (:func:`reachgrasp.viewer.overlays.reachability_slice_png`) drawn as a translucent horizontal plane (base frame,
   m; ``slice_z`` defaults to the object's height);

@@ -101,10 +101,13 @@ async function main() {
   const glbUrl = params.get('glb');
   if (!glbUrl) { fail('no scene: open this page with ?glb=SCENE.glb&result=RESULT.json'); return; }
   const resultUrl = params.get('result');
-  const [gltf, result] = await Promise.all([
+  const [gltf, raw] = await Promise.all([
     new GLTFLoader().loadAsync(glbUrl).catch((e) => { throw new Error(`glb: ${glbUrl}: ${e.message || e}`); }),
     resultUrl ? getJSON(resultUrl, 'result') : Promise.resolve(null),
   ]);
+  // a PlanResult, or a job document holding one under "result"
+  const result = raw && !raw.grasps && raw.result && raw.result.grasps ? raw.result : raw;
+  if (result && !Array.isArray(result.grasps)) throw new Error(`result: ${resultUrl}: no 'grasps' list (expected a PlanResult)`);
   scene.add(gltf.scene);
   const root = gltf.scene.children[0];  // the base frame
   const meta = gltf.parser && gltf.parser.json && gltf.parser.json.scenes && gltf.parser.json.scenes[0].extras;
