@@ -46,7 +46,63 @@ def _parse_pose(text: str, option: str = "--pose") -> list[float]:
     return vals
 
 
+POSE_LIMIT = 1e6
+"""Largest magnitude (m, rad) accepted in a --poses file; bigger values are garbage, not poses."""
+RIGID_TOL = 1e-6
+"""Tolerance of the rigidity check of 4x4 poses: |R^T R - I|, |det R - 1|, |last row - [0 0 0 1]|."""
+
+
+def _check_poses_array(arr: Any, option: str = "--poses") -> Any:
+    """A loaded --poses array -> (N, 6) float64 xyz + rpy; anything else is a one-line error naming ``option``.
+
+    Accepts N x 6 (xyz rpy), N x 7 (xyz quat xyzw, non-zero quaternion), N x 4 x 4 or one 4 x 4 rigid transform;
+    the dtype must be real (integer or float), every value finite and within +-:data:`POSE_LIMIT`.
+    """
+    import numpy as np
+
+    from reachgrasp.rotations import as_pose6
+
+    if not isinstance(arr, np.ndarray):
+        _fail(f"{option}: expected a .npy array, got {type(arr).__name__} (an .npz archive?)")
+    if arr.dtype == np.bool_ or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        _fail(f"{option}: dtype must be real (integer or float), got {arr.dtype}")
+    if arr.ndim == 1 and arr.shape[0] in (6, 7):
+        arr = arr[None]
+    elif arr.shape == (4, 4):
+        arr = arr[None]
+    if not ((arr.ndim == 2 and arr.shape[1] in (6, 7)) or (arr.ndim == 3 and arr.shape[1:] == (4, 4))):
+        _fail(f"{option}: expected N x 6 (xyz rpy), N x 7 (xyz quat) or N x 4 x 4 poses, got shape {arr.shape}")
+    a = arr.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        _fail(f"{option}: values must be finite")
+    big = float(np.max(np.abs(a))) if a.size else 0.0
+    if big > POSE_LIMIT:
+        _fail(f"{option}: values must be within +-{POSE_LIMIT:g}, got {big:.3g}")
+    if a.ndim == 2 and a.shape[1] == 7:
+        bad = np.flatnonzero(np.linalg.norm(a[:, 3:], axis=1) < 1e-9)
+        if len(bad):
+            _fail(f"{option}: pose {int(bad[0])} has a zero quaternion")
+    if a.ndim == 3 and len(a):
+        R = a[:, :3, :3]
+        err = np.maximum.reduce([
+            np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2)),
+            np.abs(np.linalg.det(R) - 1.0),
+            np.abs(a[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1),
+        ])  # fmt: skip
+        bad = np.flatnonzero(err > RIGID_TOL)
+        if len(bad):
+            _fail(f"{option}: pose {int(bad[0])} is not a rigid transform (rotation orthonormal with det +1 and "
+                  f"last row 0 0 0 1, within {RIGID_TOL:g}; off by {err[bad[0]]:.3g})")
+    if len(a) == 0:
+        return np.zeros((0, 6))
+    p = as_pose6(a)
+    if not np.all(np.isfinite(p)):
+        _fail(f"{option}: values must be finite")
+    return p
+
+
 def _load_robot(robot: str, group: Optional[str]) -> Any:
+    from reachgrasp.errors import ReachgraspError
     from reachgrasp.kinematics.robot import RobotConfigError, load_robot
 
     try:
@@ -54,7 +110,9 @@ def _load_robot(robot: str, group: Optional[str]) -> Any:
     except FileNotFoundError as e:
         _fail(f"--robot: {e}")
     except RobotConfigError as e:
-        _fail(f"--robot/--group: {e}")
+        _fail(f"{'--group' if e.field == 'planning.group' else '--robot'}: {e}")
+    except ReachgraspError as e:
+        _fail(f"--robot: {e}")
 
 
 def _load_space(path: Path) -> Any:
@@ -84,11 +142,13 @@ def build(
     no_cache: bool = typer.Option(False, "--no-cache", help="Neither read nor write the chunk cache."),
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help="Build a grid over the size cap ($REACHGRASP_MAX_POSES, default 50,000,000)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk.
 
-    A build served entirely from the chunk cache reports from_cache (and no build time or rate)."""
+    A build served entirely from the chunk cache reports from_cache (and no build time or rate). Fails (exit 2,
+    the file is still written for inspection) when fewer than 0.1 % of the poses are reachable."""
     if workers < 1:
         _fail(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
@@ -102,7 +162,17 @@ def build(
         _fail(f"--grid: {e.args[0]}")
     from dataclasses import replace
 
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.kinematics.robot_check import MIN_REACHABLE_SHARE, diagnose_low_reachability, estimate_grid
     from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
+
+    try:
+        est = estimate_grid(g, workers)
+    except ReachgraspError as e:
+        _fail(str(e))
+    if est.over_cap and not force:
+        _fail(f"--grid: {est.text()}: over the cap of {est.cap:,} poses (REACHGRASP_MAX_POSES); coarsen the grid or "
+              "pass --force")  # fmt: skip
 
     settings = DEFAULT_BUILD_SETTINGS if restarts is None else replace(DEFAULT_BUILD_SETTINGS, restarts=restarts)
     try:
@@ -114,10 +184,15 @@ def build(
     summary = _build_summary(space, out, cache_dir, use_cache=not no_cache)
     if as_json:
         _emit(summary, True)
-        return
-    if summary["from_cache"]:
-        typer.echo(f"from the cache: all {summary['chunks']} chunks read from {summary['cache_dir']} (no IK solved)")
-    _emit({k: v for k, v in summary.items() if v is not None}, False)
+    else:
+        if summary["from_cache"]:
+            typer.echo(f"from the cache: all {summary['chunks']} chunks read from {summary['cache_dir']} (no IK solved)")
+        _emit({k: v for k, v in summary.items() if v is not None}, False)
+    share = space.n_reachable / max(space.grid.n_poses, 1)
+    if share < MIN_REACHABLE_SHARE:
+        causes = "; ".join(diagnose_low_reachability(rb, space))
+        _fail(f"only {space.n_reachable} of {space.grid.n_poses} poses ({100 * share:.3f} %) are reachable, under "
+              f"{100 * MIN_REACHABLE_SHARE:g} %: the space is almost empty. Likely causes: {causes}")  # fmt: skip
 
 
 def _build_summary(space: Any, out: Path, cache_dir: Optional[Path], use_cache: bool) -> dict[str, Any]:
@@ -136,7 +211,7 @@ def _build_summary(space: Any, out: Path, cache_dir: Optional[Path], use_cache: 
         "chunks_computed": ex["chunks_computed"], "cache_dir": str(root) if use_cache and root is not None else None,
         "build_seconds": None if from_cache else info["build_seconds"],
         "poses_per_s": None if from_cache else ex["poses_computed"] / max(ex["wall_seconds"], 1e-9),
-        "wall_seconds": ex["wall_seconds"],
+        "wall_seconds": ex["wall_seconds"], "licence": info.get("licence"),
     }  # fmt: skip
 
 
@@ -170,17 +245,9 @@ def query(
             _fail(f"--poses: file not found: {poses}")
         try:
             arr = np.load(poses, allow_pickle=False)
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, EOFError) as e:
             _fail(f"--poses: cannot read {poses}: {e}")
-        from reachgrasp.rotations import as_pose6
-
-        try:
-            arr = as_pose6(arr)
-        except ValueError as e:
-            _fail(f"--poses: {e}")
-        if not np.all(np.isfinite(arr)):
-            _fail("--poses: values must be finite")
-        P.append(arr)
+        P.append(_check_poses_array(arr))
     space = _load_space(path)
     allp = np.concatenate(P)
     flat, inside = space.cells(allp)
