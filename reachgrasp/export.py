@@ -20,10 +20,10 @@ single root node ``base_link`` (named after ``robot.config.base_frame``) carries
 ``R_x(-pi/2)`` that maps base-frame z to glTF y (base x stays glTF x, base y becomes glTF -z): viewers show the
 scene upright, and a node's transform relative to the root is its pose in the base frame.
 
-Arm solutions: :func:`arm_solutions` solves the core's collision-free IK (:func:`reachgrasp.kinematics.ik.solve_ik`)
-for every grasp's ``ee_pose``, with the robot's static environment and the scene's obstacles as the collision
-world (self-collision included); the target object is not in that world (the closed hand touches it), and the
-hand is checked at the open posture of the planning model, as the reachability space is.
+Arm solutions: :func:`arm_solutions` takes the planner's verified solution where a grasp carries one
+(``Grasp.arm_joint_values``), else solves the core's collision-free IK of the grasp in its scene
+(:func:`reachgrasp.grasping.verify.verify_grasps`: self-collision, every link against the robot's environment and
+the scene's obstacles, the arm against the target object, the hand at the grasp's closed posture).
 """
 
 from __future__ import annotations
@@ -231,19 +231,28 @@ def _robot_model(robot: "Robot") -> _RobotModel:
 def arm_solutions(scene: "Scene", result: "PlanResult", settings: Any = None) -> list[NDArray[np.float64] | None]:
     """Collision-free arm solution of each grasp of ``result`` (module docstring), None where IK finds none.
 
+    A grasp the planner verified carries its solution (``Grasp.arm_joint_values``); the others are verified here
+    with :func:`reachgrasp.grasping.verify.verify_grasps` (``settings``: IK effort, default 20 restarts x 100
+    iterations).
+
     Returns:
         one entry per grasp, in the result's order: (n_dof,) joint values (config order, rad / m) or None.
     """
-    from reachgrasp.kinematics.ik import solve_ik
+    from reachgrasp.grasping.verify import verify_grasps
 
     robot = scene.robot
-    if not result.grasps:
-        return []
-    T = np.stack([g.ee_pose.matrix() for g in result.grasps])
-    obstacles = list(getattr(robot, "environment", []) or []) + list(scene.obstacles)
-    res = solve_ik(robot, T, settings or _arm_settings(), seeds=robot.home, obstacles=obstacles,
-                   rng=np.random.default_rng(0))  # fmt: skip
-    return [res.q[i].copy() if res.success[i] else None for i in range(len(T))]
+    out: list[NDArray[np.float64] | None] = [None] * len(result.grasps)
+    todo = []
+    for k, g in enumerate(result.grasps):
+        jv = getattr(g, "arm_joint_values", None)
+        if jv and all(j in jv for j in robot.joint_names):
+            out[k] = np.array([jv[j] for j in robot.joint_names], dtype=np.float64)
+        else:
+            todo.append(k)
+    if todo:
+        for k, ik in zip(todo, verify_grasps(scene, [result.grasps[k] for k in todo], settings or _arm_settings())):
+            out[k] = None if ik.q is None else np.asarray(ik.q, dtype=np.float64).copy()
+    return out
 
 
 # -- the GLB ---------------------------------------------------------------------------------------------------

@@ -95,3 +95,14 @@ def test_plan_cli_writes_the_glb(tmp_path):
     r = CliRunner().invoke(app, ["plan", "--robot", "fetch", "--mesh", str(MUSTARD), "--object-pose", "0.75 0 0.8 0 0 0 1",
                                  "--steps", "10", "--no-progress", "--glb", str(tmp_path / "missing" / "x.glb")])  # fmt: skip
     assert r.exit_code == 2 and "--glb" in r.stderr and "Traceback" not in r.output
+
+
+def test_a_verified_grasp_keeps_the_planners_arm_solution(planned):
+    scene, res = planned
+    names = scene.robot.joint_names
+    q = np.linspace(-0.3, 0.3, len(names))
+    g0 = res.grasps[0].model_copy(update={"arm_joint_values": dict(zip(names, q.tolist()))})
+    res2 = res.model_copy(update={"grasps": [g0, *res.grasps[1:]]})
+    sols = arm_solutions(scene, res2)
+    assert np.array_equal(sols[0], q)  # taken as given, not re-solved
+    assert [s is None for s in sols[1:]] == [s is None for s in arm_solutions(scene, res)[1:]]
