@@ -64,7 +64,29 @@ def grasps():
     scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]},
                              "obstacles": [{"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0, 0, 1]}]})  # fmt: skip
     res = plan(scene, PlanRequest(steps=500, n_grasps=10, seed=1))
+    GRASPS[:] = res.grasps
     return [{"pose_in_object": g.pose_in_object.model_dump()} for g in res.grasps]
+
+
+GRASPS: list = []  # the planned Grasp objects (closed dofs), for the whole-robot verification
+
+
+def _verified_count(ctx, base) -> int:
+    """Grasps whose whole-robot collision-free IK (core verification: closed hand, obstacles, arm against the
+    object) succeeds from ``base``, the scene rebuilt in that base's frame."""
+    from reachgrasp.grasping.verify import verify_grasps
+    from reachgrasp.models import Pose
+
+    T_bw = np.linalg.inv(base_transform(*base))
+    T_bo = T_bw @ _T_world_object()
+    obstacles = []
+    for ob in _table_world():
+        T = T_bw @ validate(Pose, ob["pose"]).matrix()
+        obstacles.append({**ob, "pose": Pose.from_matrix(T).model_dump()})
+    scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": Pose.from_matrix(T_bo).model_dump()},
+                             "obstacles": obstacles, "sdf": None})  # fmt: skip
+    moved = [g.model_copy(update={"ee_pose": Pose.from_matrix(T_bo @ g.pose_in_object.matrix() @ ctx.T_palm_ee)}) for g in GRASPS]
+    return sum(r.success for r in verify_grasps(scene, moved))
 
 
 def _request(grasps, **kw):
@@ -91,6 +113,7 @@ def test_top_base_has_a_collision_free_ik_solution_and_a_far_base_has_none(ctx, 
     top = res.bases[0]
     assert top.n_reachable > 0 and top.embedded
     assert _ik_count(ctx, grasps, (top.x, top.y, top.yaw)) >= 1
+    assert _verified_count(ctx, (top.x, top.y, top.yaw)) >= 1
     x, y, _, _ = OBJ_WORLD
     far = (x - 3.0, y, 0.0)  # 3 m from the object, facing it
     assert _ik_count(ctx, grasps, far) == 0
