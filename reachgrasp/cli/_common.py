@@ -8,10 +8,12 @@ from typing import Any, Callable, NoReturn
 
 import typer
 
-__all__ = ["fail", "PLANNERS", "OPTION_OF_FIELD", "fail_for", "progress_bar"]
+__all__ = ["fail", "PLANNERS", "ENERGIES", "OPTION_OF_FIELD", "fail_for", "progress_bar", "read_list_file"]
 
-PLANNERS = ("sa-ours", "sa-cp")
+PLANNERS = ("reachgrasp", "sa-ours", "sa-cp")
 """The planners of :func:`reachgrasp.plan` (the evaluation adds embedded variants)."""
+ENERGIES = ("sa-ours", "sa-cp")
+"""The energies :func:`reachgrasp.rank` scores with."""
 OPTION_OF_FIELD = {
     "robot": "--robot",
     "object.mesh": "--mesh",
@@ -66,3 +68,26 @@ def progress_bar(enabled: bool) -> tuple[Callable[[str, float], None] | None, Ca
             b.close()
 
     return on_progress, close
+
+
+def read_list_file(path: Any, option: str, key: str, non_empty: bool = False) -> list[Any]:
+    """A JSON (or, by suffix, TOML) file holding a list or ``{key: [...]}`` -> the list; else a one-line error."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        fail(f"{option}: file not found: {path}")
+    try:
+        if path.suffix.lower() == ".toml":
+            import tomllib
+
+            data: Any = tomllib.loads(path.read_text())
+        else:
+            data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        fail(f"{option}: cannot parse {path} ({e})")
+    items = data.get(key) if isinstance(data, dict) else data
+    if not isinstance(items, list) or (non_empty and not items):
+        fail(f"{option}: {path}: expected a {'non-empty ' if non_empty else ''}list or an object with a {key!r} list")
+    return items

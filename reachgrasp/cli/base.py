@@ -14,7 +14,7 @@ from typing import Any, Optional
 
 import typer
 
-from reachgrasp.cli._common import fail as _fail, fail_for
+from reachgrasp.cli._common import fail as _fail, fail_for, read_list_file
 
 OPTION_OF_FIELD = {
     "robot": "--robot",
@@ -55,16 +55,7 @@ def _numbers(text: Optional[str], option: str, count: int) -> Optional[list[floa
 
 
 def _grasps(path: Path) -> list[Any]:
-    if not path.is_file():
-        _fail(f"--grasps: file not found: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        _fail(f"--grasps: cannot parse JSON ({e})")
-    items = data.get("grasps") if isinstance(data, dict) else data
-    if not isinstance(items, list) or not items:
-        _fail("--grasps: expected a non-empty JSON list of grasps (pose_in_object) or a `plan --json` output")
-    return items
+    return read_list_file(path, "--grasps", "grasps", non_empty=True)
 
 
 def base_placement_command(

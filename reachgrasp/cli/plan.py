@@ -13,27 +13,14 @@ from typing import Any, Optional
 
 import typer
 
-from reachgrasp.cli._common import PLANNERS, fail as _fail, fail_for, progress_bar
+from reachgrasp.cli._common import ENERGIES, fail as _fail, fail_for, progress_bar, read_list_file
 
 EMBEDDINGS = ("none", "paper", "hand", "arm")
 HAND_DOCS = "README.md, section 'The [hand] section'"
 
 
 def _read_obstacles(path: Path) -> list[Any]:
-    if not path.is_file():
-        _fail(f"--obstacles: file not found: {path}")
-    try:
-        if path.suffix.lower() == ".toml":
-            import tomllib
-
-            data: Any = tomllib.loads(path.read_text())
-        else:
-            data = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        _fail(f"--obstacles: cannot parse {path} ({e})")
-    items = data.get("obstacles") if isinstance(data, dict) else data
-    if not isinstance(items, list):
-        _fail(f"--obstacles: {path}: expected an 'obstacles' list")
+    items = read_list_file(path, "--obstacles", "obstacles")
     out = []
     for ob in items:  # mesh paths relative to the obstacles file
         if isinstance(ob, dict) and ob.get("type") == "mesh":
@@ -229,17 +216,9 @@ def rank_command(
     """Rank given grasps by the planner's energy (batched), optionally keeping only reachable ones."""
     from reachgrasp.errors import ReachgraspError
 
-    if energy not in PLANNERS:
-        _fail(f"--energy: unknown energy {energy!r}; choose one of {list(PLANNERS)}")
-    if not grasps.is_file():
-        _fail(f"--grasps: file not found: {grasps}")
-    try:
-        data = json.loads(grasps.read_text())
-    except (OSError, ValueError) as e:
-        _fail(f"--grasps: cannot parse JSON ({e})")
-    items = data.get("grasps") if isinstance(data, dict) else data
-    if not isinstance(items, list):
-        _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
+    if energy not in ENERGIES:
+        _fail(f"--energy: unknown energy {energy!r}; choose one of {list(ENERGIES)}")
+    items = read_list_file(grasps, "--grasps", "grasps")
     cfg = _robot_config(robot)
     if not cfg.has_hand:
         if cfg.T_ee_tcp is None:
