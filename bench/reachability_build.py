@@ -150,7 +150,7 @@ def main(
 ) -> None:
     from reachgrasp.kinematics.ik import IKSettings, IKSolver
     from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, build_reachability
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
     from reachgrasp.rotations import as_transforms
 
     rb = load_robot(robot, group)

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from reachgrasp.evaluation import sdf_eval as ev  # noqa: E402
 from reachgrasp.obstacles import load_obstacles  # noqa: E402
 from reachgrasp.reachability.space import ReachabilitySpace  # noqa: E402
-from reachgrasp.kinematics.robot import load_robot  # noqa: E402
+from reachgrasp.resources import load_robot  # noqa: E402
 
 
 def _f(v: object) -> str:

@@ -23,7 +23,7 @@ _NAMES = {
     "Scene": "scene",
     "Resources": "resources", "default_resources": "resources",
     "plan": "grasping.planner", "rank": "grasping.planner", "PlanCancelled": "grasping.planner",
-    "load_robot": "kinematics.robot",
+    "load_robot": "resources",
     "ReachabilitySpace": "reachability.space", "ReachabilitySDF": "reachability.sdf",
     "scene_sdf": "reachability.scene_field", "sdf_cache_key": "reachability.scene_field",
     "warmup": "warmup",

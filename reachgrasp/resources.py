@@ -13,7 +13,7 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Callable, Hashable, TypeVar
 
-__all__ = ["Resources", "default_resources", "LRUCache"]
+__all__ = ["Resources", "default_resources", "load_robot", "LRUCache"]
 
 T = TypeVar("T")
 DEFAULT_SPACE_NAME = "paper"
@@ -148,3 +148,9 @@ def default_resources() -> Resources:
         if _DEFAULT is None:
             _DEFAULT = Resources()
         return _DEFAULT
+
+
+def load_robot(name_or_path: str | Path, group: str | None = None) -> Any:
+    """The :class:`~reachgrasp.kinematics.robot.Robot` for a name or ``robot.toml`` path, loaded once per process
+    (through :func:`default_resources`; pass a :class:`Resources` around where the caller owns the cache)."""
+    return default_resources().robot(str(name_or_path), group)

@@ -93,7 +93,7 @@ def grasp_cells(setup: Setup) -> tuple[np.ndarray, np.ndarray]:
     """(hand point, ee position) of every reachable cell of the shipped space whose ee is above the table."""
     from reachgrasp.grasping.hand import Hand
     from reachgrasp.reachability.space import ReachabilitySpace
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
     from reachgrasp.rotations import pose6_to_matrix
 
     robot = load_robot(setup.robot)

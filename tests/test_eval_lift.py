@@ -15,7 +15,7 @@ from reachgrasp.evaluation.ground_truth import grasp_from_palm  # noqa: E402
 from reachgrasp.evaluation.lift import build_lift_model, simulate_lift, ycb_mass  # noqa: E402
 from reachgrasp.grasping.objects import GraspObject  # noqa: E402
 from reachgrasp.obstacles import Box  # noqa: E402
-from reachgrasp.kinematics.robot import load_robot  # noqa: E402
+from reachgrasp.resources import load_robot  # noqa: E402
 from reachgrasp.scene import Scene  # noqa: E402
 
 TABLE_TOP = 0.72

@@ -11,7 +11,7 @@ from reachgrasp.kinematics.collision import FREE, CollisionChecker  # noqa: E402
 from reachgrasp.kinematics.robot_world import as_geometry_list  # noqa: E402
 from reachgrasp.evaluation.motion import MotionChecker, plan_arm_motion  # noqa: E402
 from reachgrasp.obstacles import Box  # noqa: E402
-from reachgrasp.kinematics.robot import load_robot  # noqa: E402
+from reachgrasp.resources import load_robot  # noqa: E402
 
 Q_FORWARD = np.array([0.0, 0.3, 0.0, -1.2, 0.0, 0.9, 0.0])  # Fetch arm stretched forward, hand ~0.75 m out
 

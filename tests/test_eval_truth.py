@@ -12,7 +12,7 @@ from reachgrasp.evaluation.ground_truth import grasp_from_palm, grasp_ik
 from reachgrasp.kinematics.ik import pose_errors
 from reachgrasp.grasping.objects import GraspObject
 from reachgrasp.obstacles import Box
-from reachgrasp.kinematics.robot import load_robot
+from reachgrasp.resources import load_robot
 from reachgrasp.scene import Scene
 
 PALM_TO_PADS = 0.167  # m along the Fetch palm's +x (approach) from wrist_roll_link to the finger pads' centre

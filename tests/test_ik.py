@@ -12,7 +12,7 @@ from reachgrasp.kinematics.collision import checker_for
 from reachgrasp.kinematics.ik import IKSettings, IKSolver, Reason, arm_collides, ik_one, pose_errors, solve_ik
 from reachgrasp.kinematics.chain import fk
 from reachgrasp.obstacles import Box
-from reachgrasp.kinematics.robot import load_robot
+from reachgrasp.resources import load_robot
 from reachgrasp.rotations import pose6_to_matrix
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from reachgrasp.reachability.grid import GRID_PRESETS
 from reachgrasp.kinematics.chain import fk, fk_jacobian, reach_bounds
-from reachgrasp.kinematics.robot import load_robot
+from reachgrasp.resources import load_robot
 from reachgrasp.rotations import matrix_to_rpy, pose6_to_matrix, rpy_to_matrix
 
 CASES = [("fetch", None), ("fetch", "arm_with_torso"), ("staubli_barrett", None)]

@@ -143,7 +143,7 @@ def test_bare_arm_onboarded(bare, tmp_path):
     assert 0.1 < info["n_reachable"] / info["n_poses"] < 0.9 and info["licence"] == "Apache-2.0"
     r = _cli("reachability", "info", out, "--json")
     assert json.loads(r.stdout)["licence"] == "Apache-2.0"
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
     from reachgrasp.reachability.space import ReachabilitySpace
 
     robot = load_robot(bare)
@@ -199,7 +199,7 @@ def test_barrett_on_tx60l_worked_example(tmp_path):
     r = _build(d, out, tmp_path / "cache")
     assert r.exit_code == 0, r.output
     from reachgrasp.grasping.hand import Hand
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
     from reachgrasp.reachability.space import ReachabilitySpace
 
     robot = load_robot(d)

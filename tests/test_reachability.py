@@ -23,7 +23,7 @@ from reachgrasp.reachability.space import (
     build_reachability,
     chunk_key,
 )
-from reachgrasp.kinematics.robot import load_robot
+from reachgrasp.resources import load_robot
 
 PI = math.pi
 SMALL = GridSpec((0.3, -0.3, 0.5, -PI, -PI, -PI), (0.9, 0.3, 1.1, PI, PI, PI), (0.2, 0.2, 0.2, PI, PI / 2, PI / 2))

@@ -17,7 +17,7 @@ from reachgrasp.reachability.grid import GridSpec
 from reachgrasp.kinematics.ik import IKSettings
 from reachgrasp.obstacles import Box, load_obstacles
 from reachgrasp.reachability.space import build_reachability
-from reachgrasp.kinematics.robot import load_robot
+from reachgrasp.resources import load_robot
 
 PI = math.pi
 # In front of Fetch's shoulder: a mix of reachable and unreachable cells (3 x 3 x 3 x 2 x 4 x 4 = 864 cells).

@@ -86,7 +86,7 @@ def _rank_tcp(cfg: Any, robot: str, mesh: Path, object_pose: str, items: list, o
         _fail(f"--object-pose: {e.reason}")
     if not mesh.is_file():
         _fail(f"--mesh: file not found: {mesh}")
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
 
     try:
         rb = load_robot(robot)

@@ -103,7 +103,8 @@ def _check_poses_array(arr: Any, option: str = "--poses") -> Any:
 
 def _load_robot(robot: str, group: Optional[str]) -> Any:
     from reachgrasp.errors import ReachgraspError
-    from reachgrasp.kinematics.robot import RobotConfigError, load_robot
+    from reachgrasp.kinematics.robot import RobotConfigError
+    from reachgrasp.resources import load_robot
 
     try:
         return load_robot(robot, group=group)

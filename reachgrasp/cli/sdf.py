@@ -176,7 +176,8 @@ def plot(
 
 
 def _load_robot(name: str) -> Any:
-    from reachgrasp.kinematics.robot import RobotConfigError, load_robot
+    from reachgrasp.kinematics.robot import RobotConfigError
+    from reachgrasp.resources import load_robot
 
     try:
         return load_robot(name)

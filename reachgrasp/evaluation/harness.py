@@ -369,7 +369,7 @@ def _init_worker(robot_name: str, backends: Backends) -> None:
     # One robot model per worker process (load_robot caches it; scenes reuse it).
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if backends.build_scene is _real_build_scene:
-        from reachgrasp.kinematics.robot import load_robot
+        from reachgrasp.resources import load_robot
 
         load_robot(robot_name)
     _WORKER["cache"] = SceneCache(backends)

@@ -4,7 +4,7 @@ from reachgrasp._lazy import lazy_exports
 
 _NAMES = {
     "Robot": "robot", "RobotConfig": "robot", "RobotConfigError": "robot", "find_robot_config": "robot",
-    "load_robot": "robot", "robots_dirs": "robot",
+    "robots_dirs": "robot",
     "Chain": "chain", "chain_of": "chain", "fk": "chain", "fk_jacobian": "chain", "reach_bounds": "chain",
     "CollisionChecker": "collision", "CollisionWorld": "collision_world",
     "IKSettings": "ik", "IKSolver": "ik", "Reason": "ik", "solve_ik": "ik",

@@ -33,7 +33,7 @@ from reachgrasp.rotations import pose6_to_matrix, pose7_to_matrix
 
 __all__ = [
     "RobotConfig", "RobotConfigError", "RobotNotFoundError", "Robot", "find_robot_config", "robots_dirs",
-    "bundled_robots_dir", "load_robot", "CONFIG_KEYS",
+    "bundled_robots_dir", "CONFIG_KEYS",
 ]  # fmt: skip
 
 CONFIG_NAME = "robot.toml"
@@ -619,11 +619,3 @@ def _to_convex_hulls(geom: Any, keep: set[str], frames: Any) -> None:
             g.buildConvexHull(True, "Qt")
             obj.geometry = g.convex
 
-
-def load_robot(name_or_path: str | Path, group: str | None = None) -> Robot:
-    """The :class:`Robot` for a name or ``robot.toml`` path, loaded once per process (through
-    :func:`reachgrasp.resources.default_resources`; pass a :class:`~reachgrasp.resources.Resources` around
-    instead where the caller owns the cache)."""
-    from reachgrasp.resources import default_resources
-
-    return default_resources().robot(str(name_or_path), group)

@@ -203,11 +203,11 @@ def solve_cells(
 
 
 def _robot(robot_or_name: "Robot | str", group: str | None) -> "Robot":
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.kinematics.robot import Robot
 
     if not isinstance(robot_or_name, str):
         return robot_or_name
-    return load_robot(robot_or_name, group=group)
+    return Robot.load(robot_or_name, group=group)
 
 
 def build_chunk(
