@@ -174,3 +174,21 @@ def test_closed_grasp_quality_degenerate_inputs():
     assert gws_quality(np.zeros((3, 6))).epsilon == -1.0
     assert gws_quality(np.zeros((20, 6))).volume == 0.0
     assert grasp_quality(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), 0.1).epsilon == -1.0
+
+
+def test_lp_prefilter_gives_the_same_verdict_as_the_hull():
+    from reachgrasp.grasping.quality import gws_quality, origin_in_hull
+
+    rng = np.random.default_rng(7)
+    verdicts = []
+    for k in range(60):
+        w = rng.normal(size=(40, 6))
+        w[:, k % 6] += rng.uniform(0.0, 2.5)  # from well inside to well outside the origin
+        fast, full = gws_quality(w), gws_quality(w, volume=True)
+        assert fast.force_closure == full.force_closure
+        if full.force_closure:
+            assert fast.epsilon == full.epsilon and fast.volume == full.volume
+        if not origin_in_hull(w):
+            assert not full.force_closure and np.isnan(fast.volume)
+        verdicts.append(full.force_closure)
+    assert 0 < sum(verdicts) < len(verdicts)

@@ -41,6 +41,7 @@ __all__ = [
     "hull_epsilon_3d",
     "GWSQuality",
     "gws_quality",
+    "origin_in_hull",
     "grasp_quality",
     "SF_MAX_DISTANCE_MM",
     "SF_MIN_COS",
@@ -545,8 +546,25 @@ class GWSQuality:
         return self.epsilon > 0.0
 
 
-def gws_quality(wrenches: ArrayLike) -> GWSQuality:
-    """Epsilon and volume of the convex hull of (M, d) wrenches (qhull with joggle, as GraspIt)."""
+def origin_in_hull(wrenches: ArrayLike) -> bool:
+    """Whether the origin lies in the closed convex hull of (M, d) wrenches: one small LP (HiGHS, ~2 ms for
+    M = 128, d = 6) instead of the hull (~15-40 ms). False proves "no force closure"; True leaves it open."""
+    from scipy.optimize import linprog
+
+    w = np.asarray(wrenches, dtype=np.float64)
+    m = len(w)
+    A = np.vstack([w.T, np.ones((1, m))])
+    b = np.r_[np.zeros(w.shape[1]), 1.0]
+    res = linprog(np.zeros(m), A_eq=A, b_eq=b, bounds=(0, None), method="highs")
+    return bool(res.status != 2)  # 2 = infeasible; anything else (solved, numerical trouble) goes to the hull
+
+
+def gws_quality(wrenches: ArrayLike, volume: bool = False) -> GWSQuality:
+    """Epsilon and volume of the convex hull of (M, d) wrenches (qhull with joggle, as GraspIt).
+
+    Unless ``volume`` is asked for, wrenches whose hull cannot contain the origin (:func:`origin_in_hull` is
+    False: no force closure) skip the hull; their volume is then NaN (not computed). The epsilon verdict is the
+    same either way."""
     from scipy.spatial import ConvexHull, QhullError
 
     w = np.asarray(wrenches, dtype=np.float64)
@@ -555,6 +573,8 @@ def gws_quality(wrenches: ArrayLike) -> GWSQuality:
     scale = float(np.linalg.norm(w, axis=1).max())
     if scale == 0.0:
         return GWSQuality(-1.0, 0.0)
+    if not volume and not origin_in_hull(w):
+        return GWSQuality(-1.0, float("nan"))
     try:
         hull = ConvexHull(w, qhull_options="QJ")
     except (QhullError, ValueError):
@@ -573,15 +593,18 @@ def grasp_quality(
     radius: float,
     mu: float | ArrayLike = 0.4,
     edges: ArrayLike = FRICTION_EDGES_PCWF,
+    volume: bool = False,
 ) -> GWSQuality:
     """Ferrari–Canny epsilon (L1) and volume of a closed grasp from its real contacts.
 
     ``positions`` (M, 3), ``normals`` (M, 3) (out of the hand, into the object), ``center`` the object CoG and
     ``radius`` its max radius, all in one frame and length unit. Defaults follow GraspIt's real contacts: point
     contacts with friction (8 edges), mu = 0.4 (plastic or wood on an imported object, which defaults to wood).
+    ``volume``: always compute the hull volume (else it is NaN for grasps without force closure, see
+    :func:`gws_quality`).
     """
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(p) == 0:
         return GWSQuality(-1.0, 0.0)
     w = edge_wrenches(p, normals, mu, np.asarray(edges, dtype=np.float64), center, radius)
-    return gws_quality(w)
+    return gws_quality(w, volume=volume)
