@@ -13,27 +13,14 @@ from typing import Any, Optional
 
 import typer
 
-from reachgrasp.cli._common import PLANNERS, fail as _fail, fail_for, progress_bar
+from reachgrasp.cli._common import ENERGIES, fail as _fail, fail_for, progress_bar, read_list_file
 
 EMBEDDINGS = ("none", "paper", "hand", "arm")
 HAND_DOCS = "README.md, section 'The [hand] section'"
 
 
 def _read_obstacles(path: Path) -> list[Any]:
-    if not path.is_file():
-        _fail(f"--obstacles: file not found: {path}")
-    try:
-        if path.suffix.lower() == ".toml":
-            import tomllib
-
-            data: Any = tomllib.loads(path.read_text())
-        else:
-            data = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        _fail(f"--obstacles: cannot parse {path} ({e})")
-    items = data.get("obstacles") if isinstance(data, dict) else data
-    if not isinstance(items, list):
-        _fail(f"--obstacles: {path}: expected an 'obstacles' list")
+    items = read_list_file(path, "--obstacles", "obstacles")
     out = []
     for ob in items:  # mesh paths relative to the obstacles file
         if isinstance(ob, dict) and ob.get("type") == "mesh":
@@ -99,7 +86,7 @@ def _rank_tcp(cfg: Any, robot: str, mesh: Path, object_pose: str, items: list, o
         _fail(f"--object-pose: {e.reason}")
     if not mesh.is_file():
         _fail(f"--mesh: file not found: {mesh}")
-    from reachgrasp.kinematics.robot import load_robot
+    from reachgrasp.resources import load_robot
 
     try:
         rb = load_robot(robot)
@@ -159,6 +146,7 @@ def plan_command(
     pregrasp_distance: float = typer.Option(0.10, "--pregrasp-distance", help="Pre-grasp: the palm backed off along the approach by this distance (m)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    glb: Optional[Path] = typer.Option(None, "--glb", help="Also write the scene as glTF binary: robot, arm per grasp (IK), object, obstacles, hands named grasp_00... (base frame, m; root node turns z-up into glTF's y-up)."),
 ) -> None:
     """Plan grasps with simulated annealing (GraspIt! eigengrasp planner) and print them in rank order (SDF-reachable first for sa-ours, then closed force closure, then energy)."""
     from reachgrasp.errors import ReachgraspError
@@ -174,6 +162,8 @@ def plan_command(
                                      "pregrasp_distance": pregrasp_distance}, "request")  # fmt: skip
     except ReachgraspError as e:
         fail_for(e)
+    if glb is not None and not glb.parent.is_dir():
+        _fail(f"--glb: directory not found: {glb.parent}")
     scene = _scene(robot, mesh, object_pose, obstacles, sdf, need_sdf=planner in ("sa-ours", "reachgrasp"), embedding=embedding)
     from reachgrasp.grasping.planner import plan
 
@@ -193,7 +183,21 @@ def plan_command(
                      f"{_fmt(g.epsilon, '8.4f', '    -   ')}  {_fmt(g.volume, '9.3e', '    -    ')}  {p}")  # fmt: skip
     if res.shortfall_reason:
         lines.append(f"note: {res.shortfall_reason}")
+    if glb is not None:
+        _write_glb(glb, scene, res)
     _emit(res.model_dump(mode="json"), as_json, lines)
+
+
+def _write_glb(path: Path, scene: Any, res: Any) -> None:
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.export import scene_glb
+
+    try:
+        path.write_bytes(scene_glb(scene, res))
+    except ReachgraspError as e:
+        fail_for(e)
+    except OSError as e:
+        _fail(f"--glb: cannot write {path} ({e.strerror})")
 
 
 def rank_command(
@@ -212,17 +216,9 @@ def rank_command(
     """Rank given grasps by the planner's energy (batched), optionally keeping only reachable ones."""
     from reachgrasp.errors import ReachgraspError
 
-    if energy not in PLANNERS:
-        _fail(f"--energy: unknown energy {energy!r}; choose one of {list(PLANNERS)}")
-    if not grasps.is_file():
-        _fail(f"--grasps: file not found: {grasps}")
-    try:
-        data = json.loads(grasps.read_text())
-    except (OSError, ValueError) as e:
-        _fail(f"--grasps: cannot parse JSON ({e})")
-    items = data.get("grasps") if isinstance(data, dict) else data
-    if not isinstance(items, list):
-        _fail("--grasps: expected a JSON list of grasps or an object with a 'grasps' list")
+    if energy not in ENERGIES:
+        _fail(f"--energy: unknown energy {energy!r}; choose one of {list(ENERGIES)}")
+    items = read_list_file(grasps, "--grasps", "grasps")
     cfg = _robot_config(robot)
     if not cfg.has_hand:
         if cfg.T_ee_tcp is None:
