@@ -73,7 +73,8 @@ def _finite(values: Any, what: str) -> list[float]:
 
 
 class Pose(BaseModel):
-    """A rigid pose: ``position`` (m) and unit ``quaternion_xyzw`` (scalar last)."""
+    """A rigid pose: ``position`` (m) and unit ``quaternion_xyzw`` (scalar last). On input a 7-list
+    ``[x, y, z, qx, qy, qz, qw]`` or a 6-list ``[x, y, z, roll, pitch, yaw]`` (rad) is accepted too."""
 
     model_config = ConfigDict(
         frozen=True,

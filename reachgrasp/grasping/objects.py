@@ -540,7 +540,8 @@ def _load_mesh(source: Any, file_type: str, label: str, scale: float, field: str
     if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
         raise MeshError(f"scale must be a finite number > 0, got {scale!r}", field)
     try:
-        m = trimesh.load(source, file_type=file_type, force="mesh", process=True)
+        # process=False first: trimesh's processing silently drops non-finite vertices, which must be refused
+        m = trimesh.load(source, file_type=file_type, force="mesh", process=False)
     except (ImportError, UnicodeError):  # text loaders fall back to optional charset detection on binary junk
         raise MeshError(f"cannot read mesh: {label} is not a valid {file_type.upper()} file", field) from None
     except Exception as e:  # trimesh raises many types for bad files
@@ -548,6 +549,9 @@ def _load_mesh(source: Any, file_type: str, label: str, scale: float, field: str
         raise MeshError(f"cannot read mesh: {label} is not a valid {file_type.upper()} file ({why})", field) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
         raise MeshError(f"cannot read mesh: {label}: empty mesh (no triangles)", field)
+    if not np.all(np.isfinite(np.asarray(m.vertices))):
+        raise MeshError(f"cannot read mesh: {label}: non-finite vertex coordinates (NaN or inf)", field)
+    m.process(validate=False)  # merge duplicate vertices, drop unreferenced ones (what process=True does)
     if scale != 1.0:
         m.apply_scale(scale)
     return m
