@@ -73,10 +73,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     install_handlers(app)
 
-    from .routes import health, jobs, meshes, rank, robots, scenes
+    from fastapi.staticfiles import StaticFiles
 
-    for r in (robots.router, meshes.router, scenes.router, jobs.router, rank.router, health.router):
+    from reachgrasp.viewer import STATIC_DIR
+
+    from .routes import health, jobs, meshes, rank, robots, scenes, view
+
+    for r in (robots.router, meshes.router, scenes.router, jobs.router, rank.router, view.router, health.router):
         app.include_router(r)
+    app.mount(view.VIEWER_STATIC, StaticFiles(directory=STATIC_DIR), name="viewer-static")
 
     keys = [k.encode() for k in settings.api_keys]
 

@@ -271,3 +271,33 @@ def reachability_png(spec_json: dict[str, Any], z: float, roll: float, pitch: fl
         return {"error": _core_problem(e)}
     except Exception as e:  # noqa: BLE001
         return {"error": _internal(e)}
+
+
+def scene_glb(spec_json: dict[str, Any], result_json: dict[str, Any]) -> dict[str, Any]:
+    """A finished plan's scene as one GLB (:func:`reachgrasp.export.scene_glb`): ``{"glb": bytes}``."""
+    import reachgrasp
+    from reachgrasp.export import scene_glb as export_glb
+    from reachgrasp.models import PlanResult, SceneSpec
+
+    try:
+        scene, _ = _scene(SceneSpec.model_validate(spec_json))
+        return {"glb": export_glb(scene, PlanResult.model_validate(result_json))}
+    except reachgrasp.ReachgraspError as e:
+        return {"error": _core_problem(e)}
+    except Exception as e:  # noqa: BLE001
+        return {"error": _internal(e)}
+
+
+def base_placement(request_json: dict[str, Any]) -> dict[str, Any]:
+    """Base placement (:func:`reachgrasp.base_placement.plan_base_placement`): ``{"result": ..., "png": bytes}``."""
+    import reachgrasp
+    from reachgrasp.base_placement import BasePlacementRequest, heatmap_png, plan_base_placement
+
+    try:
+        req = BasePlacementRequest.model_validate(request_json)
+        res = plan_base_placement(req, resources=_STATE["resources"], meshes=_mesh_source)
+        return {"result": res.model_dump(mode="json"), "png": heatmap_png(res)}
+    except reachgrasp.ReachgraspError as e:
+        return {"error": _core_problem(e)}
+    except Exception as e:  # noqa: BLE001
+        return {"error": _internal(e)}
