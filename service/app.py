@@ -49,13 +49,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
         storage = Storage(settings.data_dir)
         metrics = Metrics()
-        backend = EmbeddedBackend(settings, storage, metrics)
+        if settings.redis_url:  # Dramatiq workers on Redis (the workers package); else the embedded runners
+            from .jobs.redis_backend import RedisJobBackend
+
+            backend: Any = RedisJobBackend(settings, storage, metrics)
+        else:
+            backend = EmbeddedBackend(settings, storage, metrics)
         state = AppState(settings=settings, storage=storage, backend=backend, metrics=metrics,
                          resources=reachgrasp.Resources())
         app.state.reachgrasp = state
         backend.start()
         threading.Thread(target=_warm_api_resources, args=(state,), name="warm-api", daemon=True).start()
-        log.info("reachgrasp service: data in %s, %d runner(s)", settings.data_dir, settings.workers)
+        log.info("reachgrasp service: data in %s, %s", settings.data_dir,
+                 "workers on Redis" if settings.redis_url else f"{settings.workers} runner(s)")
         try:
             yield
         finally:

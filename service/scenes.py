@@ -64,7 +64,8 @@ def sdf_cached(state: AppState, spec: SceneSpec, key: str) -> bool:
     """Whether planning the scene needs no field build: no embedding, or the embedded field is on disk."""
     if spec.sdf is None or spec.embedding == "none" or not spec.obstacles:
         return True
-    return state.storage.has_sdf(key)
+    backend_cached = getattr(state.backend, "sdf_cached", None)  # the Redis backend's shared field cache
+    return bool(backend_cached(key)) if backend_cached is not None else state.storage.has_sdf(key)
 
 
 def load_scene(state: AppState, scene_id: str, field: str = "scene_id", status: int = 404) -> tuple[SceneSpec, dict[str, Any]]:

@@ -11,7 +11,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, field_validator
+from pydantic import AliasChoices, Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 __all__ = ["Settings", "default_data_dir"]
@@ -46,6 +46,10 @@ class Settings(BaseSettings):
     max_steps: int = Field(200_000, ge=1, description="Largest `steps` of a plan request (422 beyond).")
     max_n_grasps: int = Field(200, ge=1, description="Largest `n_grasps` of a plan request (422 beyond).")
     max_timeout_s: float = Field(3600.0, gt=0, description="Largest `timeout_s`; also the time limit of a job without one.")
+    redis_url: str | None = Field(
+        None, validation_alias=AliasChoices("REDIS_URL", "REACHGRASP_REDIS_URL"),
+        description="Redis of the worker backend (`reachgrasp worker`); unset = the embedded runners. "
+                    "Read from `REDIS_URL` (or `REACHGRASP_REDIS_URL`).")
     max_attempts: int = Field(2, ge=1, description="Runs of a job interrupted by a server restart or a runner crash.")
     retry_after_s: int = Field(1, ge=0, description="`Retry-After` (s) sent with 202 responses.")
     page_size: int = Field(50, ge=1, le=1000, description="Default page size of `GET /v1/jobs`.")

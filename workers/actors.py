@@ -1,0 +1,89 @@
+"""The Dramatiq actors; ``dramatiq workers.actors --processes N --threads 1`` (or ``reachgrasp worker``) runs them.
+
+Importing this module sets Dramatiq's global broker to the Redis broker of ``REDIS_URL`` (:mod:`workers.broker`)
+and, unless ``dramatiq_queue_prefetch`` is set, a prefetch of 1 (CPU-bound work: a worker holds one message at a
+time, so a killed worker strands at most that one, and queued messages wait where any worker can take them).
+Each worker process warms up once at boot (:func:`workers.tasks.boot`) before it takes a message.
+
+Actors (all ``max_retries=0``: the job store, not Dramatiq's retries, decides re-runs; a message whose worker died
+is redelivered by the broker and claimed again):
+
+* ``plan_grasps(job_id, spec_json, request_json, created_at, timeout_s)``: one plan job; its time limit is the
+  message's ``time_limit`` option (the request's ``timeout_s`` plus a grace), mapped to a ``failed`` job.
+* ``prepare_mesh(mesh_id)``: an uploaded mesh's distance field, stored once per mesh id.
+* ``build_scene_sdf(spec_json)``: a scene's obstacle-embedded field into the Redis cache.
+* ``run_call(call_id, fn, args)``: ranking and slice images; the reply goes to a Redis list the API waits on.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any
+
+import dramatiq
+import dramatiq.worker
+from dramatiq.middleware import Middleware, TimeLimitExceeded
+
+from .broker import make_broker
+from .settings import QUEUE, WorkerSettings
+
+__all__ = ["broker", "plan_grasps", "prepare_mesh", "build_scene_sdf", "run_call", "TIME_LIMIT_GRACE_S"]
+
+log = logging.getLogger("workers")
+
+TIME_LIMIT_GRACE_S = 30.0
+"""Beyond a job's ``timeout_s``: the planner stops itself at the timeout; the broker's limit catches the rest."""
+CALL_TIME_LIMIT_S = 300.0
+
+if not os.environ.get("dramatiq_queue_prefetch"):
+    dramatiq.worker.QUEUE_PREFETCH = 1  # read when the worker is constructed, after this import
+
+SETTINGS = WorkerSettings()
+
+
+class WarmBoot(Middleware):
+    """Warm the process up once, after the broker is loaded and before the worker threads start."""
+
+    def after_process_boot(self, broker: Any) -> None:
+        from . import tasks
+
+        tasks.boot(SETTINGS, broker)
+
+
+broker = make_broker(SETTINGS)
+broker.add_middleware(WarmBoot())
+dramatiq.set_broker(broker)
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int((3600 + TIME_LIMIT_GRACE_S) * 1000))
+def plan_grasps(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any], created_at: float,
+                timeout_s: float) -> None:
+    from . import tasks
+
+    tasks.run_plan(job_id, spec_json, request_json, created_at, timeout_s, time_limited=TimeLimitExceeded)
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int(CALL_TIME_LIMIT_S * 1000))
+def prepare_mesh(mesh_id: str) -> None:
+    from . import tasks
+
+    out = tasks.prepare_mesh(mesh_id)
+    if out["error"]:
+        log.error("preparing mesh %s failed: %s", mesh_id, out["error"]["detail"])
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int(CALL_TIME_LIMIT_S * 1000))
+def build_scene_sdf(spec_json: dict[str, Any]) -> None:
+    from . import tasks
+
+    out = tasks.build_scene_sdf(spec_json)
+    if out["error"]:
+        log.error("building a scene field failed: %s", out["error"]["detail"])
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int(CALL_TIME_LIMIT_S * 1000))
+def run_call(call_id: str, fn: str, args: list[Any]) -> None:
+    from . import tasks
+
+    tasks.run_call(call_id, fn, args)

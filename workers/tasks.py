@@ -1,0 +1,415 @@
+"""What a worker process does: warm up once, beat, and run the actors' work (plans, meshes, fields, calls).
+
+One process holds one :class:`reachgrasp.Resources` (robots, base fields, prepared objects) for its life, loaded
+and warmed at boot (:func:`boot`), never per job. Scene fields are not kept in the process: every job reads its
+field from the Redis cache (:class:`workers.sdf_cache.SDFCache`), so all workers share one copy and a flushed or
+corrupt entry is rebuilt once. Job outcomes go to the Redis job store; results to the data directory.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import logging
+import os
+import tempfile
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+import redis as redis_lib
+
+from . import keys
+from .broker import beat
+from .datadir import DataDir
+from .sdf_cache import SDFCache
+from .settings import WorkerSettings
+from .store import JobStore
+
+__all__ = ["boot", "run_plan", "prepare_mesh", "build_scene_sdf", "run_call", "state"]
+
+log = logging.getLogger("workers")
+
+PROBLEM_TYPE = "https://reachgrasp.dev/problems/"  # the API's problem type prefix (service.problems)
+PROGRESS_EVERY_S = 0.2
+STOP_CHECK_EVERY_S = 0.1
+RETRY_FOR_S = 600.0  # how long an outcome write waits for Redis to come back
+REPLY_TTL_S = 120
+
+_STATE: dict[str, Any] = {}
+
+
+def state() -> dict[str, Any]:
+    """This process's state (``settings``, ``redis``, ``store``, ``cache``, ``data``, ``resources``, ``info``)."""
+    if "store" not in _STATE:
+        _open(WorkerSettings())
+    return _STATE
+
+
+def _open(settings: WorkerSettings) -> None:
+    r = redis_lib.Redis.from_url(settings.redis_url, socket_connect_timeout=2, socket_timeout=10,
+                                 health_check_interval=5)
+    data = DataDir(settings.data_dir)
+    os.environ["REACHGRASP_CACHE"] = str(data.core_cache)  # object distance fields: once per mesh id, shared
+    _STATE.update(settings=settings, redis=r, data=data, store=JobStore(r, data),
+                  cache=SDFCache(r, settings.sdf_ttl_s, settings.sdf_lock_s),
+                  info={"id": settings.worker_id, "pid": os.getpid(), "host": settings.worker_id.rsplit(":", 1)[0],
+                        "warm": False, "robots": [], "started_at": time.time(), "jobs": 0, "job": None})
+
+
+def _resources() -> Any:
+    res = _STATE.get("resources")
+    if res is None:
+        res = _STATE["resources"] = _job_resources()
+    return res
+
+
+def _job_resources() -> Any:
+    """Resources whose scene fields are never kept: ``sdf(key, build)`` answers the field this job read from the
+    Redis cache, else builds it (robots, base fields and objects stay cached as usual)."""
+    import reachgrasp
+
+    class JobResources(reachgrasp.Resources):  # type: ignore[misc,name-defined]
+        def __init__(self) -> None:
+            super().__init__()
+            self.job_fields: dict[str, Any] = {}
+
+        def sdf(self, key: str, build: Callable[[], Any]) -> Any:
+            f = self.job_fields.get(key)
+            return f if f is not None else build()
+
+    return JobResources()
+
+
+# -- boot and heartbeat -------------------------------------------------------------------------------------------
+def boot(settings: WorkerSettings, broker: Any) -> None:
+    """Process start: open the stores, start beating, load the robots and warm up (compile kernels) once."""
+    _open(settings)
+    threading.Thread(target=_beat_forever, args=(broker,), name="heartbeat", daemon=True).start()
+    import reachgrasp
+
+    t = time.perf_counter()
+    res = _resources()
+    reachgrasp.warmup(list(settings.warmup_robots), resources=res)
+    for name in settings.warmup_robots:
+        res.base_sdf(res.robot(name))
+    _STATE["info"].update(warm=True, robots=list(settings.warmup_robots), warmup_s=time.perf_counter() - t)
+    log.info("worker %s warm in %.1f s", settings.worker_id, time.perf_counter() - t)
+    _report()
+
+
+def _report() -> None:
+    s: WorkerSettings = _STATE["settings"]
+    _STATE["redis"].set(keys.worker(s.worker_id), json.dumps(_STATE["info"]),
+                        px=int(3000 * s.worker_heartbeat_s))
+
+
+def _beat_forever(broker: Any) -> None:
+    s: WorkerSettings = _STATE["settings"]
+    every = min(s.worker_heartbeat_s, s.broker_heartbeat_s / 3)
+    while True:
+        try:
+            beat(broker)
+            _report()
+        except Exception as e:  # noqa: BLE001 - Redis away: keep trying; the broker requeues if we stay silent
+            log.debug("heartbeat failed: %r", e)
+        time.sleep(every)
+
+
+# -- problems -----------------------------------------------------------------------------------------------------
+def _problem(status: int, detail: str, field: str | None = None, slug: str = "error",
+             title: str = "Error") -> dict[str, Any]:
+    d: dict[str, Any] = {"type": PROBLEM_TYPE + slug, "title": title, "status": status, "detail": detail}
+    if field:
+        d["field"] = field
+    return d
+
+
+def _core_problem(e: Exception) -> dict[str, Any]:
+    field = getattr(e, "field", "") or None
+    reason = getattr(e, "reason", None) or str(e)
+    return _problem(422, f"{field}: {reason}" if field else reason, field, "validation", "Invalid input")
+
+
+def _internal(e: BaseException) -> dict[str, Any]:
+    log.error("worker task failed:\n%s", "".join(traceback.format_exception(e)))
+    return _problem(500, f"internal error in the worker ({type(e).__name__}: {e})", None, "internal",
+                    "Internal server error")
+
+
+def _timeout_problem(timeout_s: float) -> dict[str, Any]:
+    return _problem(422, f"timeout_s: the job exceeded its time limit of {timeout_s:g} s and was stopped",
+                    "request.timeout_s", "timeout", "Time limit exceeded")
+
+
+def _retry(fn: Callable[[], Any], what: str) -> Any:
+    """Run a Redis write, waiting (up to RETRY_FOR_S) for Redis to come back if it is away."""
+    deadline = time.monotonic() + RETRY_FOR_S
+    delay = 0.2
+    while True:
+        try:
+            return fn()
+        except (redis_lib.ConnectionError, redis_lib.TimeoutError) as e:
+            if time.monotonic() > deadline:
+                raise
+            log.warning("%s: Redis unreachable (%s); retrying", what, e)
+            time.sleep(delay)
+            delay = min(2.0, delay * 2)
+
+
+# -- meshes -------------------------------------------------------------------------------------------------------
+def _mesh_source(mesh_id: str) -> Any:
+    """A stored mesh as the core's resolver answers it: ``(bytes, file_type)``, or a Trimesh scaled to metres."""
+    data: DataDir = _STATE["data"]
+    meta = data.mesh_meta(mesh_id)
+    if meta is None:
+        from reachgrasp.errors import ReachgraspError
+
+        raise ReachgraspError("mesh", f"unknown mesh id {mesh_id}")
+    raw = data.mesh_bytes(mesh_id)
+    if float(meta.get("scale", 1.0)) == 1.0:
+        return (raw, meta["format"])
+    import trimesh
+
+    m = trimesh.load(io.BytesIO(raw), file_type=meta["format"], force="mesh", process=True)
+    m.apply_scale(float(meta["scale"]))
+    return m
+
+
+def _prepared_object(mesh_id: str) -> Any:
+    """The GraspObject of a stored mesh with its distance field (process memory; the field itself is in the
+    core's disk cache on the data volume, built once per mesh id); marks the mesh prepared."""
+    import trimesh
+
+    from reachgrasp.grasping.objects import GraspObject
+
+    def build() -> Any:
+        src = _mesh_source(mesh_id)
+        mesh = src if isinstance(src, trimesh.Trimesh) else trimesh.load(
+            io.BytesIO(src[0]), file_type=src[1], force="mesh", process=True)
+        obj = GraspObject(mesh=mesh, name=mesh_id[:12])
+        t = time.perf_counter()
+        obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the field
+        _STATE["data"].mark_prepared(mesh_id, time.perf_counter() - t)
+        return obj
+
+    return _resources().object(("service-object", mesh_id), build)
+
+
+def prepare_mesh(mesh_id: str) -> dict[str, Any]:
+    """Build (or load) a mesh's distance field; ``{"seconds", "error"}``."""
+    st = state()
+    t = time.perf_counter()
+    try:
+        _prepared_object(mesh_id)
+        return {"seconds": time.perf_counter() - t, "error": None}
+    except Exception as e:  # noqa: BLE001
+        return {"seconds": time.perf_counter() - t, "error": _internal(e)}
+    finally:
+        try:
+            st["redis"].delete(keys.preparing(mesh_id))
+        except redis_lib.RedisError:
+            pass
+
+
+def _resolver(spec: Any) -> Callable[[str], Any]:
+    target = spec.object.mesh
+
+    def resolve(ref: str) -> Any:
+        return _prepared_object(ref) if ref == target else _mesh_source(ref)
+
+    return resolve
+
+
+# -- scenes and their fields --------------------------------------------------------------------------------------
+def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
+    """The Scene of a spec with its field from the Redis cache (built once across workers on a miss); timings."""
+    import reachgrasp
+
+    res, cache = _resources(), _STATE["cache"]
+    timings: dict[str, Any] = {}
+    t = time.perf_counter()
+    resolve = _resolver(spec)
+    resolve(spec.object.mesh)
+    timings["mesh_preparation"] = time.perf_counter() - t
+    t = time.perf_counter()
+    hit: bool | None = None
+    if spec.sdf is not None and spec.embedding != "none" and spec.obstacles:
+        robot = res.robot(spec.robot)
+        key = reachgrasp.sdf_cache_key(spec, res.base_sdf(robot), robot)
+        built: dict[str, Any] = {}
+
+        def build() -> Any:
+            built["scene"] = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
+            return built["scene"].sdf
+
+        field, hit = cache.get_or_build(key, build, robot)
+        scene = built.get("scene")
+        if scene is None:
+            res.job_fields[key] = field
+            try:
+                scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
+            finally:
+                res.job_fields.pop(key, None)
+    else:
+        hit = True if spec.sdf is not None else None  # the robot's base field, loaded at warm-up
+        scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
+    timings.update(sdf=time.perf_counter() - t, sdf_cache_hit=hit)
+    return scene, timings
+
+
+def build_scene_sdf(spec_json: dict[str, Any]) -> dict[str, Any]:
+    """Make sure a scene's (obstacle-embedded) field is in the cache; ``{"hit", "seconds", "error"}``."""
+    from reachgrasp.models import SceneSpec
+
+    state()
+    t = time.perf_counter()
+    try:
+        _, timings = _scene(SceneSpec.model_validate(spec_json))
+        return {"hit": timings["sdf_cache_hit"], "seconds": time.perf_counter() - t, "error": None}
+    except Exception as e:  # noqa: BLE001
+        return {"hit": None, "seconds": time.perf_counter() - t, "error": _internal(e)}
+
+
+# -- plan jobs ----------------------------------------------------------------------------------------------------
+def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any], created_at: float,
+             timeout_s: float, time_limited: type[BaseException] | None = None) -> str:
+    """Run one plan job to its final state in the job store; returns that state (or why it did not run).
+
+    ``time_limited``: the exception the broker's time limit raises in this thread (mapped to a failed job)."""
+    import reachgrasp
+    from reachgrasp.models import PlanRequest, SceneSpec
+
+    st = state()
+    store: JobStore = st["store"]
+    s: WorkerSettings = st["settings"]
+    attempt, status = _retry(lambda: store.claim(job_id, s.worker_id, s.max_attempts), "claim")
+    if attempt == 0 or attempt == -1:
+        return status or "unknown"
+    if attempt == -3:
+        _retry(lambda: store.finish(job_id, None, "cancelled", {}), "finish")
+        return "cancelled"
+    if attempt == -2:
+        _retry(lambda: store.finish(job_id, None, "failed", {}, error=_problem(
+            500, f"the worker running this job died {s.max_attempts} time(s); not retried again", None,
+            "runner", "Runner failed")), "finish")
+        return "failed"
+    st["info"].update(job=job_id)
+    started = time.time()
+    deadline = started + timeout_s
+    timings: dict[str, Any] = {"queue_wait": max(0.0, started - created_at)}
+    last = {"t": 0.0, "phase": "", "stop_t": 0.0, "stop": False}
+
+    def progress(phase: str, fraction: float) -> None:
+        now = time.monotonic()
+        if phase != last["phase"] or now - last["t"] >= PROGRESS_EVERY_S or fraction >= 1.0:
+            last.update(t=now, phase=phase)
+            try:
+                store.put_progress(job_id, attempt, phase, fraction, started)
+            except redis_lib.RedisError as e:  # progress is advisory; the outcome write waits for Redis
+                log.debug("progress of %s not written: %r", job_id, e)
+
+    def stop_flag() -> bool:
+        now = time.monotonic()
+        if not last["stop"] and now - last["stop_t"] >= STOP_CHECK_EVERY_S:
+            last["stop_t"] = now
+            try:
+                last["stop"] = store.stop_requested(job_id)
+            except redis_lib.RedisError:
+                pass
+        return bool(last["stop"])
+
+    def should_stop() -> bool:
+        return time.time() > deadline or stop_flag()
+
+    def finish(status: str, error: dict[str, Any] | None = None) -> str:
+        timings["total"] = time.time() - created_at
+        _retry(lambda: store.finish(job_id, attempt, status, timings, error, started), "finish")
+        st["info"].update(job=None, jobs=st["info"]["jobs"] + 1)
+        return status
+
+    progress("preparing", 0.0)
+    try:
+        spec = SceneSpec.model_validate(spec_json)
+        request = PlanRequest.model_validate(request_json)
+        scene, t = _scene(spec)
+        timings.update(t)
+        if should_stop():
+            raise reachgrasp.PlanCancelled()
+        t0 = time.perf_counter()
+        result = reachgrasp.plan(scene, request, on_progress=progress, should_stop=should_stop)
+        timings["plan"] = time.perf_counter() - t0
+        for k in ("annealing", "closing"):
+            if k in result.timings:
+                timings[k] = float(result.timings[k])
+        st["data"].put_result(job_id, result.model_dump_json())
+        progress("done", 1.0)
+        return finish("succeeded")
+    except reachgrasp.PlanCancelled:
+        if stop_flag() or _retry(lambda: store.stop_requested(job_id), "stop"):
+            return finish("cancelled")
+        return finish("failed", _timeout_problem(timeout_s))
+    except reachgrasp.ReachgraspError as e:
+        return finish("failed", _core_problem(e))
+    except Exception as e:  # noqa: BLE001 - reported as a failed job
+        if time_limited is not None and isinstance(e, time_limited):
+            return finish("failed", _timeout_problem(timeout_s))
+        return finish("failed", _internal(e))
+    except BaseException as e:
+        if time_limited is not None and isinstance(e, time_limited):  # an Interrupt is not an Exception
+            return finish("failed", _timeout_problem(timeout_s))
+        raise
+
+
+# -- short synchronous tasks (the API waits for their reply) ------------------------------------------------------
+def _rank(spec_json: dict[str, Any], rank_json: dict[str, Any]) -> dict[str, Any]:
+    import reachgrasp
+    from reachgrasp.models import RankRequest, SceneSpec
+
+    scene, _ = _scene(SceneSpec.model_validate(spec_json))
+    ranked = reachgrasp.rank(scene, RankRequest.model_validate(rank_json))
+    return {"ranked": [r.model_dump(mode="json") for r in ranked]}
+
+
+def _reachability_png(spec_json: dict[str, Any], z: float, roll: float, pitch: float, yaw: float) -> dict[str, Any]:
+    from reachgrasp.models import SceneSpec
+    from reachgrasp.reachability.plotting import plot_cross_sections
+
+    scene, _ = _scene(SceneSpec.model_validate(spec_json))
+    sdf = scene.sdf
+    if sdf is None:
+        return {"error": _problem(422, "sdf: the scene has no reachability field (sdf is null)", "sdf",
+                                  "validation", "Invalid input")}
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "slice.png"
+        plot_cross_sections(sdf.mask, sdf.grid, sdf, z, [(float(roll), float(pitch), float(yaw))], p)
+        return {"png": p.read_bytes()}
+
+
+CALLS: dict[str, Callable[..., dict[str, Any]]] = {"rank": _rank, "reachability_png": _reachability_png}
+
+
+def run_call(call_id: str, fn: str, args: list[Any]) -> None:
+    """Run a short task and push its reply (JSON; bytes as ``{"__b64__": ...}``) to ``rg:reply:<call_id>``."""
+    import reachgrasp
+
+    st = state()
+    try:
+        out = CALLS[fn](*args)
+    except reachgrasp.ReachgraspError as e:
+        out = {"error": _core_problem(e)}
+    except Exception as e:  # noqa: BLE001
+        out = {"error": _internal(e)}
+    body = json.dumps({k: ({"__b64__": base64.b64encode(v).decode()} if isinstance(v, bytes) else v)
+                       for k, v in out.items()})
+
+    def push() -> None:
+        with st["redis"].pipeline(transaction=True) as p:
+            p.rpush(keys.reply(call_id), body)
+            p.expire(keys.reply(call_id), REPLY_TTL_S)
+            p.execute()
+
+    _retry(push, "reply")
