@@ -1,5 +1,8 @@
 """Fixtures of the service tests: a real uvicorn server (``python -m service``) on a free 127.0.0.1 port with a
-temporary data directory and one runner process, talked to over real HTTP with httpx."""
+temporary data directory and one runner process, talked to over real HTTP with httpx.
+
+Every test on the ``server`` fixture runs against both job backends (``backend``): the embedded process pool,
+and Dramatiq workers on Redis (a private ``redis-server`` and one real worker process, :mod:`.stack`)."""
 
 from __future__ import annotations
 
@@ -78,12 +81,65 @@ class Server:
         return httpx.Client(base_url=self.url, timeout=60, **kw)
 
 
+def _have_workers() -> bool:
+    from .stack import HAVE_REDIS
+
+    try:
+        import dramatiq  # noqa: F401
+        import redis  # noqa: F401
+    except ImportError:
+        return False
+    return HAVE_REDIS
+
+
+BACKENDS = ["embedded", "redis"] if _have_workers() else ["embedded"]
+
+
+class Backend:
+    """The job backend under a server: nothing (embedded) or a private Redis with ``workers`` worker processes
+    sharing the server's data directory. ``env`` goes to the :class:`Server`."""
+
+    def __init__(self, kind: str, base: Path, workers: int = 1) -> None:
+        self.kind, self.base, self.n = kind, base, workers
+        self.env: dict[str, str] = {}
+        self.redis = self.workers = None
+
+    def start(self) -> "Backend":
+        if self.kind == "redis":
+            from .stack import RedisServer, Workers
+
+            self.redis = RedisServer(self.base / "redis").start()
+            self.workers = Workers(self.redis.url, self.base / "data", self.base).start(self.n)
+            self.env = {"REDIS_URL": self.redis.url}
+        return self
+
+    def stop(self) -> None:
+        if self.workers is not None:
+            self.workers.stop()
+        if self.redis is not None:
+            self.redis.stop()
+
+
+@pytest.fixture(scope="session", params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    """``embedded`` or ``redis``: the job backend of the session's server."""
+    return request.param
+
+
 @pytest.fixture(scope="session")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+def server(backend: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """The shared server of the service tests (its data directory lives for the session)."""
-    s = Server(tmp_path_factory.mktemp("service") / "data").start()
+    base = tmp_path_factory.mktemp(f"service-{backend}")
+    b = Backend(backend, base).start()
+    try:
+        s = Server(base / "data", **b.env).start()
+    except BaseException:
+        b.stop()
+        raise
+    s.backend = b
     yield s
     s.stop()
+    b.stop()
 
 
 @pytest.fixture()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from .conftest import OBJECTS, Server, is_problem, upload, wait_job
+from .conftest import OBJECTS, Backend, Server, is_problem, upload, wait_job
 from .test_flow import scene_body
 
 MESH = OBJECTS / "001_chips_can" / "mesh.obj"
@@ -55,8 +55,9 @@ def test_time_limit(client):
     assert j["result"] is None
 
 
-def test_restarted_server_keeps_finished_jobs(tmp_path):
-    s = Server(tmp_path / "data").start()
+def test_restarted_server_keeps_finished_jobs(tmp_path, backend):
+    b = Backend(backend, tmp_path).start()
+    s = Server(tmp_path / "data", **b.env).start()
     try:
         with s.client() as c:
             scene_id = _scene_id(c)
@@ -65,14 +66,17 @@ def test_restarted_server_keeps_finished_jobs(tmp_path):
             assert done["status"] == "succeeded", done
     finally:
         s.stop()
-    s2 = Server(tmp_path / "data").start()
     try:
-        with s2.client() as c:
-            again = c.get(f"/v1/jobs/{job['id']}").json()
-            assert again["status"] == "succeeded"
-            assert again["result"] == done["result"]
-            assert again["timings"] == done["timings"]
-            assert c.get(f"/v1/scenes/{scene_id}").status_code == 200
-            assert [j["id"] for j in c.get("/v1/jobs").json()["jobs"]] == [job["id"]]
+        s2 = Server(tmp_path / "data", **b.env).start()
+        try:
+            with s2.client() as c:
+                again = c.get(f"/v1/jobs/{job['id']}").json()
+                assert again["status"] == "succeeded"
+                assert again["result"] == done["result"]
+                assert again["timings"] == done["timings"]
+                assert c.get(f"/v1/scenes/{scene_id}").status_code == 200
+                assert [j["id"] for j in c.get("/v1/jobs").json()["jobs"]] == [job["id"]]
+        finally:
+            s2.stop()
     finally:
-        s2.stop()
+        b.stop()
