@@ -1,0 +1,144 @@
+"""The workers' Redis pieces without worker processes: the field codec, the single-flight SDF cache (threads
+racing on one key, a dead holder's lock, corrupt entries) and the job store's transitions (claim per attempt,
+fenced finish, cancel against claim). A private ``redis-server`` per module."""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("redis")
+pytest.importorskip("dramatiq")
+
+from .stack import HAVE_REDIS, RedisServer  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not HAVE_REDIS, reason="needs redis-server")
+
+
+@pytest.fixture(scope="module")
+def rds(tmp_path_factory):
+    s = RedisServer(tmp_path_factory.mktemp("redis-units")).start()
+    yield s.client()
+    s.stop()
+
+
+@pytest.fixture(scope="module")
+def field():
+    from reachgrasp.reachability.grid import GridSpec
+    from reachgrasp.reachability.sdf import ReachabilitySDF
+
+    g = GridSpec.from_dict({"mins": [0, 0, 0, -np.pi, -np.pi / 2, -np.pi], "maxs": [0.4, 0.4, 0.4, np.pi, np.pi / 2, np.pi],
+                            "steps": [0.1, 0.1, 0.1, np.pi, np.pi / 2, np.pi / 2]})
+    rng = np.random.default_rng(0)
+    return ReachabilitySDF.from_mask(rng.random(g.shape) > 0.5, g)
+
+
+def test_codec_round_trip_and_refusals(field):
+    from workers.sdf_codec import CorruptField, decode, encode
+
+    data = encode(field)
+    back = decode(data)
+    assert np.array_equal(back.values, field.values) and np.array_equal(back.mask, field.mask)
+    assert back.grid == field.grid
+    for bad in (b"", b"garbage", data[: len(data) // 2], data[:-3] + b"xyz"):
+        with pytest.raises(CorruptField):
+            decode(bad)
+
+
+def _key() -> str:
+    return secrets.token_hex(32)
+
+
+def test_single_flight_builds_once(rds, field):
+    from workers.sdf_cache import SDFCache
+
+    key, builds, hits = _key(), [], []
+    start = threading.Barrier(4)
+
+    def build():
+        builds.append(1)
+        time.sleep(0.5)  # long enough for every other thread to find the lock held
+        return field
+
+    def run():
+        cache = SDFCache(rds, ttl_s=60, lock_s=5)
+        start.wait()
+        sdf, hit = cache.get_or_build(key, build)
+        hits.append(hit)
+        assert np.array_equal(sdf.values, field.values)
+
+    ts = [threading.Thread(target=run) for _ in range(4)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join(30)
+    assert len(builds) == 1 and sorted(hits) == [False, True, True, True]
+    assert 0 < rds.pttl(f"rg:sdf:{key}") <= 60_000 and not rds.exists(f"rg:sdf-lock:{key}")
+
+
+def test_dead_holders_lock_is_taken_over(rds, field):
+    from workers.sdf_cache import SDFCache
+
+    key = _key()
+    rds.set(f"rg:sdf-lock:{key}", "999", px=800)  # a holder that died without releasing
+    t0 = time.monotonic()
+    sdf, hit = SDFCache(rds, ttl_s=60, lock_s=5).get_or_build(key, lambda: field)
+    assert hit is False and time.monotonic() - t0 >= 0.7
+    assert rds.exists(f"rg:sdf:{key}")
+
+
+def test_stale_holder_cannot_overwrite(rds, field):
+    """A holder whose lock expired and was taken over writes nothing (fencing)."""
+    from workers.sdf_cache import SDFCache
+
+    key = _key()
+    cache = SDFCache(rds, ttl_s=60, lock_s=0.3)
+    rds.set(f"rg:sdf-lock:{key}", "other", px=10_000)  # the lock now belongs to someone else
+    sdf, hit = cache._build(key, "mine", lambda: field, None)
+    assert hit is False and sdf is field
+    assert not rds.exists(f"rg:sdf:{key}") and rds.get(f"rg:sdf-lock:{key}") == b"other"
+
+
+def test_corrupt_entry_is_rebuilt(rds, field):
+    from workers.sdf_cache import SDFCache
+
+    key = _key()
+    cache = SDFCache(rds, ttl_s=60, lock_s=5)
+    rds.set(f"rg:sdf:{key}", b"RGSDF\n not a field", px=60_000)
+    before = int(rds.hget("rg:stats", "sdf_corrupt") or 0)
+    sdf, hit = cache.get_or_build(key, lambda: field)
+    assert hit is False and np.array_equal(sdf.values, field.values)
+    assert int(rds.hget("rg:stats", "sdf_corrupt")) == before + 1
+    assert cache.get(key) is not None  # the rebuilt entry decodes
+
+
+def test_store_transitions(rds, tmp_path):
+    from workers.datadir import DataDir
+    from workers.store import JobStore
+
+    store = JobStore(rds, DataDir(tmp_path))
+    jid = "j" + "0" * 15 + "1" + secrets.token_hex(4)
+    rec = store.create(jid, "a" * 64, {"steps": 300}, time.time())
+    assert rec["status"] == "queued" and (tmp_path / "jobs" / f"{jid}.json").is_file()
+    assert store.claim(jid, "w1", 2) == (1, "running")
+    assert store.claim(jid, "w2", 2) == (2, "running")  # the message came back: a second attempt
+    assert store.finish(jid, 1, "succeeded", {}) is False  # attempt 1 no longer owns the job
+    assert store.finish(jid, 2, "succeeded", {"total": 1.0}) is True
+    assert store.finish(jid, 2, "failed", {}) is False
+    assert store.record(jid)["status"] == "succeeded" and store.claim(jid, "w3", 2) == (0, "succeeded")
+    assert store.cancel(jid) == "succeeded"
+
+    q = "j" + "0" * 15 + "2" + secrets.token_hex(4)
+    store.create(q, "a" * 64, {}, time.time())
+    assert store.cancel(q) == "cancelled" and store.claim(q, "w1", 2)[0] == 0  # cancelled before it ran
+
+    r = "j" + "0" * 15 + "3" + secrets.token_hex(4)
+    store.create(r, "a" * 64, {}, time.time())
+    assert store.claim(r, "w1", 1) == (1, "running")
+    assert store.cancel(r) == "running" and store.stop_requested(r)
+    assert store.claim(r, "w2", 1)[0] == -3  # redelivered after a stop request: not run again
+    assert store.page(None, 10)[:3] == [r, q, jid]
