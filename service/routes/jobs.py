@@ -19,6 +19,8 @@ from ..storage import JOB_ID
 
 router = APIRouter(prefix="/v1", tags=["plans"])
 
+_LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
+          for name, op in (("GetJob", "getJob"), ("CancelJob", "cancelJob"), ("StreamJobEvents", "streamJobEvents"))}
 EVENT_POLL_S = 0.25
 HEARTBEAT_S = 15.0
 
@@ -51,7 +53,7 @@ def _accepted(state: AppState, response: Response, job: Job) -> Job:
 
 
 @router.post("/plans", operation_id="createPlan", response_model=Job, status_code=202, summary="Plan grasps (a job)",
-             responses=problem_responses(422))
+             responses={202: {"links": _LINKS}, **problem_responses(422)})
 async def create_plan(
     body: PlanCreate, response: Response, state: AppState = Depends(get_state),
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=200,
@@ -135,7 +137,7 @@ async def cancel_job(job_id: str, state: AppState = Depends(get_state)) -> Job:
 
 @router.get("/jobs/{job_id}/events", operation_id="streamJobEvents", summary="Progress as server-sent events",
             response_class=StreamingResponse,
-            responses={200: {"content": {"text/event-stream": {}},
+            responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
                              "description": "`progress` events, then one `succeeded`, `failed` or `cancelled`"},
                        **problem_responses(404)})
 async def job_events(job_id: str, request: Request, state: AppState = Depends(get_state)) -> StreamingResponse:
