@@ -51,7 +51,8 @@ class DataDir:
 
     @property
     def core_cache(self) -> Path:
-        """Where the core's own disk caches (object distance fields) go: ``cache/core``."""
+        """The default of the core's disk cache (object distance fields) for workers: ``cache/core``, on the
+        volume every host shares (``$REACHGRASP_CACHE`` overrides it)."""
         return self.root / "cache" / "core"
 
     def mesh_meta(self, mesh_id: str) -> dict[str, Any] | None:

@@ -53,7 +53,8 @@ def _open(settings: WorkerSettings) -> None:
     r = redis_lib.Redis.from_url(settings.redis_url, socket_connect_timeout=2, socket_timeout=10,
                                  health_check_interval=5)
     data = DataDir(settings.data_dir)
-    os.environ["REACHGRASP_CACHE"] = str(data.core_cache)  # object distance fields: once per mesh id, shared
+    # object distance fields: the core's disk cache, by default on the data volume so every host shares them
+    os.environ.setdefault("REACHGRASP_CACHE", str(data.core_cache))
     _STATE.update(settings=settings, redis=r, data=data, store=JobStore(r, data),
                   cache=SDFCache(r, settings.sdf_ttl_s, settings.sdf_lock_s),
                   info={"id": settings.worker_id, "pid": os.getpid(), "host": settings.worker_id.rsplit(":", 1)[0],

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from . import reachability, sdf, plan, plots, eval, robot, serve
+from . import reachability, sdf, plan, plots, eval, robot, serve, worker
 
 app = typer.Typer(
     name="reachgrasp",
@@ -17,7 +17,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for _module in (reachability, sdf, plan, plots, eval, robot, serve):
+for _module in (reachability, sdf, plan, plots, eval, robot, serve, worker):
     _module.register(app)
 
 

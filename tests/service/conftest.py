@@ -118,7 +118,8 @@ class Backend:
             from .stack import RedisServer, Workers
 
             self.redis = RedisServer(self.base / "redis").start()
-            self.workers = Workers(self.redis.url, self.base / "data", self.base).start(self.n)
+            cache = {"REACHGRASP_CACHE": str(CORE_CACHE[0])} if CORE_CACHE else {}
+            self.workers = Workers(self.redis.url, self.base / "data", self.base, **cache).start(self.n)
             self.env = {"REDIS_URL": self.redis.url}
         return self
 

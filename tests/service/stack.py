@@ -69,15 +69,19 @@ class Workers:
         self.redis_url, self.data_dir, self.log_dir, self.env = redis_url, data_dir, log_dir, env
         self.procs: list[subprocess.Popen] = []
 
-    def start(self, n: int = 1, wait: bool = True) -> "Workers":
+    def start(self, n: int = 1, wait: bool = True, cli: bool = False) -> "Workers":
+        """Start ``n`` workers (``cli``: by ``reachgrasp worker``, which execs the same dramatiq command)."""
         env = {**os.environ, "REDIS_URL": self.redis_url, "REACHGRASP_DATA_DIR": str(self.data_dir),
                "REACHGRASP_WARMUP_ROBOTS": "fetch", "REACHGRASP_BROKER_HEARTBEAT_S": "3",
                "PYTHONPATH": str(ROOT), **self.env}
         before = len(self.procs)
         for _ in range(n):
             log = open(self.log_dir / f"worker-{len(self.procs)}-{time.time_ns()}.log", "ab")
+            cmd = ([sys.executable, "-c", "from reachgrasp.cli import main; main()", "worker", "--processes", "1"]
+                   if cli else
+                   [sys.executable, "-m", "dramatiq", "workers.actors", "--processes", "1", "--threads", "1"])
             self.procs.append(subprocess.Popen(
-                [sys.executable, "-m", "dramatiq", "workers.actors", "--processes", "1", "--threads", "1"],
+                cmd,
                 cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         if wait:
             self.wait_warm(before + n)

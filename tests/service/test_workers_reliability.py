@@ -24,7 +24,14 @@ class Stack:
         from .stack import RedisServer, Workers
 
         self.redis = RedisServer(base / "redis").start()
-        self.workers = Workers(self.redis.url, base / "data", base).start(workers)
+        from .conftest import CORE_CACHE
+
+        cache = {"REACHGRASP_CACHE": str(CORE_CACHE[0])} if CORE_CACHE else {}
+        self.workers = Workers(self.redis.url, base / "data", base, **cache)
+        self.workers.start(1, wait=False, cli=True)  # `reachgrasp worker` and plain `dramatiq workers.actors`
+        if workers > 1:
+            self.workers.start(workers - 1, wait=False)
+        self.workers.wait_warm(workers)
         self.server = Server(base / "data", REDIS_URL=self.redis.url).start()
         self.r = self.redis.client()
 

@@ -142,3 +142,18 @@ def test_store_transitions(rds, tmp_path):
     assert store.cancel(r) == "running" and store.stop_requested(r)
     assert store.claim(r, "w2", 1)[0] == -3  # redelivered after a stop request: not run again
     assert store.page(None, 10)[:3] == [r, q, jid]
+
+
+def test_worker_cli_refuses_bad_input(monkeypatch):
+    from typer.testing import CliRunner
+
+    from reachgrasp.cli import app
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["worker", "--processes", "0"])
+    assert r.exit_code == 2 and "error: --processes" in r.output
+    r = runner.invoke(app, ["worker", "--redis-url", "redis://127.0.0.1:1/0"])
+    assert r.exit_code == 2 and "error: --redis-url: cannot reach Redis" in r.output
+    monkeypatch.setenv("REACHGRASP_SDF_TTL_S", "-5")
+    r = runner.invoke(app, ["worker"])
+    assert r.exit_code == 2 and "error: REACHGRASP_SDF_TTL_S: must be > 0" in r.output
