@@ -38,7 +38,7 @@ def enqueue(broker: RedisBroker, actor_name: str, args: tuple[Any, ...], time_li
     options: dict[str, Any] = {"max_retries": 0}
     if time_limit_s is not None:
         options["time_limit"] = int(time_limit_s * 1000)
-    msg = dramatiq.Message(queue_name=QUEUE, actor_name=actor_name, args=args, kwargs={}, options=options)
+    msg: dramatiq.Message[Any] = dramatiq.Message(queue_name=QUEUE, actor_name=actor_name, args=args, kwargs={}, options=options)
     return broker.enqueue(msg).message_id
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import builtins
 import json
 import secrets
 import time
@@ -56,9 +57,9 @@ class JobClient:
     def get(self, job_id: str) -> dict[str, Any] | None:
         return self.store.record(job_id)
 
-    def list(self, cursor: str | None, limit: int, status: str | None = None) -> tuple[list[dict[str, Any]], str | None]:
+    def list(self, cursor: str | None, limit: int, status: str | None = None) -> tuple[builtins.list[dict[str, Any]], str | None]:
         """Records newest first after ``cursor``; ``(page, next_cursor)``."""
-        page: list[dict[str, Any]] = []
+        page: builtins.list[dict[str, Any]] = []
         cur = cursor
         while len(page) <= limit:
             ids = self.store.page(cur, max(limit + 1, 50))
@@ -110,12 +111,12 @@ class JobClient:
                         for k, v in out.items()}
 
     # -- health, cache, stats ------------------------------------------------------------------------------------
-    def workers(self) -> list[dict[str, Any]]:
+    def workers(self) -> builtins.list[dict[str, Any]]:
         """The live workers' heartbeats (each key expires when its worker stops beating)."""
-        names = list(self.r.scan_iter(match=keys.WORKER_PATTERN, count=100))
+        names = builtins.list(self.r.scan_iter(match=keys.WORKER_PATTERN, count=100))
         if not names:
             return []
-        out = []
+        out: builtins.list[dict[str, Any]] = []
         for raw in self.r.mget(names):
             if raw is not None:
                 try:
@@ -138,12 +139,13 @@ class JobClient:
 
     def stats(self) -> dict[str, int]:
         """The workers' shared counters (``rg:stats``: sdf_builds, sdf_hits, sdf_misses, sdf_corrupt, ...)."""
-        return {k.decode(): int(v) for k, v in self.r.hgetall(keys.STATS).items()}
+        raw: Any = self.r.hgetall(keys.STATS)
+        return {k.decode(): int(v) for k, v in raw.items()}
 
-    def finished_events(self, last_id: str, block_ms: int = 1000) -> list[tuple[str, dict[str, Any]]]:
+    def finished_events(self, last_id: str, block_ms: int = 1000) -> builtins.list[tuple[str, dict[str, Any]]]:
         """Finished-job events after stream id ``last_id`` (``$``: from now); ``[(id, {job, status, timings})]``."""
-        got = self.r.xread({keys.EVENTS: last_id}, count=500, block=block_ms)
-        out = []
+        got: Any = self.r.xread({keys.EVENTS: last_id}, count=500, block=block_ms)
+        out: builtins.list[tuple[str, dict[str, Any]]] = []
         for _stream, entries in got or []:
             for eid, fields in entries:
                 f = {k.decode(): v.decode() for k, v in fields.items()}
@@ -153,5 +155,5 @@ class JobClient:
 
     def last_event_id(self) -> str:
         """The stream's newest id (``0-0`` if empty): where a new reader starts."""
-        info = self.r.xinfo_stream(keys.EVENTS) if self.r.exists(keys.EVENTS) else None
+        info: Any = self.r.xinfo_stream(keys.EVENTS) if self.r.exists(keys.EVENTS) else None
         return info["last-generated-id"].decode() if info else "0-0"

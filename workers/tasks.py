@@ -170,7 +170,7 @@ def _mesh_source(mesh_id: str) -> Any:
         from reachgrasp.errors import ReachgraspError
 
         raise ReachgraspError("mesh", f"unknown mesh id {mesh_id}")
-    raw = data.mesh_bytes(mesh_id)
+    raw = data.mesh_bytes(mesh_id) or b""
     if float(meta.get("scale", 1.0)) == 1.0:
         return (raw, meta["format"])
     import trimesh
@@ -302,7 +302,7 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
     started = time.time()
     deadline = started + timeout_s
     timings: dict[str, Any] = {"queue_wait": max(0.0, started - created_at)}
-    last = {"t": 0.0, "phase": "", "stop_t": 0.0, "stop": False}
+    last: dict[str, Any] = {"t": 0.0, "phase": "", "stop_t": 0.0, "stop": False}
 
     def progress(phase: str, fraction: float) -> None:
         now = time.monotonic()
