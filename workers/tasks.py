@@ -141,9 +141,11 @@ def _internal(e: BaseException) -> dict[str, Any]:
                     "Internal server error")
 
 
-def _timeout_problem(timeout_s: float) -> dict[str, Any]:
-    return _problem(422, f"timeout_s: the job exceeded its time limit of {timeout_s:g} s and was stopped",
-                    "request.timeout_s", "timeout", "Time limit exceeded")
+def _timeout_problem(timeout_s: float, broker: bool = False) -> dict[str, Any]:
+    detail = (f"timeout_s: the job exceeded the worker's time limit (timeout_s = {timeout_s:g} s plus a grace) "
+              "outside the planner's own checks and was stopped" if broker else
+              f"timeout_s: the job exceeded its time limit of {timeout_s:g} s and was stopped")
+    return _problem(422, detail, "request.timeout_s", "timeout", "Time limit exceeded")
 
 
 def _retry(fn: Callable[[], Any], what: str) -> Any:
@@ -357,11 +359,11 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
         return finish("failed", _core_problem(e))
     except Exception as e:  # noqa: BLE001 - reported as a failed job
         if time_limited is not None and isinstance(e, time_limited):
-            return finish("failed", _timeout_problem(timeout_s))
+            return finish("failed", _timeout_problem(timeout_s, broker=True))
         return finish("failed", _internal(e))
     except BaseException as e:
         if time_limited is not None and isinstance(e, time_limited):  # an Interrupt is not an Exception
-            return finish("failed", _timeout_problem(timeout_s))
+            return finish("failed", _timeout_problem(timeout_s, broker=True))
         raise
 
 

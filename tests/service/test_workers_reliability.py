@@ -141,6 +141,27 @@ def test_twenty_plans_at_once_on_two_workers(stack, c):
     print(f"20 plans on 2 workers: p50 {totals[9]:.2f} s, p95 {totals[18]:.2f} s (end to end)")
 
 
+def test_broker_time_limit_is_a_clean_failed_job(stack, c):
+    """Dramatiq's time limit (here shorter than the request's own timeout) ends the job as ``failed``."""
+    from workers.broker import enqueue, make_broker
+    from workers.client import JobClient
+    from workers.settings import WorkerSettings
+
+    scene = _scene(c, 0.79, embedding="none")
+    spec = c.get(f"/v1/scenes/{scene['scene_id']}").json()["spec"]
+    client = JobClient(WorkerSettings(redis_url=stack.redis.url, data_dir=stack.server.data_dir))
+    job_id = "j%016x%08x" % (time.time_ns(), 1)
+    client.store.create(job_id, scene["scene_id"], {"steps": 200000, "n_grasps": 3, "seed": 0}, time.time())
+    broker = make_broker(client.settings, middleware=[])
+    enqueue(broker, "plan_grasps", (job_id, spec, {"steps": 200000, "n_grasps": 3, "seed": 0}, time.time(), 600.0),
+            time_limit_s=1.0)
+    j = wait_job(c, job_id, timeout=120)
+    assert j["status"] == "failed" and j["error"]["field"] == "request.timeout_s", j
+    assert "time limit" in j["error"]["detail"] and j["result"] is None
+    broker.close()
+    client.close()
+
+
 def _running_worker_pid(stack, job_id: str, timeout: float = 120.0) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
