@@ -50,8 +50,17 @@ class JobClient:
                timeout_s: float, created_at: float) -> dict[str, Any]:
         """Record a queued job and send its message; returns the record."""
         rec = self.store.create(job_id, scene_id, request_json, created_at)
-        enqueue(self.broker, "plan_grasps", (job_id, spec_json, request_json, created_at, timeout_s),
-                time_limit_s=timeout_s + TIME_LIMIT_GRACE_S)
+        try:
+            enqueue(self.broker, "plan_grasps", (job_id, spec_json, request_json, created_at, timeout_s),
+                    time_limit_s=timeout_s + TIME_LIMIT_GRACE_S)
+        except redis_lib.RedisError:  # recorded but never queued: do not leave it 'queued' forever
+            try:
+                self.store.finish(job_id, None, "failed", {}, error={
+                    "type": "https://reachgrasp.dev/problems/unavailable", "title": "Service unavailable",
+                    "status": 503, "detail": "the job could not be queued (Redis went away); submit it again"})
+            except redis_lib.RedisError:
+                pass
+            raise
         return rec
 
     def get(self, job_id: str) -> dict[str, Any] | None:

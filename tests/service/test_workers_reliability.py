@@ -5,6 +5,7 @@ cold field raced by two workers, a stale build lock, 20 plans at once, and Redis
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -89,8 +90,11 @@ def test_flushed_cache_is_rebuilt_and_counted(stack, c):
     again = wait_job(c, _plan(c, scene["scene_id"]))
     assert again["status"] == "succeeded" and again["timings"]["sdf_cache_hit"] is False
     assert again["result"]["grasps"] == first["result"]["grasps"]
-    assert metric(c.get("/metrics").text, "reachgrasp_sdf_cache_total", outcome="miss") == misses + 1
+    text = c.get("/metrics").text
+    assert metric(text, "reachgrasp_sdf_cache_total", outcome="miss") == misses + 1
     assert stack.stat("sdf_builds") == builds + 1
+    assert re.search(rf"^reachgrasp_sdf_builds_total {builds + 1}\.0$", text, re.M), text
+    assert metric(text, "reachgrasp_workers", warm="true") == 2
 
 
 def test_corrupt_cache_entry_is_rebuilt(stack, c):
