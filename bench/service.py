@@ -3,12 +3,15 @@
 * latency of a plan request (Fetch, 10K steps by default) on a cached scene and on a new obstacle set (the
   obstacle-embedded SDF built inside the job): p50 / p95 of the end-to-end time (POST /v1/plans until the final
   server-sent event) and of **the service's own overhead** = end-to-end minus the job's ``plan()`` time;
-* throughput with 1 and 2 runner processes (``--jobs`` plans submitted at once), and the ratio.
+* throughput with 1 and 2 runner processes (``--jobs`` plans submitted at once), and the ratio;
+* the same latency and throughput with the Redis backend (``--redis-workers``, default 1, 2 and 4 worker
+  processes; a private ``redis-server`` on a free port and ``dramatiq workers.actors`` processes per setting),
+  and the SDF cache hit latency (Redis GET + decode of the Fetch paper-grid field).
 
-Targets on the 2-core development machine: overhead p95 <= 0.15 s; a new obstacle set adds <= 0.5 s over a cached
-one; throughput 2 runners / 1 runner >= 1.8.
+Targets on the 2-core development machine: overhead p95 <= 0.15 s (with Redis too); a new obstacle set adds <= 0.5 s
+over a cached one; throughput 2 runners / 1 runner >= 1.8; cache hit <= 15 ms. (4 workers oversubscribe 2 cores.)
 
-Usage: ``python bench/service.py [--steps 10000] [--n 10] [--jobs 4] [--json]``; ``--json`` prints one JSON object
+Usage: ``python bench/service.py [--steps 10000] [--n 10] [--jobs 4] [--redis-workers 1,2,4] [--json]``; ``--json`` prints one JSON object
 as the last line. Talks only to 127.0.0.1.
 """
 
@@ -17,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
+import signal
 import socket
 import subprocess
 import sys
@@ -38,13 +43,32 @@ def _free_port() -> int:
 
 
 class Service:
-    def __init__(self, data_dir: Path, workers: int) -> None:
+    """The service with ``workers`` embedded runners, or (``redis``) a private redis-server and ``workers``
+    worker processes."""
+
+    def __init__(self, data_dir: Path, workers: int, redis: bool = False) -> None:
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "REACHGRASP_PORT": str(self.port), "REACHGRASP_HOST": "127.0.0.1",
                "REACHGRASP_DATA_DIR": str(data_dir), "REACHGRASP_WORKERS": str(workers),
                "REACHGRASP_WARMUP_ROBOTS": "fetch", "PYTHONPATH": str(ROOT)}
-        self.log = open(data_dir.parent / f"service-{workers}.log", "ab")
+        self.log = open(data_dir.parent / f"service-{'redis-' if redis else ''}{workers}.log", "ab")
+        self.helpers: list[subprocess.Popen] = []
+        if redis:
+            rport = _free_port()
+            rdir = data_dir.parent / f"redis-{workers}"
+            rdir.mkdir(parents=True, exist_ok=True)
+            self.helpers.append(subprocess.Popen(
+                ["redis-server", "--port", str(rport), "--bind", "127.0.0.1", "--dir", str(rdir), "--appendonly",
+                 "yes", "--save", "", "--maxmemory", "1gb", "--maxmemory-policy", "volatile-lru"],
+                stdout=self.log, stderr=subprocess.STDOUT))
+            env["REDIS_URL"] = self.redis_url = f"redis://127.0.0.1:{rport}/0"
+            time.sleep(0.5)
+            for _ in range(workers):  # one process each, as `reachgrasp worker` runs them
+                self.helpers.append(subprocess.Popen(
+                    [sys.executable, "-m", "dramatiq", "workers.actors", "--processes", "1", "--threads", "1"],
+                    cwd=ROOT, env=env, stdout=self.log,
+                    stderr=subprocess.STDOUT, start_new_session=True))
         self.proc = subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env, stdout=self.log,
                                      stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 300
@@ -67,6 +91,13 @@ class Service:
             self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+        for p in reversed(self.helpers):  # workers (their own process groups), then redis-server
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM) if os.getpgid(p.pid) == p.pid else p.terminate()
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
         self.log.close()
 
 
@@ -139,14 +170,36 @@ def throughput(svc: Service, steps: int, jobs: int) -> float:
     return jobs / wall
 
 
+def cache_hit_ms(redis_url: str, n: int = 50) -> dict[str, float]:
+    """Redis GET + decode of the Fetch paper-grid field (the grid of every Fetch scene field)."""
+    sys.path.insert(0, str(ROOT))
+    import redis
+    import reachgrasp
+    from workers.sdf_cache import SDFCache
+
+    res = reachgrasp.Resources()
+    robot = res.robot("fetch")
+    cache, key = SDFCache(redis.Redis.from_url(redis_url), ttl_s=600), secrets.token_hex(32)
+    cache.put(key, res.base_sdf(robot))
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        assert cache.get(key, robot) is not None
+        ts.append((time.perf_counter() - t) * 1e3)
+    return _pct(ts)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--n", type=int, default=10, help="plans per latency series")
     ap.add_argument("--jobs", type=int, default=4, help="plans submitted at once for the throughput")
+    ap.add_argument("--redis-workers", default="1,2,4",
+                    help="worker process counts of the Redis backend (comma-separated; empty: skip it)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     res: dict = {"steps": a.steps, "n": a.n, "jobs": a.jobs}
+    redis_counts = [int(x) for x in a.redis_workers.split(",") if x.strip()]
     with tempfile.TemporaryDirectory() as d:
         for workers in (1, 2):
             svc = Service(Path(d) / f"data{workers}", workers)
@@ -154,6 +207,15 @@ def main() -> None:
                 if workers == 1:
                     res["latency"] = latency(svc, a.steps, a.n)
                 res[f"throughput_{workers}"] = throughput(svc, a.steps, a.jobs)
+            finally:
+                svc.close()
+        for workers in redis_counts:
+            svc = Service(Path(d) / f"redis-data{workers}", workers, redis=True)
+            try:
+                res.setdefault("redis", {})[str(workers)] = {"latency": latency(svc, a.steps, a.n),
+                                                             "throughput": throughput(svc, a.steps, a.jobs)}
+                if "cache_hit_ms" not in res:
+                    res["cache_hit_ms"] = cache_hit_ms(svc.redis_url)
             finally:
                 svc.close()
     res["throughput_ratio"] = res["throughput_2"] / res["throughput_1"]
@@ -167,6 +229,17 @@ def main() -> None:
     print(f"new obstacle set adds {res['new_obstacles_extra_p50']:.3f} s at p50 (target <= 0.5 s)")
     print(f"throughput: 1 runner {res['throughput_1']:.3f} plans/s, 2 runners {res['throughput_2']:.3f} plans/s, "
           f"ratio {res['throughput_ratio']:.2f} (target >= 1.8)")
+    for workers, run in res.get("redis", {}).items():
+        for kind in ("cached", "new_obstacles"):
+            L = run["latency"][kind]
+            print(f"redis {workers} worker(s) {kind:14s} end-to-end p50 {L['end_to_end']['p50']:.3f} s  p95 "
+                  f"{L['end_to_end']['p95']:.3f} s | overhead p50 {L['overhead']['p50']:.3f} s  p95 "
+                  f"{L['overhead']['p95']:.3f} s (target p95 <= 0.15)")
+        print(f"redis {workers} worker(s) throughput {run['throughput']:.3f} plans/s")
+    if "cache_hit_ms" in res:
+        h = res["cache_hit_ms"]
+        print(f"SDF cache hit (Redis GET + decode, paper grid): p50 {h['p50']:.1f} ms  p95 {h['p95']:.1f} ms "
+              "(target <= 15 ms)")
     if a.json:
         print(json.dumps(res))
 

@@ -17,7 +17,6 @@ ENV PYTHONUNBUFFERED=1 \
     REACHGRASP_DATA_DIR=/data \
     REACHGRASP_HOST=0.0.0.0 \
     REACHGRASP_PORT=8000 \
-    dramatiq_queue_prefetch=1 \
     PATH=/opt/venv/bin:$PATH
 
 WORKDIR /src

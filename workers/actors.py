@@ -1,8 +1,9 @@
 """The Dramatiq actors; ``dramatiq workers.actors --processes N --threads 1`` (or ``reachgrasp worker``) runs them.
 
-Importing this module sets Dramatiq's global broker to the Redis broker of ``REDIS_URL`` (:mod:`workers.broker`)
-and, unless ``dramatiq_queue_prefetch`` is set, a prefetch of 1 (CPU-bound work: a worker holds one message at a
-time, so a killed worker strands at most that one, and queued messages wait where any worker can take them).
+Importing this module sets Dramatiq's global broker to the Redis broker of ``REDIS_URL`` (:mod:`workers.broker`).
+Its workers get, unless ``dramatiq_queue_prefetch`` is set, a prefetch of 1 (CPU-bound work: a worker holds one
+message at a time, so a killed worker strands at most that one, and queued messages wait where any worker can take
+them), and an idle poll of :data:`IDLE_POLL_MS`.
 Each worker process warms up once at boot (:func:`workers.tasks.boot`) before it takes a message.
 
 Actors (all ``max_retries=0``: the job store, not Dramatiq's retries, decides re-runs; a message whose worker died
@@ -22,7 +23,6 @@ import os
 from typing import Any
 
 import dramatiq
-import dramatiq.worker
 from dramatiq.middleware import Middleware, TimeLimitExceeded
 
 from .broker import make_broker
@@ -36,19 +36,27 @@ TIME_LIMIT_GRACE_S = 30.0
 """Beyond a job's ``timeout_s``: the planner stops itself at the timeout; the broker's limit catches the rest."""
 CALL_TIME_LIMIT_S = 300.0
 
-if not os.environ.get("dramatiq_queue_prefetch"):
-    dramatiq.worker.QUEUE_PREFETCH = 1  # read when the worker is constructed, after this import
+IDLE_POLL_MS = 50
+"""Longest sleep of an idle consumer between fetches (Dramatiq's ``worker_timeout``, default 1 s, would add up to
+a second of queue wait to every job); ``dramatiq_worker_timeout`` overrides it."""
 
 SETTINGS = WorkerSettings()
 
 
 class WarmBoot(Middleware):
-    """Warm the process up once, after the broker is loaded and before the worker threads start."""
+    """Warm the process up once (after the broker is loaded, before the worker threads start), and give the
+    worker prefetch 1 and a short idle poll before its consumers are created."""
 
     def after_process_boot(self, broker: Any) -> None:
         from . import tasks
 
         tasks.boot(SETTINGS, broker)
+
+    def before_worker_boot(self, broker: Any, worker: Any) -> None:
+        if not os.environ.get("dramatiq_queue_prefetch"):
+            worker.queue_prefetch = 1
+        if not os.environ.get("dramatiq_worker_timeout"):
+            worker.worker_timeout = IDLE_POLL_MS
 
 
 broker = make_broker(SETTINGS)

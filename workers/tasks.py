@@ -9,7 +9,6 @@ corrupt entry is rebuilt once. Job outcomes go to the Redis job store; results t
 from __future__ import annotations
 
 import base64
-import io
 import json
 import logging
 import os
@@ -175,11 +174,9 @@ def _mesh_source(mesh_id: str) -> Any:
     raw = data.mesh_bytes(mesh_id) or b""
     if float(meta.get("scale", 1.0)) == 1.0:
         return (raw, meta["format"])
-    import trimesh
+    from reachgrasp.grasping.objects import load_mesh
 
-    m = trimesh.load(io.BytesIO(raw), file_type=meta["format"], force="mesh", process=True)
-    m.apply_scale(float(meta["scale"]))
-    return m
+    return load_mesh(raw, meta["format"], float(meta["scale"]))
 
 
 def _prepared_object(mesh_id: str) -> Any:
@@ -191,9 +188,8 @@ def _prepared_object(mesh_id: str) -> Any:
 
     def build() -> Any:
         src = _mesh_source(mesh_id)
-        mesh = src if isinstance(src, trimesh.Trimesh) else trimesh.load(
-            io.BytesIO(src[0]), file_type=src[1], force="mesh", process=True)
-        obj = GraspObject(mesh=mesh, name=mesh_id[:12])
+        obj = (GraspObject.from_trimesh(src, name=mesh_id[:12]) if isinstance(src, trimesh.Trimesh)
+               else GraspObject.from_bytes(src[0], src[1], name=mesh_id[:12]))
         t = time.perf_counter()
         obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the field
         _STATE["data"].mark_prepared(mesh_id, time.perf_counter() - t)

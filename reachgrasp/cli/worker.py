@@ -47,7 +47,6 @@ def worker_command(
         redis.Redis.from_url(settings.redis_url, socket_connect_timeout=2).ping()
     except (redis.RedisError, ValueError) as e:
         _fail(f"--redis-url: cannot reach Redis at {settings.redis_url} ({e})")
-    os.environ.setdefault("dramatiq_queue_prefetch", "1")
     argv = [sys.executable, "-m", "dramatiq", "workers.actors", "--processes", str(processes), "--threads", "1"]
     os.execv(sys.executable, argv)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -133,9 +134,22 @@ def test_stale_build_lock_is_taken_over(stack, c):
 def test_twenty_plans_at_once_on_two_workers(stack, c):
     scene = _scene(c, 0.78, embedding="none")
     events = stack.r.xlen("rg:events")
+    held: list[int] = []  # messages each worker holds unacknowledged (prefetch 1: at most one)
+    done = threading.Event()
+
+    def sample() -> None:
+        r = stack.redis.client()
+        while not done.wait(0.05):
+            held.extend(r.scard(k) for k in r.scan_iter(match="dramatiq:__acks__.*.reachgrasp"))
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
     with ThreadPoolExecutor(20) as ex:
         ids = list(ex.map(lambda s: _plan(c, scene["scene_id"], steps=300, seed=s), range(20)))
         jobs = list(ex.map(lambda j: wait_job(c, j, timeout=300), ids))
+    done.set()
+    sampler.join(5)
+    assert held and max(held) == 1, held
     assert len(set(ids)) == 20
     assert all(j["status"] == "succeeded" and j["attempts"] == 1 and j["result"]["grasps"] for j in jobs)
     finished = [e[1][b"job"].decode() for e in stack.r.xrange("rg:events")[events:]]
