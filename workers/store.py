@@ -29,8 +29,9 @@ local st = redis.call('hget', KEYS[1], 'status')
 if not st then return {-1, ''} end
 if st == 'succeeded' or st == 'failed' or st == 'cancelled' then return {0, st} end
 if redis.call('exists', KEYS[2]) == 1 then return {-3, st} end
+local ran = tonumber(redis.call('hget', KEYS[1], 'attempts') or '0')
+if ran >= tonumber(ARGV[2]) then return {-2, tostring(ran)} end
 local n = redis.call('hincrby', KEYS[1], 'attempts', 1)
-if n > tonumber(ARGV[2]) then return {-2, tostring(n)} end
 redis.call('hset', KEYS[1], 'status', 'running', 'started_at', ARGV[1], 'worker', ARGV[3])
 return {n, 'running'}
 """

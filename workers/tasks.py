@@ -245,7 +245,7 @@ def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
             built["scene"] = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
             return built["scene"].sdf
 
-        field, hit = cache.get_or_build(key, build, robot)
+        field, hit = _retry(lambda: cache.get_or_build(key, build, robot), "sdf cache")
         scene = built.get("scene")
         if scene is None:
             res.job_fields[key] = field

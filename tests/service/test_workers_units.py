@@ -141,7 +141,12 @@ def test_store_transitions(rds, tmp_path):
     assert store.claim(r, "w1", 1) == (1, "running")
     assert store.cancel(r) == "running" and store.stop_requested(r)
     assert store.claim(r, "w2", 1)[0] == -3  # redelivered after a stop request: not run again
-    assert store.page(None, 10)[:3] == [r, q, jid]
+
+    d = "j" + "0" * 15 + "4" + secrets.token_hex(4)
+    store.create(d, "a" * 64, {}, time.time())
+    assert store.claim(d, "w1", 2)[0] == 1 and store.claim(d, "w2", 2)[0] == 2
+    assert store.claim(d, "w3", 2) == (-2, "2") and store.record(d)["attempts"] == 2  # ran twice: no third run
+    assert store.page(None, 10)[:4] == [d, r, q, jid]
 
 
 def test_worker_cli_refuses_bad_input(monkeypatch):
