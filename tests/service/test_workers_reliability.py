@@ -159,6 +159,24 @@ def test_twenty_plans_at_once_on_two_workers(stack, c):
     print(f"20 plans on 2 workers: p50 {totals[9]:.2f} s, p95 {totals[18]:.2f} s (end to end)")
 
 
+def test_build_scene_sdf_prewarms_the_cache(stack, c):
+    from workers.client import JobClient
+    from workers.settings import WorkerSettings
+
+    scene = _scene(c, 0.77)
+    assert scene["sdf_cached"] is False
+    client = JobClient(WorkerSettings(redis_url=stack.redis.url, data_dir=stack.server.data_dir))
+    client.build_scene_sdf(scene["spec"])
+    deadline = time.monotonic() + 120
+    while not client.sdf_cached(scene["sdf_cache_key"]):
+        assert time.monotonic() < deadline, "build_scene_sdf did not fill the cache"
+        time.sleep(0.1)
+    client.close()
+    assert c.get(f"/v1/scenes/{scene['scene_id']}").json()["sdf_cached"] is True
+    job = wait_job(c, _plan(c, scene["scene_id"]))
+    assert job["status"] == "succeeded" and job["timings"]["sdf_cache_hit"] is True
+
+
 def test_broker_time_limit_is_a_clean_failed_job(stack, c):
     """Dramatiq's time limit (here shorter than the request's own timeout) ends the job as ``failed``."""
     from workers.broker import enqueue, make_broker
