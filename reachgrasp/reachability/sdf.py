@@ -1,4 +1,4 @@
-"""Reachability signed distance field (SDF) on the 6-D pose grid, and embedding of obstacles into the mask.
+"""Reachability signed distance field (SDF) on the 6-D pose grid: the field, its generation and persistence.
 
 Metric (the paper's): a pose difference ``(dxyz, drpy)`` has length
 ``sqrt(|dxyz / res_lin|^2 + r * |drpy / res_rot|^2)``, so the field is dimensionless: 1.0 is one ``res_lin`` of
@@ -32,34 +32,50 @@ Degenerate masks (no reachable cell, or all reachable) have no boundary; the fie
 Lookup (:meth:`ReachabilitySDF.query`) is 6-D multilinear interpolation over the 64 corners of the cell; angles
 wrap on periodic axes. Outside the grid box (beyond the first/last sample of a non-periodic axis) the value is
 ``min(v_edge, 0) - d_box`` where ``v_edge`` is the value at the nearest point of the box and ``d_box > 0`` its metric
-distance: strictly negative and decreasing away from the grid, so no pose outside the grid looks reachable.
+distance: strictly negative and decreasing away from the grid, so no pose outside the grid looks reachable. A pose
+with a NaN or infinite coordinate reads ``-inf`` (the limit of that rule), with gradient 0.
+
+Persistence: :meth:`ReachabilitySDF.save` / :meth:`~ReachabilitySDF.load` write and read ``.npz`` files;
+:meth:`~ReachabilitySDF.to_bytes` / :meth:`~ReachabilitySDF.from_bytes` a compact pickle-free blob (JSON header +
+zstd payload) for caches and the wire. Both record the robot the field was built for (name and
+:attr:`reachgrasp.kinematics.robot.Robot.hash`) and refuse to load a field for another robot when one is given.
+
+The array kernels live in :mod:`reachgrasp.reachability._sdf_kernels`, obstacle embedding in
+:mod:`reachgrasp.reachability.embedding` (both re-exported here).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import struct
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reachgrasp.errors import ReachgraspError
+# Re-exported for existing imports: numba, obstacle_cells, sdf_value_at_transform, the kernels tests call.
+from reachgrasp.reachability._sdf_kernels import HAVE_NUMBA, _edt_signed, _query_numpy, numba
+from reachgrasp.reachability.embedding import _check_mask, embed_obstacles, obstacle_cells
 from reachgrasp.reachability.grid import GridSpec
 
-try:  # numba is optional: without it the numpy routes below are used (slower, same results).
-    import numba
-    from numba import njit, prange
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    numba = None
-    HAVE_NUMBA = False
+if HAVE_NUMBA:
+    from reachgrasp.reachability._sdf_kernels import (
+        _gather_rows,
+        _query_numba,
+        _scatter_rows,
+        _xyz_bucket_order,
+        sdf_value_at_transform,
+    )
 
 __all__ = [
     "ReachabilitySDF",
+    "SDFParams",
     "metric_steps",
     "signed_distance_grid",
     "embed_obstacles",
@@ -69,10 +85,12 @@ __all__ = [
 ]
 
 Method = Literal["edt", "fmm"]
-_BIG = 1e30  # "no feature yet" in squared-distance arrays
-_BRUTE_MAX_N = 8  # lines this short use a direct O(n^2) minimum (less overhead than the envelope)
-_EDGE_TOL = 1e-9  # grid-index units: a pose this close to the box counts as on it (float noise in poses())
-_FORMAT = "reachgrasp.reachability.sdf/1"
+_FORMAT = "reachgrasp.reachability.sdf/1"  # .npz files (save/load)
+BYTES_MAGIC = b"RGSDF\n"
+"""First bytes of a :meth:`ReachabilitySDF.to_bytes` blob."""
+_BYTES_NAME = "reachgrasp.reachability.sdf-bytes"  # the "magic" entry of the blob's JSON header
+BYTES_VERSION = 1
+"""Format version of :meth:`ReachabilitySDF.to_bytes` blobs, also part of :meth:`ReachabilitySDF.digest`."""
 _warned_no_numba = False
 
 
@@ -84,7 +102,7 @@ def _warn_no_numba(what: str) -> None:
 
 
 # =============================================================================================================
-# metric
+# metric and generation
 # =============================================================================================================
 def metric_steps(grid: GridSpec, res_lin: float = 0.10, res_rot: float = math.pi / 4, r: float = 1.0) -> NDArray[np.float64]:
     """(6,) length of one grid step along each axis in SDF units: ``step/res_lin`` or ``sqrt(r)*step/res_rot``."""
@@ -101,166 +119,6 @@ def metric_steps(grid: GridSpec, res_lin: float = 0.10, res_rot: float = math.pi
 def _degenerate_cap(grid: GridSpec, a: NDArray[np.float64]) -> float:
     """Metric length of the grid box diagonal (the constant used for degenerate masks)."""
     return float(np.sqrt(np.sum((np.asarray(grid.shape) * a) ** 2)))
-
-
-# =============================================================================================================
-# exact EDT: numba kernels
-# =============================================================================================================
-if HAVE_NUMBA:
-
-    @njit(cache=True, nogil=True)
-    def _line_half_edt(line, n, periodic, h2, g, v, z, e):  # pragma: no cover - compiled
-        """In place: line[p] <- h2 * min_q (line[q]/h2 + max(|p-q| - 1/2, 0)^2).
-
-        Periodic lines are padded by ``n//2 + 1`` wrapped samples on each side: the nearest periodic image of
-        any site is at most n/2 away, so this is exact (and cheaper than tiling the line three times).
-        """
-        pad = n // 2 + 1 if periodic else 0
-        m = n + 2 * pad
-        inv = 1.0 / h2
-        for i in range(m):
-            x = line[(i - pad) % n]
-            g[i] = _BIG if x >= _BIG else x * inv
-        # Felzenszwalb-Huttenlocher lower envelope of parabolas (x - q)^2 + g[q] over finite sites.
-        k = -1
-        for q in range(m):
-            gq = g[q]
-            if gq >= _BIG:
-                continue
-            s = -np.inf
-            while k >= 0:
-                vk = v[k]
-                s = ((gq + q * q) - (g[vk] + vk * vk)) / (2.0 * (q - vk))
-                if s <= z[k]:
-                    k -= 1
-                else:
-                    break
-            if k < 0:
-                s = -np.inf
-            k += 1
-            v[k] = q
-            z[k] = s
-        if k < 0:
-            return  # no feature on this line yet: stays BIG
-        z[k + 1] = np.inf
-        p0 = pad
-        kk = 0
-        for j in range(n + 1):  # envelope at x = p0 - 1/2 + j (both half-step neighbours of each cell)
-            x = p0 - 0.5 + j
-            while z[kk + 1] < x:
-                kk += 1
-            d = x - v[kk]
-            e[j] = d * d + g[v[kk]]
-        for j in range(n):
-            best = g[p0 + j]
-            if e[j] < best:
-                best = e[j]
-            if e[j + 1] < best:
-                best = e[j + 1]
-            line[j] = _BIG if best >= _BIG else best * h2
-
-    @njit(cache=True, nogil=True)
-    def _line_half_brute(line, n, kw, tmp):  # pragma: no cover - compiled
-        """Same as :func:`_line_half_edt` by direct O(n^2) minimum; faster for short lines. kw[p*n+q] = kernel."""
-        for j in range(n):
-            tmp[j] = line[j]
-        for p in range(n):
-            best = tmp[p]
-            for q in range(n):
-                x = tmp[q]
-                if x < _BIG:
-                    val = x + kw[p * n + q]
-                    if val < best:
-                        best = val
-            line[p] = best
-
-    @njit(parallel=True, cache=True)
-    def _axis_pass_numba(A, B, pre, n, post, periodic, h2):  # pragma: no cover - compiled
-        """One separable pass along the middle axis of A and B viewed as (pre, n, post), flat C order, in place."""
-        nlines = pre * post
-        nchunks = min(nlines, 512)
-        m = n + 2 * (n // 2 + 1) if periodic else n
-        for c in prange(nchunks):
-            lo = c * nlines // nchunks
-            hi = (c + 1) * nlines // nchunks
-            la = np.empty(n)
-            lb = np.empty(n)
-            g = np.empty(m)
-            v = np.empty(m, dtype=np.int64)
-            z = np.empty(m + 1)
-            e = np.empty(n + 1)
-            brute = n <= _BRUTE_MAX_N
-            kw = np.empty(n * n)
-            for p in range(n):  # kernel table for the short-line route
-                for q in range(n):
-                    d = abs(p - q)
-                    if periodic:
-                        d = min(d, n - d)
-                    kw[p * n + q] = 0.0 if d == 0 else h2 * (d - 0.5) * (d - 0.5)
-            for li in range(lo, hi):
-                i = li // post
-                kq = li - i * post
-                base = i * n * post + kq
-                for j in range(n):
-                    la[j] = A[base + j * post]
-                    lb[j] = B[base + j * post]
-                if brute:
-                    _line_half_brute(la, n, kw, e)
-                    _line_half_brute(lb, n, kw, e)
-                else:
-                    _line_half_edt(la, n, periodic, h2, g, v, z, e)
-                    _line_half_edt(lb, n, periodic, h2, g, v, z, e)
-                for j in range(n):
-                    A[base + j * post] = la[j]
-                    B[base + j * post] = lb[j]
-
-
-def _sq_edt_numba(
-    features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Squared metric distance from every cell centre to the nearest voxel of ``features`` and of ``~features``."""
-    A = np.where(features, 0.0, _BIG).ravel()
-    B = np.where(features, _BIG, 0.0).ravel()
-    shape = features.shape
-    for ax in range(features.ndim):
-        n = shape[ax]
-        if n == 1:
-            continue
-        pre = int(np.prod(shape[:ax], dtype=np.int64))
-        post = int(np.prod(shape[ax + 1 :], dtype=np.int64))
-        _axis_pass_numba(A, B, pre, n, post, bool(periodic[ax]), float(a[ax]) ** 2)
-    return A.reshape(shape), B.reshape(shape)
-
-
-def _sq_edt_numpy(features: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool]) -> NDArray[np.float64]:
-    """Same result as :func:`_sq_edt_numba` by brute-force 1-D min-convolution per axis (O(cells * sum(n)))."""
-    D = np.where(features, 0.0, _BIG)
-    for ax in range(D.ndim):
-        n = D.shape[ax]
-        if n == 1:
-            continue
-        h2 = float(a[ax]) ** 2
-        src = np.moveaxis(D, ax, 0)
-        out = src.copy()
-        for k in range(1, n):
-            if periodic[ax]:
-                kk = min(k, n - k)
-                np.minimum(out, np.roll(src, k, axis=0) + h2 * (kk - 0.5) ** 2, out=out)
-            else:
-                w = h2 * (k - 0.5) ** 2
-                np.minimum(out[k:], src[:-k] + w, out=out[k:])
-                np.minimum(out[:-k], src[k:] + w, out=out[:-k])
-        D = np.moveaxis(out, 0, ax)
-    return np.minimum(D, _BIG)
-
-
-def _edt_signed(mask: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool], use_numba: bool) -> NDArray[np.float64]:
-    # d_in: reachable cells' distance to the nearest unreachable voxel; d_out: the reverse.
-    if use_numba:
-        d_in, d_out = _sq_edt_numba(~mask, a, periodic)
-    else:
-        d_in, d_out = _sq_edt_numpy(~mask, a, periodic), _sq_edt_numpy(mask, a, periodic)
-    return np.where(mask, np.sqrt(d_in), -np.sqrt(d_out))
 
 
 def _fmm_signed(mask: NDArray[np.bool_], a: NDArray[np.float64], periodic: Sequence[bool], order: int) -> NDArray[np.float64]:
@@ -303,249 +161,12 @@ def signed_distance_grid(
     return _edt_signed(mask, a, grid.periodic, HAVE_NUMBA)
 
 
-def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
-    m = np.asarray(mask)
-    if m.dtype != np.bool_:
-        raise ValueError(f"mask must be a boolean array, got dtype {m.dtype}")
-    if m.shape != tuple(grid.shape):
-        raise ValueError(f"mask shape {m.shape} does not match the grid shape {tuple(grid.shape)}")
-    return np.ascontiguousarray(m)
-
-
-# =============================================================================================================
-# lookup: multilinear interpolation
-# =============================================================================================================
-if HAVE_NUMBA:
-
-    @njit(parallel=True, cache=True, fastmath=False)
-    def _query_numba(vals, shape, mins, steps, a, periodic, poses, want_grad, out, grad):  # pragma: no cover
-        N = poses.shape[0]
-        strides = np.empty(6, dtype=np.int64)
-        s = 1
-        for ax in range(5, -1, -1):
-            strides[ax] = s
-            s *= shape[ax]
-        chunk = 2048
-        nchunks = (N + chunk - 1) // chunk
-        for c in prange(nchunks):
-            lo_i = np.empty(6, dtype=np.int64)
-            hi_i = np.empty(6, dtype=np.int64)
-            t = np.empty(6)
-            ex = np.empty(6)
-            gv = np.empty(6)
-            dw = np.empty((4, 4))
-            for q in range(c * chunk, min((c + 1) * chunk, N)):
-                d2 = 0.0
-                for ax in range(6):
-                    n = shape[ax]
-                    x = (poses[q, ax] - mins[ax]) / steps[ax]
-                    if periodic[ax]:
-                        x = x - math.floor(x / n) * n
-                        f = math.floor(x)
-                        i0 = int(f)
-                        tt = x - f
-                        if i0 >= n:
-                            i0 -= n
-                        i1 = i0 + 1
-                        if i1 >= n:
-                            i1 -= n
-                        ex[ax] = 0.0
-                    elif n == 1:
-                        i0 = 0
-                        i1 = 0
-                        tt = 0.0
-                        ex[ax] = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
-                    else:
-                        xc = min(max(x, 0.0), n - 1.0)
-                        i0 = min(int(math.floor(xc)), n - 2)
-                        tt = xc - i0
-                        i1 = i0 + 1
-                        dx = x - xc
-                        ex[ax] = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
-                    d2 += ex[ax] * ex[ax]
-                    lo_i[ax] = i0 * strides[ax]
-                    hi_i[ax] = i1 * strides[ax]
-                    t[ax] = tt
-                v = 0.0
-                if want_grad:
-                    # Same nesting as below, carrying d(weight)/du_j for the axes already fixed (dw[level, j]).
-                    l5 = lo_i[5]
-                    h5 = hi_i[5]
-                    t5 = t[5]
-                    for ax in range(6):
-                        gv[ax] = 0.0
-                    for b0 in range(2):
-                        j0 = hi_i[0] if b0 else lo_i[0]
-                        w0 = t[0] if b0 else 1.0 - t[0]
-                        dw[0, 0] = 1.0 if b0 else -1.0
-                        for b1 in range(2):
-                            j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                            f1 = t[1] if b1 else 1.0 - t[1]
-                            w1 = w0 * f1
-                            dw[1, 0] = dw[0, 0] * f1
-                            dw[1, 1] = w0 if b1 else -w0
-                            for b2 in range(2):
-                                j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                                f2 = t[2] if b2 else 1.0 - t[2]
-                                w2 = w1 * f2
-                                for j in range(2):
-                                    dw[2, j] = dw[1, j] * f2
-                                dw[2, 2] = w1 if b2 else -w1
-                                for b3 in range(2):
-                                    j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                                    f3 = t[3] if b3 else 1.0 - t[3]
-                                    w3 = w2 * f3
-                                    for j in range(3):
-                                        dw[3, j] = dw[2, j] * f3
-                                    dw[3, 3] = w2 if b3 else -w2
-                                    for b4 in range(2):
-                                        j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                                        f4 = t[4] if b4 else 1.0 - t[4]
-                                        w4 = w3 * f4
-                                        va = float(vals[j4 + l5])
-                                        vb = float(vals[j4 + h5])
-                                        lerp = (1.0 - t5) * va + t5 * vb
-                                        v += w4 * lerp
-                                        for j in range(4):
-                                            gv[j] += dw[3, j] * f4 * lerp
-                                        gv[4] += (w3 if b4 else -w3) * lerp
-                                        gv[5] += w4 * (vb - va)
-                else:
-                    # Nested over the first five axes, the last (contiguous) axis as one lerp.
-                    l5 = lo_i[5]
-                    h5 = hi_i[5]
-                    t5 = t[5]
-                    for b0 in range(2):
-                        j0 = hi_i[0] if b0 else lo_i[0]
-                        w0 = t[0] if b0 else 1.0 - t[0]
-                        for b1 in range(2):
-                            j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                            w1 = w0 * (t[1] if b1 else 1.0 - t[1])
-                            for b2 in range(2):
-                                j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                                w2 = w1 * (t[2] if b2 else 1.0 - t[2])
-                                for b3 in range(2):
-                                    j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                                    w3 = w2 * (t[3] if b3 else 1.0 - t[3])
-                                    for b4 in range(2):
-                                        j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                                        w4 = w3 * (t[4] if b4 else 1.0 - t[4])
-                                        v += w4 * ((1.0 - t5) * vals[j4 + l5] + t5 * vals[j4 + h5])
-                if d2 > 0.0:
-                    db = math.sqrt(d2)
-                    out[q] = min(v, 0.0) - db
-                    if want_grad:
-                        for ax in range(6):
-                            gu = gv[ax] if (v < 0.0 and ex[ax] == 0.0) else 0.0
-                            grad[q, ax] = (gu - ex[ax] * a[ax] / db) / steps[ax]
-                else:
-                    out[q] = v
-                    if want_grad:
-                        for ax in range(6):
-                            grad[q, ax] = gv[ax] / steps[ax]
-
-    @njit(cache=True)
-    def _xyz_bucket_order(poses, mins, steps, shape):  # pragma: no cover
-        """Permutation grouping poses by their (x, y, z) grid cell (counting sort, O(N))."""
-        N = poses.shape[0]
-        key = np.empty(N, dtype=np.int64)
-        nk = shape[0] * shape[1] * shape[2]
-        cnt = np.zeros(nk + 1, dtype=np.int64)
-        for i in range(N):
-            k = 0
-            for ax in range(3):
-                x = (poses[i, ax] - mins[ax]) / steps[ax]
-                j = int(math.floor(x)) if x > 0.0 else 0
-                if j > shape[ax] - 1:
-                    j = shape[ax] - 1
-                k = k * shape[ax] + j
-            key[i] = k
-            cnt[k + 1] += 1
-        for j in range(nk):
-            cnt[j + 1] += cnt[j]
-        order = np.empty(N, dtype=np.int64)
-        for i in range(N):
-            order[cnt[key[i]]] = i
-            cnt[key[i]] += 1
-        return order
-
-    @njit(parallel=True, cache=True)
-    def _gather_rows(x, order):  # pragma: no cover
-        out = np.empty((order.shape[0], x.shape[1]))
-        for i in prange(order.shape[0]):
-            for j in range(x.shape[1]):
-                out[i, j] = x[order[i], j]
-        return out
-
-    @njit(parallel=True, cache=True)
-    def _scatter_rows(src, order, dst):  # pragma: no cover
-        for i in prange(order.shape[0]):
-            for j in range(src.shape[1]):
-                dst[order[i], j] = src[i, j]
-
-
 SORT_MIN_QUERIES = 16384
 """Batched lookups of at least this many poses on a field larger than ``SORT_MIN_FIELD_BYTES`` are evaluated in
 (x, y, z)-cell order: the 64 corners of neighbouring queries then share cache lines. On the 21.6 M-cell dense grid
 (86 MB) this turned random-pose lookups from cache-miss bound (~2 M/s) into ~4-8 M/s; small fields fit in cache and
 skip the sort."""
 SORT_MIN_FIELD_BYTES = 16 * 2**20
-
-
-def _query_numpy(vals, shape, mins, steps, a, periodic, poses, want_grad):
-    """Vectorised twin of :func:`_query_numba` (loop over the 64 corners)."""
-    shape = np.asarray(shape)
-    N = len(poses)
-    strides = np.array([int(np.prod(shape[ax + 1 :])) for ax in range(6)], dtype=np.int64)
-    x = (poses - mins) / steps
-    lo = np.empty((N, 6), np.int64)
-    hi = np.empty((N, 6), np.int64)
-    t = np.zeros((N, 6))
-    ex = np.zeros((N, 6))
-    for ax in range(6):
-        n = int(shape[ax])
-        xa = x[:, ax]
-        if periodic[ax]:
-            xa = np.mod(xa, n)
-            f = np.floor(xa)
-            i0 = f.astype(np.int64) % n
-            t[:, ax] = xa - f
-            i1 = (i0 + 1) % n
-        elif n == 1:
-            i0 = i1 = np.zeros(N, np.int64)
-            ex[:, ax] = np.where(np.abs(xa) > _EDGE_TOL, xa * a[ax], 0.0)
-        else:
-            xc = np.clip(xa, 0.0, n - 1.0)
-            i0 = np.minimum(np.floor(xc).astype(np.int64), n - 2)
-            t[:, ax] = xc - i0
-            i1 = i0 + 1
-            ex[:, ax] = np.where(np.abs(xa - xc) > _EDGE_TOL, (xa - xc) * a[ax], 0.0)
-        lo[:, ax] = i0 * strides[ax]
-        hi[:, ax] = i1 * strides[ax]
-    v = np.zeros(N)
-    gv = np.zeros((N, 6))
-    for corner in range(64):
-        bits = [(corner >> ax) & 1 for ax in range(6)]
-        idx = np.zeros(N, np.int64)
-        wc = np.empty((N, 6))
-        for ax, b in enumerate(bits):
-            idx += hi[:, ax] if b else lo[:, ax]
-            wc[:, ax] = t[:, ax] if b else 1.0 - t[:, ax]
-        val = vals[idx].astype(np.float64)
-        v += np.prod(wc, axis=1) * val
-        if want_grad:
-            for ax, b in enumerate(bits):
-                others = np.prod(np.delete(wc, ax, axis=1), axis=1)
-                gv[:, ax] += (1.0 if b else -1.0) * others * val
-    d = np.sqrt(np.sum(ex * ex, axis=1))
-    outside = d > 0
-    out = np.where(outside, np.minimum(v, 0.0) - d, v)
-    grad = None
-    if want_grad:
-        keep = ~outside[:, None] | ((v < 0)[:, None] & (ex == 0))
-        safe = np.where(outside, d, 1.0)[:, None]
-        grad = (np.where(keep, gv, 0.0) - np.where(outside[:, None], ex * a / safe, 0.0)) / steps
-    return out, grad
 
 
 # =============================================================================================================
@@ -570,7 +191,8 @@ class ReachabilitySDF:
 
     ``values`` has ``grid.shape``; stored as float32 by default (halves memory; ~1e-6 relative rounding), the
     interpolation always accumulates in float64. ``mask`` is the boolean reachability the field was built from
-    (kept so obstacles can be embedded again with :meth:`with_obstacles`).
+    (kept so obstacles can be embedded again with :meth:`with_obstacles`). ``robot_name`` / ``robot_hash`` name the
+    robot the field was built for (:attr:`reachgrasp.kinematics.robot.Robot.hash`); None when unknown.
     """
 
     def __init__(
@@ -580,7 +202,15 @@ class ReachabilitySDF:
         mask: NDArray[np.bool_],
         params: SDFParams = SDFParams(),
         dtype: type = np.float32,
+        *,
+        robot_name: str | None = None,
+        robot_hash: str | None = None,
     ) -> None:
+        for name, val in (("robot_name", robot_name), ("robot_hash", robot_hash)):
+            if val is not None and not isinstance(val, str):
+                raise ValueError(f"{name} must be a string or None, got {val!r}")
+        self.robot_name = robot_name
+        self.robot_hash = robot_hash
         v = np.ascontiguousarray(values, dtype=dtype)
         if v.shape != tuple(grid.shape):
             raise ValueError(f"values shape {v.shape} does not match the grid shape {tuple(grid.shape)}")
@@ -606,17 +236,27 @@ class ReachabilitySDF:
         method: Method = "edt",
         order: int = 1,
         dtype: type = np.float32,
+        *,
+        robot_name: str | None = None,
+        robot_hash: str | None = None,
     ) -> "ReachabilitySDF":
         """Build from a boolean mask of ``grid.shape`` (True = reachable)."""
         values = signed_distance_grid(mask, grid, res_lin, res_rot, r, method, order)
-        return cls(values, grid, mask, SDFParams(float(res_lin), float(res_rot), float(r), method, int(order)), dtype)
+        params = SDFParams(float(res_lin), float(res_rot), float(r), method, int(order))
+        return cls(values, grid, mask, params, dtype, robot_name=robot_name, robot_hash=robot_hash)
 
     @classmethod
     def from_space(cls, space: Any, **kwargs: Any) -> "ReachabilitySDF":
-        """Build from any object with ``.mask`` (bool, ``grid.shape``) and ``.grid`` (GridSpec), e.g. a ReachabilitySpace."""
+        """Build from any object with ``.mask`` (bool, ``grid.shape``) and ``.grid`` (GridSpec), e.g. a ReachabilitySpace.
+
+        The robot (``robot_name``, ``robot_hash``) is taken from the space when it has them (a
+        :class:`~reachgrasp.reachability.space.ReachabilitySpace` does); ``kwargs`` go to :meth:`from_mask`.
+        """
         for attr in ("mask", "grid"):
             if not hasattr(space, attr):
                 raise ValueError(f"space has no '{attr}' attribute (need .mask and .grid)")
+        kwargs.setdefault("robot_name", getattr(space, "robot_name", None))
+        kwargs.setdefault("robot_hash", getattr(space, "robot_hash", None))
         return cls.from_mask(np.asarray(space.mask), space.grid, **kwargs)
 
     # -- properties ------------------------------------------------------------------------------------
@@ -645,15 +285,22 @@ class ReachabilitySDF:
         ``poses``: N x 6 (x y z roll pitch yaw; m, rad), N x 7 (xyz + quaternion xyzw) or N x 4 x 4. Returns (N,)
         float64 in SDF units; with ``return_gradient`` also the (N, 6) gradient in SDF units per metre (x, y, z)
         and per radian (roll, pitch, yaw). 4x4 / quaternion inputs are converted to RPY with pitch in
-        [-pi/2, pi/2].
+        [-pi/2, pi/2]. A pose with any NaN or infinite entry reads ``-inf`` (gradient 0): never reachable.
         """
         from reachgrasp.rotations import as_pose6
 
-        p = np.ascontiguousarray(as_pose6(poses), dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 6:
+        raw = np.asarray(poses, dtype=np.float64)
+        if raw.ndim == 1:
+            raw = raw[None]
+        if not ((raw.ndim == 2 and raw.shape[1] in (6, 7)) or (raw.ndim == 3 and raw.shape[1:] == (4, 4))):
             raise ValueError(f"poses must be N x 6, N x 7 or N x 4 x 4, got shape {np.shape(poses)}")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses contain non-finite values")
+        bad = None  # (N,) rows with a NaN/inf entry; the per-row test only runs when the cheap global one fails
+        if not np.isfinite(raw).all():
+            bad = ~np.all(np.isfinite(raw), axis=tuple(range(1, raw.ndim)))
+            if raw.shape[-1] != 6:  # N x 6 goes to the kernels as is (they give -inf)
+                raw = raw.copy()
+                raw[bad] = np.eye(4) if raw.ndim == 3 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        p = np.ascontiguousarray(as_pose6(raw), dtype=np.float64)
         use_numba = backend == "numba" or (backend == "auto" and HAVE_NUMBA)
         if backend == "numba" and not HAVE_NUMBA:
             raise RuntimeError("backend='numba' requested but numba is not installed")
@@ -677,6 +324,10 @@ class ReachabilitySDF:
                 _query_numba(self._flat, shape, mins, steps, self._a, per, p, return_gradient, out, grad)
         else:
             out, grad = _query_numpy(self._flat, shape, mins, steps, self._a, per, p, return_gradient)
+        if bad is not None:
+            out[bad] = -np.inf
+            if return_gradient:
+                grad[bad] = 0.0
         return (out, grad) if return_gradient else out
 
     def __call__(self, poses: ArrayLike) -> NDArray[np.float64]:
@@ -685,15 +336,21 @@ class ReachabilitySDF:
     # -- obstacles ------------------------------------------------------------------------------------
     def with_obstacles(self, obstacles: Sequence[Any], hand_radius: float = 0.0, mode: str = "paper", **kwargs: Any) -> "ReachabilitySDF":
         """New field from this field's mask with obstacles embedded (see :func:`embed_obstacles`), same settings."""
-        mask = embed_obstacles(self.mask, self.grid, obstacles, hand_radius, mode, **kwargs)
+        mask = embed_obstacles(self.mask, self.grid, obstacles, hand_radius, mode, **kwargs)  # type: ignore[arg-type]
         p = self.params
-        return ReachabilitySDF.from_mask(mask, self.grid, p.res_lin, p.res_rot, p.r, p.method, p.order, self._values.dtype.type)  # type: ignore[arg-type]
+        return ReachabilitySDF.from_mask(
+            mask, self.grid, p.res_lin, p.res_rot, p.r, p.method, p.order, self._values.dtype.type,  # type: ignore[arg-type]
+            robot_name=self.robot_name, robot_hash=self.robot_hash,
+        )
 
     # -- persistence ----------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write a compressed .npz (values, packed mask, grid, params)."""
+        """Write a compressed .npz (values, packed mask, grid, params, robot name and hash); returns the path."""
         path = Path(path)
-        meta = {"format": _FORMAT, "grid": self.grid.to_dict(), "params": self.params.to_dict()}
+        meta = {
+            "format": _FORMAT, "grid": self.grid.to_dict(), "params": self.params.to_dict(),
+            "robot": {"name": self.robot_name, "hash": self.robot_hash},
+        }  # fmt: skip
         np.savez_compressed(
             path,
             values=self._values,
@@ -703,34 +360,171 @@ class ReachabilitySDF:
         return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
 
     @classmethod
-    def load(cls, path: str | Path) -> "ReachabilitySDF":
-        """Read a file written by :meth:`save`; errors say what is wrong with the file."""
+    def load(cls, path: str | Path, robot: Any = None) -> "ReachabilitySDF":
+        """Read a file written by :meth:`save`.
+
+        Args:
+            path: the .npz file.
+            robot: if given (a :class:`~reachgrasp.kinematics.robot.Robot`), refuse a field recorded for another
+                robot (name or :attr:`~reachgrasp.kinematics.robot.Robot.hash` differ). Files written before the
+                robot was recorded load with ``robot_name = robot_hash = None`` and are not checked.
+
+        Raises:
+            ReachgraspError: field "sdf", the reason names the file and what is wrong with it.
+        """
         path = Path(path)
         if not path.is_file():
-            raise ValueError(f"SDF file not found: {path}")
+            raise ReachgraspError("sdf", f"SDF file not found: {path}")
         try:
             z = np.load(path, allow_pickle=False)
         except Exception as e:
-            raise ValueError(f"{path}: not a readable .npz file ({type(e).__name__})") from None
+            raise ReachgraspError("sdf", f"{path}: not a readable .npz file ({type(e).__name__})") from None
         with z:
             missing = [k for k in ("values", "mask_bits", "meta") if k not in z.files]
             if missing:
-                raise ValueError(f"{path}: not a reachability SDF file (missing {missing})")
+                raise ReachgraspError("sdf", f"{path}: not a reachability SDF file (missing {missing})")
             try:
                 meta = json.loads(str(z["meta"]))
                 values = z["values"]
                 bits = z["mask_bits"]
             except Exception as e:
-                raise ValueError(f"{path}: corrupt SDF file ({e})") from None
-        if meta.get("format") != _FORMAT:
-            raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
+                raise ReachgraspError("sdf", f"{path}: corrupt SDF file ({e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            got = meta.get("format") if isinstance(meta, dict) else None
+            raise ReachgraspError("sdf", f"{path}: unknown format {got!r}, expected {_FORMAT!r}")
         try:
             grid = GridSpec.from_dict(meta["grid"])
             mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(grid.shape)
             params = SDFParams(**meta["params"])
+            rob = meta.get("robot") or {}
+            name, rhash = rob.get("name"), rob.get("hash")
+            sdf = cls(values, grid, mask, params, values.dtype.type, robot_name=name, robot_hash=rhash)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ReachgraspError("sdf", f"{path}: corrupt SDF metadata ({e})") from None
+        sdf._check_robot(robot, f"{path}: ")
+        return sdf
+
+    def _check_robot(self, robot: Any, where: str = "") -> None:
+        """ReachgraspError if ``robot`` is given and the field is recorded for another robot (name or hash)."""
+        if robot is None:
+            return
+        name_bad = self.robot_name is not None and self.robot_name != robot.name
+        hash_bad = self.robot_hash is not None and self.robot_hash != robot.hash
+        if name_bad or hash_bad:
+            raise ReachgraspError(
+                "sdf",
+                f"{where}the field was built for robot {self.robot_name!r} (hash {self.robot_hash}), not for "
+                f"{robot.name!r} (hash {robot.hash}); rebuild it from that robot's reachability space",
+            )
+
+    def digest(self) -> str:
+        """The base-field digest: sha256 hex of (bytes-format version, grid, SDF parameters, mask bits).
+
+        The values follow from these, so equal digests mean equal fields (for cache keys). The robot is not
+        covered: key on ``robot_hash`` as well where fields of several robots meet.
+        """
+        p = self.params
+        head = {
+            "version": BYTES_VERSION, "grid": self.grid.to_dict(),
+            "params": {"res_lin": float(p.res_lin), "res_rot": float(p.res_rot), "r": float(p.r),
+                       "method": str(p.method), "order": int(p.order)},
+        }  # fmt: skip
+        h = hashlib.sha256(json.dumps(head, sort_keys=True, separators=(",", ":")).encode())
+        h.update(np.packbits(self.mask.ravel()).tobytes())
+        return h.hexdigest()
+
+    def to_bytes(self, level: int = 3) -> bytes:
+        """The field as a compact pickle-free blob (for caches and the wire); read back with :meth:`from_bytes`.
+
+        Layout: :data:`BYTES_MAGIC`, the header length (uint32 little-endian), a JSON header (magic, format
+        version, grid, SDF parameters, robot name and hash, value dtype, shape, section sizes, sha256 of the
+        payload), then the payload: one zstd frame (``level``) of the values (C order, the field's dtype, float32
+        by default) followed by the mask as packed bits (``numpy.packbits``, C order). About 0.25 MB for the
+        paper grid.
+        """
+        import zstandard
+
+        vals = np.ascontiguousarray(self._values)
+        bits = np.packbits(self.mask.ravel())
+        raw = vals.tobytes() + bits.tobytes()
+        payload = zstandard.ZstdCompressor(level=level).compress(raw)
+        header = {
+            "magic": _BYTES_NAME, "version": BYTES_VERSION, "grid": self.grid.to_dict(),
+            "params": self.params.to_dict(), "robot_name": self.robot_name, "robot_hash": self.robot_hash,
+            "dtype": vals.dtype.name, "shape": list(vals.shape), "values_bytes": vals.nbytes,
+            "mask_bytes": bits.nbytes, "payload_bytes": len(payload),
+            "payload_sha256": hashlib.sha256(payload).hexdigest(),
+        }  # fmt: skip
+        hb = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+        return BYTES_MAGIC + struct.pack("<I", len(hb)) + hb + payload
+
+    @classmethod
+    def from_bytes(cls, data: bytes | bytearray | memoryview, robot: Any = None) -> "ReachabilitySDF":
+        """Read a blob written by :meth:`to_bytes`; values and mask come back bit-identical.
+
+        Args:
+            data: the blob.
+            robot: if given, refuse a field recorded for another robot (as :meth:`load`).
+
+        Raises:
+            ReachgraspError: field "sdf": not such a blob, unknown format version, corrupt header or payload
+                (sha256 mismatch), or built for another robot.
+        """
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise ReachgraspError("sdf", f"expected bytes, got {type(data).__name__}")
+        buf = memoryview(data).cast("B")
+        n0 = len(BYTES_MAGIC) + 4
+        if len(buf) < n0 or bytes(buf[: len(BYTES_MAGIC)]) != BYTES_MAGIC:
+            raise ReachgraspError("sdf", "not a reachability SDF blob (bad magic)")
+        (hlen,) = struct.unpack("<I", buf[len(BYTES_MAGIC) : n0])
+        if len(buf) < n0 + hlen:
+            raise ReachgraspError("sdf", "truncated SDF blob (header)")
+        try:
+            header = json.loads(bytes(buf[n0 : n0 + hlen]).decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ReachgraspError("sdf", f"corrupt SDF blob header ({e})") from None
+        if not isinstance(header, dict) or header.get("magic") != _BYTES_NAME:
+            raise ReachgraspError("sdf", "not a reachability SDF blob (header magic)")
+        if header.get("version") != BYTES_VERSION:
+            raise ReachgraspError(
+                "sdf", f"unknown SDF blob format version {header.get('version')!r} (this reader knows {BYTES_VERSION})"
+            )
+        payload = bytes(buf[n0 + hlen :])
+        try:
+            sizes_ok = len(payload) == int(header["payload_bytes"])
+            digest_ok = hashlib.sha256(payload).hexdigest() == header["payload_sha256"]
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{path}: corrupt SDF metadata ({e})") from None
-        return cls(values, grid, mask, params, values.dtype.type)
+            raise ReachgraspError("sdf", f"corrupt SDF blob header ({e})") from None
+        if not (sizes_ok and digest_ok):
+            raise ReachgraspError("sdf", "corrupt SDF blob payload (size or sha256 digest mismatch)")
+        import zstandard
+
+        try:
+            grid = GridSpec.from_dict(header["grid"])
+            dtype = np.dtype(header["dtype"])
+            if dtype not in (np.float32, np.float64):
+                raise ValueError(f"value dtype {dtype} is not float32 or float64")
+            shape = tuple(int(x) for x in header["shape"])
+            if shape != tuple(grid.shape):
+                raise ValueError(f"shape {shape} does not match the grid shape {tuple(grid.shape)}")
+            nv, nm = int(header["values_bytes"]), int(header["mask_bytes"])
+            if nv != grid.n_poses * dtype.itemsize or nm != (grid.n_poses + 7) // 8:
+                raise ValueError("section sizes do not match the grid")
+            if zstandard.frame_content_size(payload) not in (-1, nv + nm):
+                raise ValueError("the zstd frame's content size does not match the header")
+            raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=nv + nm)
+            if len(raw) != nv + nm:
+                raise ValueError(f"payload holds {len(raw)} bytes, expected {nv + nm}")
+            values = np.frombuffer(raw, dtype=dtype, count=grid.n_poses).reshape(shape)
+            bits = np.frombuffer(raw, dtype=np.uint8, offset=nv, count=nm)
+            mask = np.unpackbits(bits, count=grid.n_poses).astype(bool).reshape(shape)
+            params = SDFParams(**header["params"])
+            sdf = cls(values, grid, mask, params, dtype.type, robot_name=header.get("robot_name"),
+                      robot_hash=header.get("robot_hash"))
+        except (KeyError, TypeError, ValueError, zstandard.ZstdError) as e:
+            raise ReachgraspError("sdf", f"corrupt SDF blob ({e})") from None
+        sdf._check_robot(robot)
+        return sdf
 
     def info(self) -> dict[str, Any]:
         """Summary numbers (JSON-friendly)."""
@@ -748,6 +542,8 @@ class ReachabilitySDF:
             "max": float(v.max()),
             "positive_cells": int(np.count_nonzero(v > 0)),
             "bytes": int(v.nbytes),
+            "robot_name": self.robot_name,
+            "robot_hash": self.robot_hash,
         }
 
 
@@ -756,237 +552,3 @@ def classify(sdf: ReachabilitySDF, poses: ArrayLike) -> NDArray[np.bool_]:
     return sdf.query(poses) > 0.0  # type: ignore[operator]
 
 
-# =============================================================================================================
-# obstacle embedding
-# =============================================================================================================
-def _grid_positions(grid: GridSpec) -> NDArray[np.float64]:
-    """(nx*ny*nz, 3) sample positions in C order of the first three axes."""
-    xs, ys, zs = grid.axes()[:3]
-    X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
-    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
-
-
-def obstacle_cells(grid: GridSpec, obstacles: Sequence[Any], inflate: float = 0.0) -> NDArray[np.bool_]:
-    """(nx, ny, nz) True where the grid POSITION lies inside any obstacle grown by ``inflate`` metres."""
-    pts = _grid_positions(grid)
-    hit = np.zeros(len(pts), dtype=bool)
-    for ob in obstacles:
-        hit |= ob.contains(pts, inflate=inflate)
-    return hit.reshape(grid.shape[:3])
-
-
-def _hand_reach(hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]]) -> float:
-    """Radius (m) of a ball about the end-effector origin that encloses all hand geometry."""
-    reach = 0.0
-    for geom, T in hand_geometry:
-        geom.computeLocalAABB()
-        c = 0.5 * (np.asarray(geom.aabb_local.min_) + np.asarray(geom.aabb_local.max_))
-        centre = np.asarray(T)[:3, :3] @ c + np.asarray(T)[:3, 3]
-        reach = max(reach, float(np.linalg.norm(centre) + geom.aabb_radius))
-    return reach
-
-
-def _coal_hand_collides(
-    hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]], obstacles: Sequence[Any]
-) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]]:
-    """Callable: (M, 4, 4) T_base_ee -> (M,) True where any hand geometry touches any obstacle (coal.collide)."""
-    import coal
-
-    obs = [ob.to_coal() for ob in obstacles]
-    hand = [(g, np.asarray(T, dtype=np.float64)) for g, T in hand_geometry]
-    req = coal.CollisionRequest()
-
-    def collides(T_base_ee: NDArray[np.float64]) -> NDArray[np.bool_]:
-        out = np.zeros(len(T_base_ee), dtype=bool)
-        for i, Tee in enumerate(T_base_ee):
-            for g, T_ee_g in hand:
-                Tg = Tee @ T_ee_g
-                tf = coal.Transform3s(np.ascontiguousarray(Tg[:3, :3]), np.ascontiguousarray(Tg[:3, 3]))
-                for og, otf in obs:
-                    res = coal.CollisionResult()
-                    if coal.collide(g, tf, og, otf, req, res):
-                        out[i] = True
-                        break
-                if out[i]:
-                    break
-        return out
-
-    return collides
-
-
-def embed_obstacles(
-    space_or_mask: Any,
-    grid: GridSpec | None,
-    obstacles: Sequence[Any],
-    hand_radius: float = 0.0,
-    mode: Literal["paper", "hand", "arm"] = "paper",
-    *,
-    hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]] | None = None,
-    hand_collides: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
-    arm_collides: Callable[[NDArray[np.int64]], NDArray[np.bool_]] | None = None,
-    reach: float | None = None,
-    chunk: int = 65536,
-) -> NDArray[np.bool_]:
-    """Return a NEW reachability mask with cells blocked by obstacles set False (the input is not modified).
-
-    ``space_or_mask``: a bool array of ``grid.shape`` or an object with ``.mask`` and ``.grid`` (then ``grid`` may be
-    None). ``obstacles``: shapes from :mod:`reachgrasp.obstacles` in the robot base frame. Distances in metres.
-
-    * ``mode="paper"``: every cell whose POSITION lies inside an obstacle grown by ``hand_radius`` becomes
-      unreachable, for all orientations (tested once per unique xyz, then broadcast).
-    * ``mode="hand"``: the hand's collision geometry is tested at each reachable cell's full 6-D pose. Give either
-      ``hand_geometry`` = list of ``(coal.CollisionGeometry, T_ee_geom 4x4)`` in the end-effector frame, or
-      ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``. Only cells whose position is within ``reach`` (m) of an
-      obstacle are tested; ``reach`` defaults to the enclosing radius of ``hand_geometry`` (required with a
-      callable). Cells whose position is inside an obstacle are blocked without a test. ``hand_radius`` is
-      ignored.
-    * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
-      solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
-      reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``
-      is None. Called in chunks of at most ``chunk`` cells.
-    """
-    if grid is None:
-        if not hasattr(space_or_mask, "grid"):
-            raise ValueError("grid is None and the first argument has no .grid")
-        grid = space_or_mask.grid
-    mask = space_or_mask.mask if hasattr(space_or_mask, "mask") else space_or_mask
-    mask = _check_mask(mask, grid).copy()
-    obstacles = list(obstacles)
-    hand_radius = float(hand_radius)
-    if not math.isfinite(hand_radius) or hand_radius < 0:
-        raise ValueError(f"hand_radius must be finite and >= 0 (m), got {hand_radius!r}")
-    if not obstacles:
-        return mask
-    if mode == "paper":
-        blocked = obstacle_cells(grid, obstacles, inflate=hand_radius)
-        mask &= ~blocked[:, :, :, None, None, None]
-        return mask
-    if mode == "hand":
-        if hand_collides is None:
-            if hand_geometry is None:
-                raise ValueError("mode='hand' needs hand_geometry=[(coal geometry, T_ee_geom), ...] or hand_collides=callable")
-            hand_collides = _coal_hand_collides(hand_geometry, obstacles)
-            if reach is None:
-                reach = _hand_reach(hand_geometry)
-        if reach is None:
-            raise ValueError("mode='hand' with a hand_collides callable needs reach= (m), the hand's enclosing radius")
-        # The end-effector origin lies on the hand: a position inside an obstacle always collides (this also
-        # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
-        mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
-        cand = _candidates(mask, grid, obstacles, reach)
-        from reachgrasp.rotations import pose6_to_matrix
-
-        for s in range(0, len(cand), chunk):
-            idx = cand[s : s + chunk]
-            hit = np.asarray(hand_collides(pose6_to_matrix(grid.poses(idx))), dtype=bool)
-            _apply(mask, idx, hit, "hand_collides")
-        return mask
-    if mode == "arm":
-        if arm_collides is None:
-            raise ValueError("mode='arm' needs arm_collides=callable(flat_cell_indices) -> bool array")
-        cand = _candidates(mask, grid, obstacles, reach) if reach is not None else np.flatnonzero(mask.ravel())
-        for s in range(0, len(cand), chunk):
-            idx = cand[s : s + chunk]
-            _apply(mask, idx, np.asarray(arm_collides(idx), dtype=bool), "arm_collides")
-        return mask
-    raise ValueError(f"mode must be 'paper', 'hand' or 'arm', got {mode!r}")
-
-
-def _candidates(mask: NDArray[np.bool_], grid: GridSpec, obstacles: Sequence[Any], reach: float) -> NDArray[np.int64]:
-    """Flat indices of reachable cells whose position is within ``reach`` metres of an obstacle."""
-    near = obstacle_cells(grid, obstacles, inflate=float(reach))
-    sel = mask & near[:, :, :, None, None, None]
-    return np.flatnonzero(sel.ravel())
-
-
-def _apply(mask: NDArray[np.bool_], idx: NDArray[np.int64], hit: NDArray[np.bool_], name: str) -> None:
-    if hit.shape != idx.shape:
-        raise ValueError(f"{name} returned shape {hit.shape}, expected {idx.shape}")
-    mask.reshape(-1)[idx[hit]] = False
-
-
-if HAVE_NUMBA:
-
-    @njit(cache=True)
-    def sdf_value_at_transform(vals, shape, mins, steps, a, periodic, T) -> float:
-        """Value of the field at one 4x4 pose ``T_base_ee``, for callers inside numba code (the planner's inner loop).
-
-        Same result as :meth:`ReachabilitySDF.query` (value only); ``vals`` is the flat field, ``a`` the metric steps.
-        """
-        # RPY as reachgrasp.rotations.matrix_to_rpy (pitch in [-pi/2, pi/2], roll = 0 at gimbal lock).
-        sp = -T[2, 0]
-        if sp > 1.0:
-            sp = 1.0
-        elif sp < -1.0:
-            sp = -1.0
-        pitch = math.asin(sp)
-        cp = math.sqrt(T[2, 1] * T[2, 1] + T[2, 2] * T[2, 2])
-        if cp < 1e-9:
-            roll = 0.0
-            yaw = math.atan2(-T[0, 1], T[1, 1])
-        else:
-            roll = math.atan2(T[2, 1], T[2, 2])
-            yaw = math.atan2(T[1, 0], T[0, 0])
-        pose = (T[0, 3], T[1, 3], T[2, 3], roll, pitch, yaw)
-        lo_i = np.empty(6, dtype=np.int64)
-        hi_i = np.empty(6, dtype=np.int64)
-        t = np.empty(6)
-        s = 1
-        strides = np.empty(6, dtype=np.int64)
-        for ax in range(5, -1, -1):
-            strides[ax] = s
-            s *= shape[ax]
-        d2 = 0.0
-        for ax in range(6):
-            n = shape[ax]
-            x = (pose[ax] - mins[ax]) / steps[ax]
-            if periodic[ax]:
-                x = x - math.floor(x / n) * n
-                f = math.floor(x)
-                i0 = int(f)
-                tt = x - f
-                if i0 >= n:
-                    i0 -= n
-                i1 = i0 + 1
-                if i1 >= n:
-                    i1 -= n
-                e = 0.0
-            elif n == 1:
-                i0 = 0
-                i1 = 0
-                tt = 0.0
-                e = x * a[ax] if abs(x) > _EDGE_TOL else 0.0
-            else:
-                xc = min(max(x, 0.0), n - 1.0)
-                i0 = min(int(math.floor(xc)), n - 2)
-                tt = xc - i0
-                i1 = i0 + 1
-                dx = x - xc
-                e = dx * a[ax] if abs(dx) > _EDGE_TOL else 0.0
-            d2 += e * e
-            lo_i[ax] = i0 * strides[ax]
-            hi_i[ax] = i1 * strides[ax]
-            t[ax] = tt
-        v = 0.0
-        l5 = lo_i[5]
-        h5 = hi_i[5]
-        t5 = t[5]
-        for b0 in range(2):
-            j0 = hi_i[0] if b0 else lo_i[0]
-            w0 = t[0] if b0 else 1.0 - t[0]
-            for b1 in range(2):
-                j1 = j0 + (hi_i[1] if b1 else lo_i[1])
-                w1 = w0 * (t[1] if b1 else 1.0 - t[1])
-                for b2 in range(2):
-                    j2 = j1 + (hi_i[2] if b2 else lo_i[2])
-                    w2 = w1 * (t[2] if b2 else 1.0 - t[2])
-                    for b3 in range(2):
-                        j3 = j2 + (hi_i[3] if b3 else lo_i[3])
-                        w3 = w2 * (t[3] if b3 else 1.0 - t[3])
-                        for b4 in range(2):
-                            j4 = j3 + (hi_i[4] if b4 else lo_i[4])
-                            w4 = w3 * (t[4] if b4 else 1.0 - t[4])
-                            v += w4 * ((1.0 - t5) * vals[j4 + l5] + t5 * vals[j4 + h5])
-        if d2 > 0.0:
-            return min(v, 0.0) - math.sqrt(d2)
-        return v
