@@ -47,6 +47,9 @@ def test_codec_round_trip_and_refusals(field):
     for bad in (b"", b"garbage", data[: len(data) // 2], data[:-3] + b"xyz"):
         with pytest.raises(CorruptField):
             decode(bad)
+    assert b'"version":1' in data
+    with pytest.raises(CorruptField):  # a blob of another format version (same length, so only the version)
+        decode(data.replace(b'"version":1', b'"version":9', 1))
 
 
 def _key() -> str:
