@@ -165,3 +165,24 @@ def test_worker_cli_refuses_bad_input(monkeypatch):
     monkeypatch.setenv("REACHGRASP_SDF_TTL_S", "-5")
     r = runner.invoke(app, ["worker"])
     assert r.exit_code == 2 and "error: REACHGRASP_SDF_TTL_S: must be > 0" in r.output
+
+
+def test_import_edges():
+    """workers never imports the API; the core never imports workers (the API imports workers, not the reverse)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+
+    def imported(path: Path) -> set[str]:
+        out: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                out |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                out.add(node.module.split(".")[0])
+        return out
+
+    assert not [p.name for p in (root / "workers").glob("*.py") if "service" in imported(p)]
+    core = [p for p in (root / "reachgrasp").rglob("*.py") if "cli" not in p.relative_to(root / "reachgrasp").parts]
+    assert not [str(p) for p in core if "workers" in imported(p)]
