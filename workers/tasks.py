@@ -12,7 +12,6 @@ import base64
 import json
 import logging
 import os
-import tempfile
 import threading
 import time
 import traceback
@@ -21,7 +20,7 @@ from typing import Any, Callable
 
 import redis as redis_lib
 
-from . import keys
+from . import calls, keys
 from .broker import beat
 from .datadir import DataDir
 from .sdf_cache import SDFCache
@@ -364,31 +363,12 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
 
 
 # -- short synchronous tasks (the API waits for their reply) ------------------------------------------------------
-def _rank(spec_json: dict[str, Any], rank_json: dict[str, Any]) -> dict[str, Any]:
-    import reachgrasp
-    from reachgrasp.models import RankRequest, SceneSpec
-
-    scene, _ = _scene(SceneSpec.model_validate(spec_json))
-    ranked = reachgrasp.rank(scene, RankRequest.model_validate(rank_json))
-    return {"ranked": [r.model_dump(mode="json") for r in ranked]}
-
-
-def _reachability_png(spec_json: dict[str, Any], z: float, roll: float, pitch: float, yaw: float) -> dict[str, Any]:
-    from reachgrasp.models import SceneSpec
-    from reachgrasp.reachability.plotting import plot_cross_sections
-
-    scene, _ = _scene(SceneSpec.model_validate(spec_json))
-    sdf = scene.sdf
-    if sdf is None:
-        return {"error": _problem(422, "sdf: the scene has no reachability field (sdf is null)", "sdf",
-                                  "validation", "Invalid input")}
-    with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "slice.png"
-        plot_cross_sections(sdf.mask, sdf.grid, sdf, z, [(float(roll), float(pitch), float(yaw))], p)
-        return {"png": p.read_bytes()}
-
-
-CALLS: dict[str, Callable[..., dict[str, Any]]] = {"rank": _rank, "reachability_png": _reachability_png}
+CALLS: dict[str, Callable[..., dict[str, Any]]] = {
+    "rank": lambda *a: calls.rank(_scene, *a),
+    "reachability_png": lambda *a: calls.reachability_png(_scene, *a),
+    "scene_glb": lambda *a: calls.scene_glb(_scene, *a),
+    "base_placement": lambda *a: calls.base_placement(_resources(), _mesh_source, *a),
+}
 
 
 def run_call(call_id: str, fn: str, args: list[Any]) -> None:

@@ -14,11 +14,12 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import time
 import traceback
 from pathlib import Path
 from typing import Any, Callable
+
+from workers import calls
 
 from ..storage import Storage, atomic_write
 
@@ -234,70 +235,33 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
 
 
 # -- synchronous tasks ------------------------------------------------------------------------------------------
-def rank(spec_json: dict[str, Any], rank_json: dict[str, Any]) -> dict[str, Any]:
-    """Rank grasps on a scene; ``{"ranked": [...]}`` or ``{"error": problem}``."""
+def _answer(fn: Any, *args: Any) -> dict[str, Any]:
+    """Run a :mod:`workers.calls` task; core errors and anything else become ``{"error": problem}``."""
     import reachgrasp
-    from reachgrasp.models import RankRequest, SceneSpec
 
     try:
-        spec = SceneSpec.model_validate(spec_json)
-        scene, _ = _scene(spec)
-        ranked = reachgrasp.rank(scene, RankRequest.model_validate(rank_json))
-        return {"ranked": [r.model_dump(mode="json") for r in ranked]}
+        return fn(*args)
     except reachgrasp.ReachgraspError as e:
         return {"error": _core_problem(e)}
     except Exception as e:  # noqa: BLE001
         return {"error": _internal(e)}
+
+
+def rank(spec_json: dict[str, Any], rank_json: dict[str, Any]) -> dict[str, Any]:
+    """Rank grasps on a scene; ``{"ranked": [...]}`` or ``{"error": problem}``."""
+    return _answer(calls.rank, _scene, spec_json, rank_json)
 
 
 def reachability_png(spec_json: dict[str, Any], z: float, roll: float, pitch: float, yaw: float) -> dict[str, Any]:
     """The paper's Fig. 1 cross-section of the scene's field at height ``z`` (m) and one orientation (rad)."""
-    import reachgrasp
-    from reachgrasp.models import SceneSpec
-    from reachgrasp.reachability.plotting import plot_cross_sections
-
-    try:
-        spec = SceneSpec.model_validate(spec_json)
-        scene, _ = _scene(spec)
-        sdf = scene.sdf
-        if sdf is None:
-            return {"error": _problem(422, "sdf: the scene has no reachability field (sdf is null)", "sdf",
-                                      "validation", "Invalid input")}
-        with tempfile.TemporaryDirectory() as d:
-            p = Path(d) / "slice.png"
-            plot_cross_sections(sdf.mask, sdf.grid, sdf, z, [(float(roll), float(pitch), float(yaw))], p)
-            return {"png": p.read_bytes()}
-    except reachgrasp.ReachgraspError as e:
-        return {"error": _core_problem(e)}
-    except Exception as e:  # noqa: BLE001
-        return {"error": _internal(e)}
+    return _answer(calls.reachability_png, _scene, spec_json, z, roll, pitch, yaw)
 
 
 def scene_glb(spec_json: dict[str, Any], result_json: dict[str, Any]) -> dict[str, Any]:
-    """A finished plan's scene as one GLB (:func:`reachgrasp.export.scene_glb`): ``{"glb": bytes}``."""
-    import reachgrasp
-    from reachgrasp.export import scene_glb as export_glb
-    from reachgrasp.models import PlanResult, SceneSpec
-
-    try:
-        scene, _ = _scene(SceneSpec.model_validate(spec_json))
-        return {"glb": export_glb(scene, PlanResult.model_validate(result_json))}
-    except reachgrasp.ReachgraspError as e:
-        return {"error": _core_problem(e)}
-    except Exception as e:  # noqa: BLE001
-        return {"error": _internal(e)}
+    """A finished plan's scene as one GLB: ``{"glb": bytes}``."""
+    return _answer(calls.scene_glb, _scene, spec_json, result_json)
 
 
 def base_placement(request_json: dict[str, Any]) -> dict[str, Any]:
-    """Base placement (:func:`reachgrasp.base_placement.plan_base_placement`): ``{"result": ..., "png": bytes}``."""
-    import reachgrasp
-    from reachgrasp.base_placement import BasePlacementRequest, heatmap_png, plan_base_placement
-
-    try:
-        req = BasePlacementRequest.model_validate(request_json)
-        res = plan_base_placement(req, resources=_STATE["resources"], meshes=_mesh_source)
-        return {"result": res.model_dump(mode="json"), "png": heatmap_png(res)}
-    except reachgrasp.ReachgraspError as e:
-        return {"error": _core_problem(e)}
-    except Exception as e:  # noqa: BLE001
-        return {"error": _internal(e)}
+    """Base placement: ``{"result": ..., "png": bytes}``."""
+    return _answer(calls.base_placement, _STATE["resources"], _mesh_source, request_json)
