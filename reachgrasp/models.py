@@ -191,7 +191,8 @@ class ObjectSpec(BaseModel):
     pose: Pose
     collision_mesh: str | None = Field(
         default=None,
-        description="convex decomposition used for collision checks (mesh id or path); 'none' = the exact mesh",
+        description="convex decomposition used for collision checks (mesh id or path); default/'none': the object's "
+        "own geometry (its hull if convex, else a V-HACD decomposition of large meshes, else the exact surface)",
     )
 
 

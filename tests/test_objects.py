@@ -109,3 +109,14 @@ def test_formats_roundtrip(tmp_path: Path) -> None:
         m.export(p)
         o = GraspObject.from_file(p)
         assert np.isclose(o.max_radius, 0.04, atol=1e-4)
+
+
+def test_large_concave_target_without_collision_mesh_gets_convex_pieces():
+    import coal
+
+    from reachgrasp.grasping.objects import AUTO_DECOMPOSE_FACES, GraspObject
+
+    obj = GraspObject.from_file(Path(__file__).resolve().parents[1] / "objects" / "025_mug" / "mesh.obj")
+    assert len(obj.mesh.faces) > AUTO_DECOMPOSE_FACES and obj.collision_mesh is None
+    geoms = obj.collision_geometries
+    assert 1 < len(geoms) <= 16 and all(isinstance(g, coal.ConvexBase) for g in geoms)

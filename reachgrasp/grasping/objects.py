@@ -36,6 +36,12 @@ __all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT"
 
 F64 = NDArray[np.float64]
 MAX_EXTENT = 2.0  # m; bigger meshes are almost certainly in mm or not a graspable object
+AUTO_DECOMPOSE_FACES = 2000
+"""A concave target with more faces than this and no collision mesh is checked for collisions as its convex
+decomposition (V-HACD through ``vhacdx``, at most :data:`AUTO_DECOMPOSE_HULLS` hulls, computed once per object)
+instead of its exact surface BVH: for a 16K-face YCB scan the BVH made 10K annealing steps 4x slower (4.2 s vs
+1.1 s with the pieces)."""
+AUTO_DECOMPOSE_HULLS = 16
 MIN_EXTENT = 0.005  # m; a target thinner than this on some axis (e.g. one flat triangle) is not graspable
 MAX_FACES = 500_000  # default face limit of a target mesh (the distance field build is O(faces))
 MESH_FORMATS = ("stl", "obj", "ply", "glb")
@@ -664,6 +670,10 @@ class GraspObject:
                 b = _coal_bvh(m.convex_hull)  # convex: a solid (a BVH is only a surface: no hit deep inside)
                 b.buildConvexHull(True, "Qt")
                 return (b.convex,)
+            if len(m.faces) > AUTO_DECOMPOSE_FACES:
+                hulls = _decomposition_hulls(m)
+                if hulls:
+                    return hulls
             return (self.coal_bvh,)
         out = []
         for piece in _split_components(self.collision_mesh):
@@ -757,6 +767,25 @@ def _split_components(mesh: Any) -> list[Any]:
     for m in out:
         m.remove_unreferenced_vertices()
     return out
+
+
+def _decomposition_hulls(mesh: Any) -> tuple[Any, ...]:
+    """Convex pieces of a mesh by V-HACD (``vhacdx``) as coal convex hulls; () when vhacdx is missing or fails."""
+    import trimesh
+
+    try:
+        parts = trimesh.decomposition.convex_decomposition(mesh, maxConvexHulls=AUTO_DECOMPOSE_HULLS)
+    except Exception:  # noqa: BLE001 - the exact BVH stays the (slower) fallback
+        return ()
+    out = []
+    for part in parts if isinstance(parts, list) else [parts]:
+        piece = trimesh.Trimesh(part["vertices"], part["faces"]) if isinstance(part, dict) else part
+        if len(piece.vertices) < 4 or np.linalg.matrix_rank(piece.vertices - piece.vertices.mean(0), tol=1e-9) < 3:
+            continue
+        b = _coal_bvh(piece)
+        b.buildConvexHull(True, "Qt")
+        out.append(b.convex)
+    return tuple(out)
 
 
 def _coal_bvh(mesh: Any) -> Any:
