@@ -239,6 +239,10 @@ class Scene:
                                       "need one (README, section 'The [hand] section')")  # fmt: skip
         grasp_object, obj_key = _load_object(spec.object.mesh, resolve, res)
         pieces, coll_ref = _object_collision(spec, obj_key, resolve, res, meshes is None)
+        if pieces is None:
+            # Derived once on the shared (cached) object: the scene's posed shallow copy then shares it instead
+            # of rebuilding it (a convex decomposition or a BVH of a large mesh) for every scene.
+            grasp_object.collision_geometries  # noqa: B018
         obstacles = _build_obstacles(spec, resolve)
         if isinstance(sdf, (str, Path)):  # "spec": the spec's own entry; else "default" or a file path
             base = _load_sdf(spec.sdf if sdf == "spec" else str(sdf), robot, res, base_dir)
