@@ -144,7 +144,9 @@ def _object_meshes(scene: Any) -> list[Any]:
     if coll is None and getattr(scene, "object_collision_path", None):
         coll = trimesh.load(scene.object_collision_path, force="mesh", process=True)
     if coll is not None:
-        pieces = [p for p in _split_components(coll) if len(p.vertices) >= 4]
+        # pieces flat to numerical precision (V-HACD emits some) have no volume: MuJoCo refuses their hull
+        pieces = [p for p in _split_components(coll) if len(p.vertices) >= 4
+                  and np.linalg.matrix_rank(np.asarray(p.vertices) - np.asarray(p.vertices).mean(0), tol=1e-6) == 3]
         if pieces:
             return pieces
     return [obj.mesh.convex_hull]
