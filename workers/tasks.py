@@ -329,8 +329,8 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
         st["info"].update(job=None, jobs=st["info"]["jobs"] + 1)
         return status
 
-    progress("preparing", 0.0)
     try:
+        progress("preparing", 0.0)  # inside the try: the broker's time limit may already fire here
         spec = SceneSpec.model_validate(spec_json)
         request = PlanRequest.model_validate(request_json)
         scene, t = _scene(spec)

@@ -96,7 +96,7 @@ async def _placement(state: AppState, body: BasePlacementBody) -> dict[str, Any]
 
 
 @router.post("/v1/base-placement", operation_id="planBasePlacement", response_model=BasePlacementResult,
-             summary="Where should a mobile robot stand?", responses=problem_responses(404, 409, 422))
+             summary="Where should a mobile robot stand?", responses=problem_responses(400, 404, 409, 422))
 async def plan_base_placement(body: BasePlacementBody, state: AppState = Depends(get_state)) -> BasePlacementResult:
     """Candidate base poses (x, y, yaw on the floor, world frame) whose footprint is free of the obstacles, ranked by
     how many grasps the arm reaches from there and by the mean SDF margin, spread out by ``nms_radius``."""
@@ -108,7 +108,7 @@ async def plan_base_placement(body: BasePlacementBody, state: AppState = Depends
              summary="Base placement as a floor heat map (PNG)",
              responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
                               "description": "reachable-grasp count per base cell, obstacles drawn"},
-                        **problem_responses(404, 409, 422)})
+                        **problem_responses(400, 404, 409, 422)})
 async def plan_base_placement_heatmap(body: BasePlacementBody, state: AppState = Depends(get_state)) -> Response:
     """The same request as ``planBasePlacement``, answered as the floor heat map."""
     out = await _placement(state, body)

@@ -192,7 +192,7 @@ def test_broker_time_limit_is_a_clean_failed_job(stack, c):
     enqueue(broker, "plan_grasps", (job_id, spec, {"steps": 200000, "n_grasps": 3, "seed": 0}, time.time(), 600.0),
             time_limit_s=1.0)
     j = wait_job(c, job_id, timeout=120)
-    assert j["status"] == "failed" and j["error"]["field"] == "request.timeout_s", j
+    assert j["status"] == "failed" and j["error"]["field"] == "request.timeout_s", j["error"]
     assert "time limit" in j["error"]["detail"] and j["result"] is None
     broker.close()
     client.close()
