@@ -353,13 +353,26 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
     except reachgrasp.ReachgraspError as e:
         return finish("failed", _core_problem(e))
     except Exception as e:  # noqa: BLE001 - reported as a failed job
-        if time_limited is not None and isinstance(e, time_limited):
+        if time_limited is not None and _caused_by(e, time_limited):
+            # the limit's asynchronous exception may surface wrapped, e.g. as a SystemError out of a numba kernel
             return finish("failed", _timeout_problem(timeout_s, broker=True))
         return finish("failed", _internal(e))
     except BaseException as e:
         if time_limited is not None and isinstance(e, time_limited):  # an Interrupt is not an Exception
             return finish("failed", _timeout_problem(timeout_s, broker=True))
         raise
+
+
+def _caused_by(e: BaseException, kind: type[BaseException]) -> bool:
+    """Whether ``e`` is, or was raised while handling / because of, an exception of type ``kind``."""
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, kind):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 # -- short synchronous tasks (the API waits for their reply) ------------------------------------------------------
