@@ -16,7 +16,7 @@ import pytest
 from .conftest import BACKENDS, OBJECTS, Server, is_problem, upload, wait_job
 from .test_flow import metric, scene_body
 
-pytestmark = pytest.mark.skipif("redis" not in BACKENDS, reason="needs redis-server, dramatiq and redis")
+pytestmark = pytest.mark.skipif("redis" not in BACKENDS, reason="the Redis backend needs the redis-server executable (apt-get install redis-server; .ci/run installs it) and the test extra's dramatiq and redis")
 
 MESH = OBJECTS / "001_chips_can" / "mesh.obj"
 

@@ -16,7 +16,7 @@ pytest.importorskip("dramatiq")
 
 from .stack import HAVE_REDIS, RedisServer  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not HAVE_REDIS, reason="needs redis-server")
+pytestmark = pytest.mark.skipif(not HAVE_REDIS, reason="needs the redis-server executable (apt-get install redis-server; .ci/run installs it)")
 
 
 @pytest.fixture(scope="module")
