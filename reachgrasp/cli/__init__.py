@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import typer
 
-from . import reachability, sdf, plan, plots, eval, robot, base, view, serve, worker
+from importlib.metadata import entry_points
+
+from . import reachability, sdf, plan, plots, eval, robot, base, view
 
 app = typer.Typer(
     name="reachgrasp",
@@ -17,8 +19,15 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for _module in (reachability, sdf, plan, plots, eval, robot, base, view, serve, worker):
+for _module in (reachability, sdf, plan, plots, eval, robot, base, view):
     _module.register(app)
+
+COMMANDS_GROUP = "reachgrasp.commands"
+"""Entry-point group through which other packages add commands: ``serve`` (the ``service`` package) and
+``worker`` (the ``workers`` package) register themselves there, so the CLI never imports either."""
+
+for _ep in sorted(entry_points(group=COMMANDS_GROUP), key=lambda e: e.name):
+    _ep.load()(app)
 
 
 def _print_version(value: bool) -> None:

@@ -168,7 +168,9 @@ def test_worker_cli_refuses_bad_input(monkeypatch):
 
 
 def test_import_edges():
-    """workers never imports the API; the core never imports workers (the API imports workers, not the reverse)."""
+    """The folders are the layers: workers never imports the API; nothing under reachgrasp/ (its CLI included:
+    ``serve`` and ``worker`` come in through entry points) imports service or workers; and the core (reachgrasp/
+    without cli/ and evaluation/) imports neither the CLI nor the evaluation."""
     import ast
     from pathlib import Path
 
@@ -176,13 +178,28 @@ def test_import_edges():
 
     def imported(path: Path) -> set[str]:
         out: set[str] = set()
+        pkg = ".".join(path.relative_to(root).parts[:-1])
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
-                out |= {a.name.split(".")[0] for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                out.add(node.module.split(".")[0])
+                out |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                    mod = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    mod = node.module or ""
+                out.add(mod)
+                out |= {f"{mod}.{a.name}" for a in node.names}
         return out
 
-    assert not [p.name for p in (root / "workers").glob("*.py") if "service" in imported(p)]
-    core = [p for p in (root / "reachgrasp").rglob("*.py") if "cli" not in p.relative_to(root / "reachgrasp").parts]
-    assert not [str(p) for p in core if "workers" in imported(p)]
+    def tops(path: Path) -> set[str]:
+        return {m.split(".")[0] for m in imported(path)}
+
+    assert not [p.name for p in (root / "workers").rglob("*.py") if "service" in tops(p)]
+    pkg = list((root / "reachgrasp").rglob("*.py"))
+    assert not [str(p) for p in pkg if tops(p) & {"service", "workers"}]
+    core = [p for p in pkg if p.name != "__main__.py"  # `python -m reachgrasp` is the CLI
+            and not {"cli", "evaluation"} & set(p.relative_to(root / "reachgrasp").parts)]
+    bad = [str(p) for p in core
+           if any(m.startswith(("reachgrasp.cli", "reachgrasp.evaluation")) for m in imported(p))]
+    assert not bad

@@ -1,4 +1,4 @@
-"""``reachgrasp serve``: run the HTTP service (the ``service`` package, imported only when the command runs)."""
+"""``reachgrasp serve``: run the HTTP service; registered on the CLI through the ``reachgrasp.commands`` entry points."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""``reachgrasp worker``: start background workers on Redis (the ``workers`` package, imported only when run).
+"""``reachgrasp worker``: start background workers on Redis; registered on the CLI through the ``reachgrasp.commands``
+entry points.
 
 The same as ``dramatiq workers.actors --processes N --threads 1`` with prefetch 1: one thread per process
 (CPU-bound numpy/numba work), each process warmed up once at start and reporting a heartbeat.
