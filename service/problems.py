@@ -19,7 +19,7 @@ __all__ = ["Problem", "ApiProblem", "problem_response", "install_handlers", "PRO
 
 log = logging.getLogger("service")
 
-PROBLEM_TYPE = "https://reachgrasp.dev/problems/"
+from workers.problems import PROBLEM_TYPE
 """Prefix of the ``type`` URI; the suffix is a short slug (``validation``, ``not-found``, ``limit``, ...)."""
 
 _TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not found", 405: "Method not allowed",

@@ -21,39 +21,14 @@ from __future__ import annotations
 
 import json
 import os
-import re
-import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
+from workers.datadir import HEX64, JOB_ID, atomic_write, read_json as _read_json
+
 __all__ = ["Storage", "atomic_write", "HEX64", "JOB_ID"]
 
-HEX64 = re.compile(r"^[0-9a-f]{64}$")
-JOB_ID = re.compile(r"^j[0-9a-f]{16}[0-9a-f]{8}$")
 MESH_EXTS = ("stl", "obj", "ply", "glb")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so readers see the old file or the whole new one, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def _read_json(path: Path) -> Any | None:
-    try:
-        return json.loads(path.read_bytes())
-    except FileNotFoundError:
-        return None
 
 
 class Storage:

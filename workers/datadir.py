@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DataDir", "atomic_write", "HEX64", "JOB_ID"]
+__all__ = ["DataDir", "atomic_write", "read_json", "HEX64", "JOB_ID"]
 
 HEX64 = re.compile(r"^[0-9a-f]{64}$")
 JOB_ID = re.compile(r"^j[0-9a-f]{16}[0-9a-f]{8}$")
@@ -36,7 +36,8 @@ def atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def _read_json(path: Path) -> Any | None:
+def read_json(path: Path) -> Any | None:
+    """The JSON document at ``path``, or None when it is missing or not JSON (a torn or foreign file)."""
     try:
         return json.loads(path.read_bytes())
     except (FileNotFoundError, ValueError):
@@ -56,7 +57,7 @@ class DataDir:
         return self.root / "cache" / "core"
 
     def mesh_meta(self, mesh_id: str) -> dict[str, Any] | None:
-        return _read_json(self.root / "meshes" / f"{mesh_id}.json") if HEX64.match(mesh_id) else None
+        return read_json(self.root / "meshes" / f"{mesh_id}.json") if HEX64.match(mesh_id) else None
 
     def mesh_bytes(self, mesh_id: str) -> bytes | None:
         meta = self.mesh_meta(mesh_id)
@@ -80,4 +81,4 @@ class DataDir:
         atomic_write(self.root / "results" / f"{job_id}.json", result_json.encode())
 
     def result(self, job_id: str) -> dict[str, Any] | None:
-        return _read_json(self.root / "results" / f"{job_id}.json") if JOB_ID.match(job_id) else None
+        return read_json(self.root / "results" / f"{job_id}.json") if JOB_ID.match(job_id) else None

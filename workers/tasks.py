@@ -14,7 +14,6 @@ import logging
 import os
 import threading
 import time
-import traceback
 from pathlib import Path
 from typing import Any, Callable
 
@@ -24,6 +23,8 @@ from . import calls, keys
 from .broker import beat
 from .datadir import DataDir
 from .sdf_cache import SDFCache
+from .problems import core_problem as _core_problem, problem as _problem
+from .problems import internal_problem
 from .settings import WorkerSettings
 from .store import JobStore
 
@@ -31,7 +32,6 @@ __all__ = ["boot", "run_plan", "prepare_mesh", "build_scene_sdf", "run_call", "s
 
 log = logging.getLogger("workers")
 
-PROBLEM_TYPE = "https://reachgrasp.dev/problems/"  # the API's problem type prefix (service.problems)
 PROGRESS_EVERY_S = 0.2
 STOP_CHECK_EVERY_S = 0.1
 RETRY_FOR_S = 600.0  # how long an outcome write waits for Redis to come back
@@ -119,26 +119,6 @@ def _beat_forever(broker: Any) -> None:
 
 
 # -- problems -----------------------------------------------------------------------------------------------------
-def _problem(status: int, detail: str, field: str | None = None, slug: str = "error",
-             title: str = "Error") -> dict[str, Any]:
-    d: dict[str, Any] = {"type": PROBLEM_TYPE + slug, "title": title, "status": status, "detail": detail}
-    if field:
-        d["field"] = field
-    return d
-
-
-def _core_problem(e: Exception) -> dict[str, Any]:
-    field = getattr(e, "field", "") or None
-    reason = getattr(e, "reason", None) or str(e)
-    return _problem(422, f"{field}: {reason}" if field else reason, field, "validation", "Invalid input")
-
-
-def _internal(e: BaseException) -> dict[str, Any]:
-    log.error("worker task failed:\n%s", "".join(traceback.format_exception(e)))
-    return _problem(500, f"internal error in the worker ({type(e).__name__}: {e})", None, "internal",
-                    "Internal server error")
-
-
 def _timeout_problem(timeout_s: float, broker: bool = False) -> dict[str, Any]:
     detail = (f"timeout_s: the job exceeded the worker's time limit (timeout_s = {timeout_s:g} s plus a grace) "
               "outside the planner's own checks and was stopped" if broker else
@@ -405,3 +385,7 @@ def run_call(call_id: str, fn: str, args: list[Any]) -> None:
             p.execute()
 
     _retry(push, "reply")
+
+
+def _internal(e: BaseException) -> dict[str, Any]:
+    return internal_problem(e, "worker", log)

@@ -15,11 +15,12 @@ import json
 import logging
 import os
 import time
-import traceback
 from pathlib import Path
 from typing import Any, Callable
 
 from workers import calls
+
+from workers.problems import core_problem as _core_problem, internal_problem, problem as _problem
 
 from ..storage import Storage, atomic_write
 
@@ -57,26 +58,8 @@ def _storage() -> Storage:
     return _STATE["storage"]
 
 
-def _problem(status: int, detail: str, field: str | None = None, slug: str = "error",
-             title: str = "Error") -> dict[str, Any]:
-    from ..problems import PROBLEM_TYPE
-
-    d: dict[str, Any] = {"type": PROBLEM_TYPE + slug, "title": title, "status": status, "detail": detail}
-    if field:
-        d["field"] = field
-    return d
-
-
-def _core_problem(e: Exception) -> dict[str, Any]:
-    field = getattr(e, "field", "") or None
-    reason = getattr(e, "reason", None) or str(e)
-    return _problem(422, f"{field}: {reason}" if field else reason, field, "validation", "Invalid input")
-
-
 def _internal(e: BaseException) -> dict[str, Any]:
-    log.error("runner task failed:\n%s", "".join(traceback.format_exception(e)))
-    return _problem(500, f"internal error in the runner ({type(e).__name__}: {e})", None, "internal",
-                    "Internal server error")
+    return internal_problem(e, "runner", log)
 
 
 # -- meshes -----------------------------------------------------------------------------------------------------
