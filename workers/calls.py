@@ -50,9 +50,11 @@ def scene_glb(scene_fn: SceneFn, spec_json: dict[str, Any], result_json: dict[st
     return {"glb": export_glb(scene, PlanResult.model_validate(result_json))}
 
 
-def base_placement(resources: Any, mesh_source: Callable[[str], Any], request_json: dict[str, Any]) -> dict[str, Any]:
-    """``{"result": BasePlacementResult JSON, "png": heat map}`` (:mod:`reachgrasp.base_placement`)."""
+def base_placement(resources: Any, mesh_source: Callable[[str], Any], request_json: dict[str, Any],
+                   overlay: bool = False) -> dict[str, Any]:  # fmt: skip
+    """``{"result": BasePlacementResult JSON, "png": heat map}`` (:mod:`reachgrasp.base_placement`); ``overlay``:
+    the map as the viewer's transparent floor texture."""
     from reachgrasp.base_placement import BasePlacementRequest, heatmap_png, plan_base_placement
 
     res = plan_base_placement(BasePlacementRequest.model_validate(request_json), resources=resources, meshes=mesh_source)
-    return {"result": res.model_dump(mode="json"), "png": heatmap_png(res)}
+    return {"result": res.model_dump(mode="json"), "png": heatmap_png(res, overlay=overlay)}

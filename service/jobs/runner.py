@@ -245,6 +245,6 @@ def scene_glb(spec_json: dict[str, Any], result_json: dict[str, Any]) -> dict[st
     return _answer(calls.scene_glb, _scene, spec_json, result_json)
 
 
-def base_placement(request_json: dict[str, Any]) -> dict[str, Any]:
+def base_placement(request_json: dict[str, Any], overlay: bool = False) -> dict[str, Any]:
     """Base placement: ``{"result": ..., "png": bytes}``."""
-    return _answer(calls.base_placement, _STATE["resources"], _mesh_source, request_json)
+    return _answer(calls.base_placement, _STATE["resources"], _mesh_source, request_json, overlay)

@@ -66,12 +66,16 @@ async def get_job_scene(job_id: str, state: AppState = Depends(get_state)) -> Re
 
 
 @router.get("/viewer/{job_id}", include_in_schema=False)
-async def viewer(job_id: str, state: AppState = Depends(get_state)) -> RedirectResponse:
-    """The 3-D viewer of a finished plan: the static page with its scene, result and cross-section URLs."""
+async def viewer(job_id: str, base_placement: bool = False, state: AppState = Depends(get_state)) -> RedirectResponse:
+    """The 3-D viewer of a finished plan: the static page with its scene, result and cross-section URLs; with
+    ``?base_placement=true`` also the job's base-placement heat map on the floor and its bases as arrows."""
     job, result = await run_in_threadpool(_finished_job, state, job_id)
     z = float(result["object_pose"]["position"][2])
     q = {"glb": f"/v1/jobs/{job_id}/scene.glb", "result": f"/v1/jobs/{job_id}",
          "slice": f"/v1/scenes/{job.scene_id}/reachability.png?z={z:g}"}
+    if base_placement:
+        q |= {"placement": f"/v1/jobs/{job_id}/base-placement",
+              "floor": f"/v1/jobs/{job_id}/base-placement/heatmap.png?overlay=true"}
     return RedirectResponse(f"{VIEWER_STATIC}/index.html?{urlencode(q)}", status_code=307)
 
 
@@ -82,7 +86,7 @@ def _check_meshes(state: AppState, body: BasePlacementRequest) -> None:
                              f"obstacles[{i}].mesh")
 
 
-async def _placement(state: AppState, body: BasePlacementBody) -> dict[str, Any]:
+async def _placement(state: AppState, body: BasePlacementBody, overlay: bool = False) -> dict[str, Any]:
     req = body.model_dump(mode="json", exclude={"job_id"})
     if body.job_id is not None:
         _, result = await run_in_threadpool(_finished_job, state, body.job_id)
@@ -90,9 +94,42 @@ async def _placement(state: AppState, body: BasePlacementBody) -> dict[str, Any]
     if not req["grasps"]:
         raise ApiProblem(422, "grasps: give at least one grasp, or the job_id of a plan that returned some", "grasps")
     _check_meshes(state, body)
-    out = await state.backend.call("base_placement", req)
+    out = await state.backend.call("base_placement", req, overlay)
     _raise(out)
     return out
+
+
+async def _job_placement(state: AppState, job_id: str, overlay: bool = False) -> dict[str, Any]:
+    """Base placement for a finished plan, in its scene's base frame: where else the robot could stand (the
+    current base is the origin) to reach the plan's grasps past the scene's obstacles; defaults otherwise."""
+    job, result = await run_in_threadpool(_finished_job, state, job_id)
+    spec, _ = load_scene(state, job.scene_id, status=409)
+    body = BasePlacementBody(robot=spec.robot, object_pose=result["object_pose"], obstacles=spec.obstacles,
+                             job_id=job_id)
+    return await _placement(state, body, overlay)
+
+
+@router.get("/v1/jobs/{job_id}/base-placement", operation_id="getJobBasePlacement",
+            response_model=BasePlacementResult, summary="Where else could the robot stand for this plan?",
+            responses=problem_responses(404, 409, 422))
+async def get_job_base_placement(job_id: str, state: AppState = Depends(get_state)) -> BasePlacementResult:
+    """``planBasePlacement`` for a finished plan's grasps, object and obstacles, with the scene's base frame as
+    the world frame (the robot's current base is at the origin, yaw 0) and the default search settings."""
+    out = await _job_placement(state, job_id)
+    return BasePlacementResult.model_validate(out["result"])
+
+
+@router.get("/v1/jobs/{job_id}/base-placement/heatmap.png", operation_id="getJobBasePlacementHeatmap",
+            response_class=Response, summary="A finished plan's base placement as a floor heat map (PNG)",
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "reachable-grasp count per base cell (scene base frame)"},
+                       **problem_responses(404, 409, 422)})
+async def get_job_base_placement_heatmap(job_id: str, overlay: bool = False,
+                                         state: AppState = Depends(get_state)) -> Response:  # fmt: skip
+    """``getJobBasePlacement`` drawn; ``overlay=true``: only the coloured cells on a transparent background, exactly
+    covering the result's ``heatmap.extent`` (the viewer's floor texture)."""
+    out = await _job_placement(state, job_id, overlay)
+    return Response(out["png"], media_type="image/png")
 
 
 @router.post("/v1/base-placement", operation_id="planBasePlacement", response_model=BasePlacementResult,

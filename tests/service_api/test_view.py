@@ -45,6 +45,19 @@ def test_scene_glb_viewer_and_base_placement(client):
     png = client.post("/v1/base-placement/heatmap.png", json=body)
     assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
 
+    # the job's own base placement, in its scene's base frame, and the viewer page that shows it
+    r = client.get(f"/v1/jobs/{job['id']}/base-placement")
+    assert r.status_code == 200, r.text
+    mine = r.json()
+    assert mine["n_grasps"] == len(job["result"]["grasps"]) and mine["bases"]
+    x0, x1, y0, y1 = mine["heatmap"]["extent"]
+    ox, oy = job["result"]["object_pose"]["position"][:2]
+    assert x0 < ox < x1 and y0 < oy < y1  # the search is centred on the object, in the base frame
+    png = client.get(f"/v1/jobs/{job['id']}/base-placement/heatmap.png?overlay=true")
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    page = client.get(f"/viewer/{job['id']}?base_placement=true", follow_redirects=False).headers["location"]
+    assert "placement=%2Fv1%2Fjobs%2F" in page and "floor=" in page
+
 
 def test_view_routes_refuse_unknown_and_unfinished_jobs(client):
     is_problem(client.get("/v1/jobs/" + "0" * 32 + "/scene.glb"), 404, "job_id")
