@@ -310,3 +310,25 @@ def test_cli_quick_writes_everything(tmp_path):
     # resumable from the CLI too: a rerun does nothing new
     r2 = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out), "--quick", "--json", "--no-progress"])
     assert r2.exit_code == 0 and json.loads(r2.stdout)["run_stats"]["ran"] == 0
+
+
+def test_scene_hash_follows_file_contents_not_the_checkout_path(tmp_path):
+    """The same scene file and mesh in two directories (a moved checkout) hash alike; a renamed mesh with the same
+    bytes too; changed mesh bytes or a changed pose give a new hash."""
+    text = '[[scenes]]\nname = "s0"\nrobot = "fetch"\nobject = {{ mesh = "{m}", pose = [0.8, 0, 0.75, 0, 0, 0, 1] }}\n'
+    hashes = {}
+    for name, mesh in (("a", "mug.obj"), ("b", "mug.obj"), ("renamed", "cup.obj")):
+        d = tmp_path / name / "scenes"
+        d.mkdir(parents=True)
+        shutil.copy(MESH, d / mesh)
+        (d / "s.toml").write_text(text.format(m=mesh))
+        (spec,) = load_scene_file(d / "s.toml")
+        hashes[name] = spec.hash
+    assert hashes["a"] == hashes["b"] == hashes["renamed"]
+    d = tmp_path / "a" / "scenes"
+    with open(d / "mug.obj", "a") as f:
+        f.write("v 0.0 0.0 0.0\n")
+    (changed,) = load_scene_file(d / "s.toml")
+    assert changed.hash != hashes["a"]
+    (d / "t.toml").write_text(text.format(m="mug.obj").replace("0.8, 0,", "0.9, 0,"))
+    assert load_scene_file(d / "t.toml")[0].hash not in (hashes["a"], changed.hash)

@@ -77,10 +77,43 @@ class SceneEntry:
 
     @property
     def hash(self) -> str:
-        """sha256 (12 hex) of the scene dict with the mesh path resolved (changes when the scene changes)."""
-        d = dict(self.data)
-        d["_mesh"] = str(self.mesh_path)
-        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
+        """sha256 (12 hex) of the scene dict with every referenced file (object mesh and collision mesh, mesh
+        obstacles, a local SDF) replaced by the sha256 of its content: it changes when the scene or a file it uses
+        changes, not when the checkout moves or a file is renamed."""
+        d = json.loads(json.dumps(self.data, default=str))
+        obj = d.get("object")
+        if isinstance(obj, dict):
+            for k in ("mesh", "collision_mesh"):
+                if isinstance(obj.get(k), str) and obj[k] != "none":
+                    obj[k] = self._content_ref(obj[k])
+        for ob in d.get("obstacles") or ():
+            if isinstance(ob, dict) and isinstance(ob.get("mesh"), str):
+                ob["mesh"] = self._content_ref(ob["mesh"])
+        if isinstance(d.get("sdf"), str) and d["sdf"] != "default":
+            d["sdf"] = self._content_ref(d["sdf"])
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+    def _content_ref(self, ref: str) -> str:
+        p = Path(ref) if Path(ref).is_absolute() else self.base_dir / ref
+        return "sha256:" + file_digest(p) if p.is_file() else ref
+
+
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 (hex) of a file's bytes; cached per (resolved path, size, mtime) within the process."""
+    p = Path(path).resolve()
+    st = p.stat()
+    key = (str(p), st.st_size, st.st_mtime_ns)
+    hit = _DIGESTS.get(key)
+    if hit is None:
+        h = hashlib.sha256()
+        with open(p, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        hit = _DIGESTS[key] = h.hexdigest()
+    return hit
 
 
 def _read(path: Path) -> Any:
