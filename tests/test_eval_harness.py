@@ -131,8 +131,13 @@ def _fake_embed(scene, mode):
     return f"embedded-{mode}"
 
 
+def _fake_cross_check(scene, grasps):
+    # the independent solver: agrees except on rank 0, where it finds no IK
+    return [SimpleNamespace(success=(i > 0), reason="ok" if i > 0 else "no_ik") for i in range(len(grasps))]
+
+
 FAKES = Backends(build_scene=_fake_build, plan=_fake_plan, grasp_ik=_fake_ik, motion=_fake_motion, lift=_fake_lift,
-                 mass=_fake_mass, embed=_fake_embed)  # fmt: skip
+                 mass=_fake_mass, embed=_fake_embed, cross_check=_fake_cross_check)  # fmt: skip
 
 
 def _specs(tmp_path, n=2):
@@ -152,7 +157,13 @@ def test_run_matrix_resumes(tmp_path):
     assert r["attempts"] == 17 and r["first_valid_rank"] == 16 and r["motion_failures"] == 1 and r["lift_success"] is True
     e = recs[RunKey("s1", "sa-ours-embedded", 200, 1).id]
     assert e["reachable_fraction"] == pytest.approx(0.95) and e["attempts"] == 3 and e["sdf_reachable"] == 0.5
-    assert {c[2] for c in CALLS if c[1] == "sa-ours"} == {"embedded-paper"}  # embedded planner plans on the embedded field
+    assert {c[2] for c in CALLS if c[1] == "sa-ours"} == {"embedded-paper"}
+    # both verdicts per grasp and their disagreement: the evaluation's IK verifies ranks 1..19, TRAC-IK 1..19
+    assert e["tracik_status"] == "ok" and e["ik_verdicts"] == e["tracik_verdicts"] == [False] + [True] * 19
+    assert e["ik_only"] == e["tracik_only"] == 0 and e["reachable_fraction_tracik"] == pytest.approx(0.95)
+    # sa-cp: the evaluation's IK verifies only ranks 15..19; TRAC-IK also ranks 1..14 (14 TRAC-IK-only grasps)
+    assert r["n_reachable_tracik"] == 19 and r["tracik_only"] == 14 and r["ik_only"] == 0
+    assert r["n_feasible"] == 5 and r["fc_verdicts"] == [True] * 20  # embedded planner plans on the embedded field
     # rerun: nothing new
     CALLS.clear()
     st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200], [0, 1], tmp_path / "out", **kw)
@@ -199,7 +210,7 @@ def test_run_matrix_parallel_workers(tmp_path):
     assert st["ran"] == 8 and st["errors"] == 0
     serial = tmp_path / "serial"
     run_matrix(specs, "fetch", ["sa-cp", "sa-ours"], [100], [0, 1], serial, backends=FAKES, progress=False)
-    drop = ("total_seconds", "plan_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "embed_seconds")
+    drop = ("total_seconds", "plan_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "embed_seconds", "tracik_seconds")
     par = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(tmp_path / "out").items()}
     ser = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(serial).items()}
     assert par == ser
@@ -332,3 +343,24 @@ def test_scene_hash_follows_file_contents_not_the_checkout_path(tmp_path):
     assert changed.hash != hashes["a"]
     (d / "t.toml").write_text(text.format(m="mug.obj").replace("0.8, 0,", "0.9, 0,"))
     assert load_scene_file(d / "t.toml")[0].hash not in (hashes["a"], changed.hash)
+
+
+def test_missing_or_failing_independent_check_is_never_agreement(tmp_path):
+    """Without pytracik (the check returns None) or when it raises, a run records no TRAC-IK verdicts and the report
+    shows the check as unavailable, not as 0 disagreements."""
+    specs = _specs(tmp_path, 1)
+
+    def boom(scene, grasps):
+        raise RuntimeError("solver crashed")
+
+    for name, cc, status in (("none", lambda scene, grasps: None, "unavailable"), ("boom", boom, "error: RuntimeError: solver crashed")):
+        out = tmp_path / name
+        run_matrix(specs, "fetch", ["sa-ours"], [100], [0], out, backends=dataclasses.replace(FAKES, cross_check=cc), progress=False)
+        (rec,) = read_records(out).values()
+        assert rec["error"] is None and rec["tracik_status"] == status
+        assert rec["tracik_verdicts"] is None and rec["ik_only"] is None and rec["tracik_only"] is None
+        s = aggregate([rec], "fetch")
+        h = s["headline"]["sa-ours"]
+        assert h["tracik_runs"] == 0 and h["reachable_pct_tracik"] is None and h["ik_only"] is None
+        assert h["tracik_unavailable_runs"] == 1
+        assert "TRAC-IK: not available" in markdown(s)

@@ -11,7 +11,12 @@ One **run** = one scene, planner, number of annealing steps and seed:
    (:func:`reachgrasp.evaluation.motion.plan_arm_motion`, RRT-Connect, per-attempt time limit). ``attempts`` =
    number tried up to and including the first success; None if none succeeded within ``max_attempts`` (all the
    grasps by default) -- ``attempts_tried`` then says how many were tried;
-4. **lift success** of the first valid grasp (:func:`reachgrasp.evaluation.lift.simulate_lift`, MuJoCo,
+4. **independent check**: every returned grasp is also solved by TRAC-IK with the same collision checks
+   (:func:`reachgrasp.evaluation.tracik_check.cross_check`); the record keeps both verdicts per grasp
+   (``ik_verdicts``, ``tracik_verdicts``) and their disagreement (``ik_only``: the evaluation's IK verified it,
+   TRAC-IK did not; ``tracik_only``: the reverse). ``tracik_status`` is ``"ok"``, ``"unavailable"`` (pytracik not
+   installed: no verdicts, never counted as agreement), ``"off"`` or ``"error: ..."``;
+5. **lift success** of the first valid grasp (:func:`reachgrasp.evaluation.lift.simulate_lift`, MuJoCo,
    free-floating hand, the object's YCB mass); None when no grasp was valid.
 
 Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF), ``sa-ours-embedded`` (the
@@ -83,6 +88,8 @@ class EvalSettings:
     lift: bool = True
     lift_height: float = 0.10
     hold_seconds: float = 1.0
+    cross_check: bool = True
+    """Also solve every returned grasp with TRAC-IK (when pytracik is installed)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -123,6 +130,12 @@ def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
     return grasp_ik(scene, grasps)
 
 
+def _real_cross_check(scene: Any, grasps: Sequence[Any]) -> list[Any] | None:
+    from reachgrasp.evaluation.tracik_check import cross_check
+
+    return cross_check(scene, grasps)
+
+
 def _real_motion(scene: Any, grasp: Any, q_start: Any, q_goal: Any, time_limit: float, seed: int) -> Any:
     """Home -> the grasp's IK solution; the hand travels open and may touch the object only near the goal, where
     it is checked closed at the grasp's DOFs (as in the ground truth)."""
@@ -161,6 +174,8 @@ class Backends:
     lift: Callable[..., Any] = _real_lift
     mass: Callable[[SceneEntry], float] = _real_mass
     embed: Callable[[Any, str], Any] = _real_embed
+    cross_check: Callable[[Any, Sequence[Any]], list[Any] | None] = _real_cross_check
+    """Per-grasp verdicts of an independent solver (items with ``.success``, ``.reason``), None if unavailable."""
 
 
 def embedded_sdf(scene: Any, mode: str) -> Any:
@@ -256,6 +271,10 @@ def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: Eva
             reasons[o[2]] = reasons.get(o[2], 0) + 1
         rec["ik_reasons"] = reasons
         rec["reachable_ranks"] = [i for i, o in enumerate(oks) if o[0]]
+        rec["ik_verdicts"] = [bool(o[0]) for o in oks]
+        rec["fc_verdicts"] = [bool(getattr(g, "force_closure", False)) for g in grasps]
+        rec["n_feasible"] = sum(a and f for a, f in zip(rec["ik_verdicts"], rec["fc_verdicts"]))
+        rec.update(independent_check(scene, grasps, rec["ik_verdicts"], b, settings.cross_check))
         # 3. plan attempts
         cap = len(grasps) if settings.max_attempts is None else min(len(grasps), settings.max_attempts)
         t0 = time.perf_counter()
@@ -297,6 +316,40 @@ def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: Eva
         rec["traceback"] = traceback.format_exc(limit=6)
     rec["total_seconds"] = time.perf_counter() - t_start
     return rec
+
+
+def independent_check(scene: Any, grasps: Sequence[Any], ik_verdicts: Sequence[bool], b: Backends,
+                      enabled: bool = True) -> dict[str, Any]:  # fmt: skip
+    """The TRAC-IK fields of a record (module docstring, step 4). A failing check does not fail the run: it is
+    recorded as ``tracik_status = "error: ..."`` with no verdicts."""
+    out: dict[str, Any] = {"tracik_status": "off", "tracik_verdicts": None, "tracik_reasons": None,
+                           "n_reachable_tracik": None, "reachable_fraction_tracik": None, "ik_only": None,
+                           "tracik_only": None, "tracik_seconds": 0.0}  # fmt: skip
+    if not enabled:
+        return out
+    t0 = time.perf_counter()
+    try:
+        verdicts = b.cross_check(scene, grasps)
+    except Exception as e:  # the check is a second opinion; its failure is reported, the run's numbers stand
+        out["tracik_status"] = f"error: {type(e).__name__}: {e}"
+        return out
+    out["tracik_seconds"] = time.perf_counter() - t0
+    if verdicts is None:
+        out["tracik_status"] = "unavailable"
+        return out
+    tv = [bool(getattr(v, "success", False)) for v in verdicts]
+    if len(tv) != len(ik_verdicts):
+        out["tracik_status"] = f"error: {len(tv)} verdicts for {len(ik_verdicts)} grasps"
+        return out
+    reasons: dict[str, int] = {}
+    for v in verdicts:
+        r = str(getattr(v, "reason", "ok" if getattr(v, "success", False) else "fail"))
+        reasons[r] = reasons.get(r, 0) + 1
+    out.update(tracik_status="ok", tracik_verdicts=tv, tracik_reasons=reasons, n_reachable_tracik=sum(tv),
+               reachable_fraction_tracik=(sum(tv) / len(tv)) if tv else 0.0,
+               ik_only=sum(a and not t for a, t in zip(ik_verdicts, tv)),
+               tracik_only=sum(t and not a for a, t in zip(ik_verdicts, tv)))  # fmt: skip
+    return out
 
 
 # -- records ------------------------------------------------------------------------------------------------------

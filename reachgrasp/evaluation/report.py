@@ -8,7 +8,21 @@ Metrics per (planner, steps), over the runs (scenes x seeds) present:
   counts them as ``attempts_tried + 1``);
 * ``lift_success``: fraction of lifted objects among the runs with a valid grasp (the first valid grasp is lifted);
 * ``useful``: fraction of all runs whose first valid grasp exists and lifts;
-* ``plan_seconds``: mean planning time.
+* ``plan_seconds``: mean planning time;
+* ``force_closure_pct``: mean over runs with grasps of the share of returned grasps with closed-hand force closure;
+* ``any_feasible_rate``: fraction of runs that returned at least one grasp both IK-verified and in force closure
+  (runs recorded before per-grasp verdicts are not counted; ``any_feasible_runs`` says how many were);
+* the independent check (TRAC-IK, :mod:`reachgrasp.evaluation.tracik_check`), over the runs it ran on
+  (``tracik_runs``; ``tracik_unavailable_runs`` had no verdicts: pytracik missing, an error, or an older record):
+  ``reachable_pct_tracik`` beside ``reachable_pct_ik_checked`` (the evaluation's IK on the same runs), and the
+  disagreement in grasps, ``ik_only`` (the evaluation's IK verified it, TRAC-IK did not) and ``tracik_only``;
+* ``by_seed``: reachable % and runs per seed (the headline is over all seeds).
+
+With feasibility labels (:mod:`reachgrasp.evaluation.feasibility`: scenes where an exhaustive run found no
+IK-verified force-closure grasp are infeasible), the headline is also computed over the feasible scenes only
+(``feasible_headline``; the issue targets, :data:`TARGETS_FEASIBLE`, are checked there for every planner) and
+over the infeasible ones (listed by name). :func:`compare_sets` sets two summaries (tuning and report sets) side
+by side and checks they are within 5 points of each other.
 
 The headline table uses one step count (``report_steps``; default: the largest step count every planner was run
 at). The crowded-scene table (paper Tables II/III) compares SA-Ours at 10K steps with SA-C&P at 10K and 40K over
@@ -25,7 +39,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["PAPER", "TARGETS", "aggregate", "write_outputs", "CSV_FIELDS", "PLOTS"]
+__all__ = ["PAPER", "TARGETS", "TARGETS_FEASIBLE", "aggregate", "compare_sets", "write_outputs", "CSV_FIELDS", "PLOTS"]
 
 PAPER: dict[str, dict[str, dict[str, float]]] = {
     # Sec. V-B, Fig. 5 caption and text; SA-Ours plan attempts / lift are reported once (SDF variant not stated).
@@ -51,6 +65,18 @@ TARGETS: dict[str, dict[str, tuple[str, float]]] = {
     "fetch": {"reachable_pct": (">=", 97.0), "plan_attempts": ("<=", 1.05), "lift_success": (">=", 0.95)},
     "staubli_barrett": {"reachable_pct": (">=", 92.0), "plan_attempts": ("<=", 1.15), "lift_success": (">=", 0.95)},
 }
+TARGETS_FEASIBLE: dict[str, tuple[str, float]] = {
+    # Issue 11 targets (both robots, feasible scenes, seeds 0-2).
+    "reachable_pct": (">=", 98.0),
+    "force_closure_pct": (">=", 85.0),
+    "plan_attempts": ("<=", 1.05),
+    "lift_success": (">=", 0.95),
+    "any_feasible_rate": (">=", 0.99),
+}
+COMPARE_TOLERANCE_POINTS = 5.0
+COMPARE_SCALE = {"reachable_pct": 1.0, "force_closure_pct": 1.0, "plan_attempts": 100.0, "lift_success": 100.0,
+                 "any_feasible_rate": 100.0}  # fmt: skip
+"""Points per unit of each compared metric: percentages as they are, fractions x 100, plan attempts in hundredths."""
 PLANNER_LABELS = {
     "sa-cp": "SA-C&P",
     "sa-ours": "SA-Ours",
@@ -69,7 +95,8 @@ CSV_FIELDS = (
     "reachable_fraction", "sdf_reachable", "force_closure", "mean_epsilon", "attempts", "attempts_tried",
     "attempts_cap", "plan_found", "first_valid_rank", "motion_failures", "lift_success", "lift_rise_m", "mass_kg",
     "plan_seconds", "embed_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "total_seconds",
-    "dropped_in_collision", "ik_reasons", "error", "scene_hash",
+    "dropped_in_collision", "ik_reasons", "n_feasible", "tracik_status", "n_reachable_tracik",
+    "reachable_fraction_tracik", "ik_only", "tracik_only", "tracik_seconds", "error", "scene_hash",
 )  # fmt: skip
 PLOTS = ("reachable_vs_steps.png", "plan_attempts.png", "lift_success.png", "planning_time.png")
 
@@ -113,11 +140,44 @@ def cell_metrics(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "motion_seconds": _mean(r.get("motion_seconds") for r in recs),
         "lift_seconds": _mean(r.get("lift_seconds") for r in recs),
         "n_grasps": _mean(r.get("n_grasps") for r in recs),
+        **_quality_metrics(recs),
+        **_tracik_metrics(recs),
+        "by_seed": {str(sd): {"runs": len(g), "reachable_pct": 100.0 * _mean(r.get("reachable_fraction", 0.0) for r in g)}  # type: ignore[operator]
+                    for sd in sorted({int(r["seed"]) for r in recs}) for g in [[r for r in recs if int(r["seed"]) == sd]]},
     }
 
 
-def aggregate(records: Iterable[dict[str, Any]], robot: str, report_steps: int | None = None) -> dict[str, Any]:
-    """Summary dict (JSON-friendly) of run records; runs with an ``error`` are counted but not aggregated."""
+def _quality_metrics(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    with_grasps = [r for r in recs if (r.get("n_grasps") or 0) > 0]
+    fc = _mean(r.get("force_closure") for r in with_grasps)
+    known = [r for r in recs if r.get("n_feasible") is not None]
+    return {
+        "force_closure_pct": None if fc is None else 100.0 * fc,
+        "any_feasible_rate": (sum(r["n_feasible"] > 0 for r in known) / len(known)) if known else None,
+        "any_feasible_runs": len(known),
+        "any_reachable_rate": (sum((r.get("n_reachable") or 0) > 0 for r in recs) / len(recs)) if recs else None,
+    }
+
+
+def _tracik_metrics(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in recs if r.get("tracik_status") == "ok"]
+    none = not ok
+    return {
+        "tracik_runs": len(ok),
+        "tracik_unavailable_runs": len(recs) - len(ok),
+        "tracik_statuses": sorted({str(r.get("tracik_status") or "not recorded") for r in recs if r not in ok}),
+        "cross_checked_grasps": None if none else sum(len(r.get("tracik_verdicts") or []) for r in ok),
+        "reachable_pct_tracik": None if none else 100.0 * _mean(r.get("reachable_fraction_tracik", 0.0) for r in ok),  # type: ignore[operator]
+        "reachable_pct_ik_checked": None if none else 100.0 * _mean(r.get("reachable_fraction", 0.0) for r in ok),  # type: ignore[operator]
+        "ik_only": None if none else sum(int(r.get("ik_only") or 0) for r in ok),
+        "tracik_only": None if none else sum(int(r.get("tracik_only") or 0) for r in ok),
+    }
+
+
+def aggregate(records: Iterable[dict[str, Any]], robot: str, report_steps: int | None = None,
+              feasibility: dict[str, bool] | None = None) -> dict[str, Any]:  # fmt: skip
+    """Summary dict (JSON-friendly) of run records; runs with an ``error`` are counted but not aggregated.
+    ``feasibility``: scene name -> feasible (labels of the scenes as they are now; module docstring)."""
     all_recs = list(records)
     recs = [r for r in all_recs if r.get("error") is None]
     errors = [r for r in all_recs if r.get("error") is not None]
@@ -156,6 +216,7 @@ def aggregate(records: Iterable[dict[str, Any]], robot: str, report_steps: int |
         v = None if emb is None else emb.get(metric)
         targets[metric] = {"target": f"{op} {thr}", "value": v,
                            "met": None if v is None else (v >= thr if op == ">=" else v <= thr)}  # fmt: skip
+    feas = feasibility_section(recs, planners, report_steps, feasibility)
     return {
         "robot": robot,
         "runs": len(all_recs),
@@ -171,7 +232,62 @@ def aggregate(records: Iterable[dict[str, Any]], robot: str, report_steps: int |
         "crowded": crowded,
         "paper": PAPER.get(robot, {}),
         "targets_sa_ours_embedded": targets,
+        "feasibility": feas,
     }
+
+
+def _check(v: Any, op: str, thr: float) -> bool | None:
+    return None if v is None else (v >= thr if op == ">=" else v <= thr)
+
+
+def feasibility_section(recs: Sequence[dict[str, Any]], planners: Sequence[str], report_steps: int | None,
+                        labels: dict[str, bool] | None) -> dict[str, Any]:  # fmt: skip
+    """Headline metrics over the feasible scenes and over the infeasible ones, and the issue targets per planner
+    (over the feasible scenes; over all scenes, flagged, when there are no labels)."""
+    scenes = sorted({r["scene"] for r in recs})
+    at = [r for r in recs if report_steps is not None and int(r["steps"]) == report_steps]
+    out: dict[str, Any] = {"labelled": labels is not None}
+    if labels is not None:
+        feasible = [s for s in scenes if labels.get(s) is True]
+        infeasible = [s for s in scenes if labels.get(s) is False]
+        out.update(feasible_scenes=len(feasible), infeasible_scenes=infeasible,
+                   unlabelled_scenes=[s for s in scenes if s not in labels])  # fmt: skip
+        fs, ins = set(feasible), set(infeasible)
+        out["feasible_headline"] = {p: cell_metrics(g) if (g := [r for r in at if r["planner"] == p and r["scene"] in fs]) else None for p in planners}
+        out["infeasible_headline"] = {p: cell_metrics(g) if (g := [r for r in at if r["planner"] == p and r["scene"] in ins]) else None for p in planners}
+        base = out["feasible_headline"]
+    else:
+        base = {p: cell_metrics(g) if (g := [r for r in at if r["planner"] == p]) else None for p in planners}
+    out["targets"] = {
+        p: {m: {"target": f"{op} {thr}", "value": (h or {}).get(m), "met": _check((h or {}).get(m), op, thr)}
+            for m, (op, thr) in TARGETS_FEASIBLE.items()}
+        for p, h in base.items()
+    }  # fmt: skip
+    out["targets_over"] = "feasible scenes" if labels is not None else "all scenes (no feasibility labels)"
+    return out
+
+
+def compare_sets(a: dict[str, Any], b: dict[str, Any], names: tuple[str, str] = ("tuning", "report"),
+                 tolerance: float = COMPARE_TOLERANCE_POINTS) -> dict[str, Any]:  # fmt: skip
+    """Two summaries (e.g. the tuning and the report set of one robot) metric by metric, per planner in both:
+    ``{planner: {metric: {names[0]: v, names[1]: v, "points": |difference| in points (COMPARE_SCALE), "within": bool}}}``.
+    Over the feasible scenes when both are labelled, else over all scenes."""
+    def head(s: dict[str, Any]) -> dict[str, Any]:
+        f = s.get("feasibility") or {}
+        return f.get("feasible_headline") if f.get("labelled") else s.get("headline") or {}
+
+    both_labelled = all((s.get("feasibility") or {}).get("labelled") for s in (a, b))
+    ha, hb = (head(a) if both_labelled else a.get("headline") or {}), (head(b) if both_labelled else b.get("headline") or {})
+    out: dict[str, Any] = {"sets": list(names), "tolerance_points": tolerance,
+                           "over": "feasible scenes" if both_labelled else "all scenes", "planners": {}}  # fmt: skip
+    for p in [p for p in ha if p in hb and ha[p] and hb[p]]:
+        row = {}
+        for m, scale in COMPARE_SCALE.items():
+            va, vb = ha[p].get(m), hb[p].get(m)
+            pts = None if va is None or vb is None else abs(va - vb) * scale
+            row[m] = {names[0]: va, names[1]: vb, "points": pts, "within": None if pts is None else pts <= tolerance}
+        out["planners"][p] = row
+    return out
 
 
 # -- outputs ------------------------------------------------------------------------------------------------------
@@ -233,6 +349,7 @@ def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None
             met = "–" if d["met"] is None else ("yes" if d["met"] else "**no**")
             L.append(f"| {m} | {d['target']} | {_f(d['value'], '.2f')} | {met} |")
         L.append("")
+    L += _markdown_checks(summary)
     L += ["## Mean reachable % vs planning steps (paper Fig. 5)", ""]
     all_steps = sorted({int(n) for p in summary["planners"] for n in summary["by_planner_steps"][p]})
     L += ["| planner | " + " | ".join(f"{n}" for n in all_steps) + " | paper |",
@@ -267,6 +384,71 @@ def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None
                      f"{_f(ps, '.1%')} | {_f(c['plan_seconds'], '.2f')} | {_f(pt, '.2f')} |")  # fmt: skip
     L += ["", "Plots: " + ", ".join(f"`{n}`" for n in PLOTS), ""]
     return "\n".join(L)
+
+
+def _markdown_checks(summary: dict[str, Any]) -> list[str]:
+    """The TRAC-IK cross-check, the feasibility split with the issue targets, per-seed figures, the set comparison."""
+    S = summary.get("report_steps")
+    head = {p: h for p, h in summary.get("headline", {}).items() if h}
+    L: list[str] = [f"## Independent reachability check (TRAC-IK + the same collision checks, {S} steps)", ""]
+    if head and all(h.get("tracik_runs", 0) == 0 for h in head.values()):
+        sts = sorted({st for h in head.values() for st in h.get("tracik_statuses", [])})
+        L += [f"TRAC-IK: not available for these runs ({', '.join(sts)}); no agreement is claimed.", ""]
+    elif head:
+        L += ["| planner | runs checked | grasps | reachable % (evaluation IK) | reachable % (TRAC-IK) | IK only | TRAC-IK only | runs without check |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for p, h in head.items():
+            L.append(f"| {PLANNER_LABELS.get(p, p)} | {h['tracik_runs']} | {_f(h['cross_checked_grasps'], 'd')} | "
+                     f"{_f(h['reachable_pct_ik_checked'], '.1f')} | {_f(h['reachable_pct_tracik'], '.1f')} | "
+                     f"{_f(h['ik_only'], 'd')} | {_f(h['tracik_only'], 'd')} | {h['tracik_unavailable_runs']} |")  # fmt: skip
+        L += ["", "IK only = returned grasps the evaluation's IK verified and TRAC-IK did not; TRAC-IK only = the reverse. "
+              "Both percentages are over the runs the check ran on.", ""]  # fmt: skip
+    f = summary.get("feasibility") or {}
+    if f:
+        L += [f"## Issue targets over {f.get('targets_over')} ({S} steps)", ""]
+        if f.get("labelled"):
+            inf = f.get("infeasible_scenes") or []
+            L += [f"Feasibility labels: {f.get('feasible_scenes')} feasible, {len(inf)} infeasible, "
+                  f"{len(f.get('unlabelled_scenes') or [])} unlabelled scenes.", ""]  # fmt: skip
+        tg = f.get("targets") or {}
+        ps = [p for p in tg if any(d["value"] is not None for d in tg[p].values())]
+        if ps:
+            L += ["| metric | target | " + " | ".join(PLANNER_LABELS.get(p, p) for p in ps) + " |", "|---|---|" + "---|" * len(ps)]
+            for m in TARGETS_FEASIBLE:
+                cells = []
+                for p in ps:
+                    d = tg[p][m]
+                    cells.append(_f(d["value"], ".2f") + ("" if d["met"] is None else (" ✓" if d["met"] else " ✗")))
+                L.append(f"| {m} | {tg[ps[0]][m]['target']} | " + " | ".join(cells) + " |")
+            L += ["", "any_feasible_rate = runs returning at least one IK-verified grasp with force closure "
+                  "(runs recorded before per-grasp verdicts not counted).", ""]  # fmt: skip
+        if f.get("labelled") and f.get("infeasible_scenes"):
+            L += ["Infeasible scenes (reported separately): " + ", ".join(f"`{s}`" for s in f["infeasible_scenes"]), ""]
+            ih = {p: h for p, h in (f.get("infeasible_headline") or {}).items() if h}
+            if ih:
+                L += ["| planner (infeasible scenes) | runs | reachable % | force closure % | any feasible |", "|---|---|---|---|---|"]
+                for p, h in ih.items():
+                    L.append(f"| {PLANNER_LABELS.get(p, p)} | {h['runs']} | {_f(h['reachable_pct'], '.1f')} | "
+                             f"{_f(h['force_closure_pct'], '.1f')} | {_f(h['any_feasible_rate'], '.2f')} |")  # fmt: skip
+                L.append("")
+    seeds = sorted({sd for h in head.values() for sd in (h.get("by_seed") or {})}, key=int)
+    if len(seeds) > 1:
+        L += [f"Reachable % per seed (the tables are over all {len(seeds)} seeds):", "",
+              "| planner | " + " | ".join(f"seed {sd}" for sd in seeds) + " |", "|---|" + "---|" * len(seeds)]  # fmt: skip
+        for p, h in head.items():
+            L.append(f"| {PLANNER_LABELS.get(p, p)} | " + " | ".join(_f((h['by_seed'].get(sd) or {}).get('reachable_pct'), '.1f') for sd in seeds) + " |")
+        L.append("")
+    c = summary.get("comparison")
+    if c:
+        a, b = c["sets"]
+        L += [f"## {a} vs {b} set (within {c['tolerance_points']:.0f} points, over {c['over']})", "",
+              f"| planner | metric | {a} | {b} | points | within |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for p, row in c["planners"].items():
+            for m, d in row.items():
+                w = "–" if d["within"] is None else ("yes" if d["within"] else "**no**")
+                L.append(f"| {PLANNER_LABELS.get(p, p)} | {m} | {_f(d[a], '.2f')} | {_f(d[b], '.2f')} | {_f(d['points'], '.1f')} | {w} |")
+        L += ["", "points: percentages as they are, fractions x 100, plan attempts in hundredths.", ""]
+    return L
 
 
 def plot_all(summary: dict[str, Any], out: Path) -> list[Path]:
@@ -354,11 +536,16 @@ def plot_all(summary: dict[str, Any], out: Path) -> list[Path]:
 
 
 def write_outputs(records: Iterable[dict[str, Any]], out_dir: str | Path, robot: str, report_steps: int | None = None,
-                  command: str | Sequence[str] | None = None, machine: str | None = None, plots: bool = True) -> dict[str, Any]:  # fmt: skip
-    """runs.csv, summary.json, summary.md and the PNGs in ``out_dir``; returns the summary."""
+                  command: str | Sequence[str] | None = None, machine: str | None = None, plots: bool = True,
+                  feasibility: dict[str, bool] | None = None, compare_with: dict[str, Any] | None = None,
+                  compare_names: tuple[str, str] = ("this", "other")) -> dict[str, Any]:  # fmt: skip
+    """runs.csv, summary.json, summary.md and the PNGs in ``out_dir``; returns the summary. ``compare_with``: another
+    set's summary (:func:`compare_sets`, ``compare_names`` = (this set, the other))."""
     out = Path(out_dir)
     recs = list(records)
-    summary = aggregate(recs, robot, report_steps)
+    summary = aggregate(recs, robot, report_steps, feasibility)
+    if compare_with is not None:
+        summary["comparison"] = compare_sets(summary, compare_with, compare_names)
     if command:
         summary["command"] = command
     if machine:
