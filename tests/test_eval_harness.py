@@ -288,6 +288,9 @@ def test_cli_bad_input(tmp_path):
     _bad([*base, "--workers", "0"], "--workers")
     _bad([*base, "--only", "no_such_scene*"], "--only")
     _bad([*base, "--sdf", str(tmp_path / "no_such_sdf.npz")], "--sdf")
+    _bad([*base, "--label-feasibility", "--steps", "10000,40000"], "--steps")
+    _bad([*base, "--feasibility", str(tmp_path / "none.json")], "--feasibility")
+    _bad([*base, "--compare-with", str(tmp_path / "no_such_dir")], "--compare-with")
     _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch
     (tmp_path / "f").write_text("x")
     _bad([*base[:4], "--out", str(tmp_path / "f")], "--out")
@@ -364,3 +367,73 @@ def test_missing_or_failing_independent_check_is_never_agreement(tmp_path):
         assert h["tracik_runs"] == 0 and h["reachable_pct_tracik"] is None and h["ik_only"] is None
         assert h["tracik_unavailable_runs"] == 1
         assert "TRAC-IK: not available" in markdown(s)
+
+
+# -- feasibility labels ---------------------------------------------------------------------------------------------
+def _label_plan(scene, planner, steps, n_grasps, seed):
+    """s0: only sa-cp at seed 1 returns a force-closure grasp with IK (rank 3); s1: force closure never has IK."""
+    CALLS.append((scene.name, planner, scene.sdf, steps, seed))
+    good = scene.name == "s0" and planner == "sa-cp" and seed == 1
+    gs = [SimpleNamespace(R=1.0, epsilon=0.1 * i, force_closure=(i == 3) if good else (i % 2 == 0), dofs=[0.0],
+                          ik=good and i == 3) for i in range(n_grasps)]  # fmt: skip
+    return SimpleNamespace(grasps=gs, dropped_in_collision=0)
+
+
+def _label_ik(scene, grasps):
+    return [SimpleNamespace(success=bool(g.ik), q=np.zeros(2), reason="ok" if g.ik else "no_ik") for g in grasps]
+
+
+def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path):
+    from reachgrasp.evaluation.feasibility import LabelSettings, label_scenes, read_labels
+
+    specs = _specs(tmp_path, 2)
+    be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
+    ls = LabelSettings(steps=400, seeds=(0, 1, 2), planners=("reachgrasp", "sa-ours", "sa-ours-embedded", "sa-cp"))
+    CALLS.clear()
+    st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, command="reachgrasp eval --label-feasibility", progress=False)
+    assert (st["feasible"], st["infeasible"], st["undecided"]) == (1, 1, 0)
+    s0 = [c for c in CALLS if c[0] == "s0"]
+    assert len(s0) == 8 and s0[-1][1:] == ("sa-cp", "base", 400, 1)  # stopped at the witness: seed 0 x 4, seed 1 x 4
+    assert len([c for c in CALLS if c[0] == "s1"]) == 12  # infeasible: every planner at every seed
+    doc = json.loads((tmp_path / "out" / "feasibility.json").read_text())
+    assert doc["commands"] == ["reachgrasp eval --label-feasibility"] and doc["settings"]["steps"] == 400
+    assert doc["scenes"]["s0"]["witness"] == {"planner": "sa-cp", "seed": 1, "rank": 3, "epsilon": pytest.approx(0.3)}
+    assert doc["scenes"]["s1"]["feasible"] is False and doc["scenes"]["s1"]["plans"] == 12
+    assert read_labels(tmp_path / "out", specs) == {"s0": True, "s1": False}
+    CALLS.clear()
+    st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, progress=False)
+    assert st["ran"] == 0 and CALLS == []
+    changed = parse_scene_list({"scenes": [_scene(name="s0", object={"mesh": MESH, "pose": [0.9, 0, 0.75, 0, 0, 0, 1]}), _scene(name="s1")]}, tmp_path)
+    assert read_labels(tmp_path / "out", changed) == {"s1": False}  # a changed scene's label is stale
+
+
+def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():
+    from reachgrasp.evaluation.report import compare_sets
+
+    def rec(scene, seed, frac, fc, n_feasible, attempts=1, lift=True):
+        return {**_rec("reachgrasp", 10000, seed, scene, frac, attempts, lift), "force_closure": fc, "n_feasible": n_feasible}
+
+    recs = [rec(s, sd, 1.0, 0.9, 20) for s in ("a", "b") for sd in (0, 1, 2)] + [rec("x", sd, 0.0, 0.0, 0, None) for sd in (0, 1, 2)]
+    labels = {"a": True, "b": True, "x": False}
+    s = aggregate(recs, "fetch", feasibility=labels)
+    h = s["headline"]["reachgrasp"]
+    assert h["runs"] == 9 and h["seeds"] == [0, 1, 2] and set(h["by_seed"]) == {"0", "1", "2"}
+    assert h["reachable_pct"] == pytest.approx(200 / 3) and h["any_feasible_rate"] == pytest.approx(6 / 9)
+    f = s["feasibility"]
+    assert f["labelled"] and f["feasible_scenes"] == 2 and f["infeasible_scenes"] == ["x"]
+    fh = f["feasible_headline"]["reachgrasp"]
+    assert fh["runs"] == 6 and fh["reachable_pct"] == 100.0 and fh["force_closure_pct"] == pytest.approx(90.0)
+    t = f["targets"]["reachgrasp"]
+    assert t["reachable_pct"]["met"] and t["any_feasible_rate"]["met"] and t["plan_attempts"]["met"]
+    assert t["force_closure_pct"]["met"] is True and f["infeasible_headline"]["reachgrasp"]["runs"] == 3
+    md = markdown(s)
+    assert "over feasible scenes" in md and "`x`" in md and "seed 2" in md
+    unl = aggregate(recs, "fetch")["feasibility"]
+    assert not unl["labelled"] and unl["targets"]["reachgrasp"]["reachable_pct"]["met"] is False  # all scenes
+    other = aggregate([rec(sc, 0, 0.9, 0.9, 20) for sc in ("c", "d")] + [rec("y", 0, 0.0, 0.0, 0, None)], "fetch",
+                      feasibility={"c": True, "d": True, "y": False})  # fmt: skip
+    c = compare_sets(s, other, ("tuning", "report"))["planners"]["reachgrasp"]
+    assert c["reachable_pct"]["points"] == pytest.approx(10.0) and c["reachable_pct"]["within"] is False
+    assert c["force_closure_pct"]["within"] is True and c["plan_attempts"]["points"] == 0.0
+    s["comparison"] = compare_sets(s, other, ("tuning", "report"))
+    assert "tuning vs report set" in markdown(s)

@@ -1,7 +1,11 @@
 """CLI command: ``reachgrasp eval`` -- the paper's simulated experiments over a scene file (issue 5).
 
 Runs scenes x planners x steps x seeds (parallel with ``--workers``, resumable through ``<out>/runs.jsonl``), then
-writes ``runs.csv``, ``summary.json``, ``summary.md`` and PNG plots in ``--out``. Bad input prints one line on
+writes ``runs.csv``, ``summary.json``, ``summary.md`` and PNG plots in ``--out``. ``--label-feasibility`` instead runs
+the exhaustive search of :mod:`reachgrasp.evaluation.feasibility` (default: every planner, 40K steps, seeds 0-4,
+stopping at the first IK-verified force-closure grasp) into ``<out>/feasibility.json``; the report then gives the
+issue targets over the feasible scenes and lists the infeasible ones. ``--compare-with`` sets another evaluation
+directory's summary beside this one (tuning vs report set). Bad input prints one line on
 stderr naming the option and exits with code 2.
 """
 
@@ -71,6 +75,10 @@ def eval_command(
     max_attempts: Optional[int] = typer.Option(None, "--max-attempts", help="Motion-planning attempts per run before giving up (default: all returned grasps)."),
     motion_time: float = typer.Option(3.0, "--motion-time", help="RRT-Connect time limit per attempt (s; at 1 s about 1 in 10 feasible motions timed out)."),
     no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
+    no_cross_check: bool = typer.Option(False, "--no-cross-check", help="Skip the TRAC-IK check of every returned grasp."),
+    label_feasibility: bool = typer.Option(False, "--label-feasibility", help="Label the scenes feasible / infeasible by an exhaustive search into <out>/feasibility.json (defaults then: every planner, --steps 40000, --seeds 0,1,2,3,4) instead of running the matrix."),
+    feasibility: Optional[Path] = typer.Option(None, "--feasibility", help="Feasibility labels for the report (default: <out>/feasibility.json when present)."),
+    compare_with: Optional[Path] = typer.Option(None, "--compare-with", help="Another evaluation directory (its summary.json) to compare with, e.g. the tuning set's beside the report set's."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar with ETA on stderr."),
 ) -> None:
@@ -94,15 +102,30 @@ def eval_command(
         _fail(f"--max-attempts: must be >= 1, got {max_attempts}")
     if report_steps is not None and report_steps < 0:
         _fail(f"--report-steps: must be >= 0, got {report_steps}")
-    plist = [p.strip() for p in (planners or ",".join(DEFAULT_PLANNERS)).split(",") if p.strip()]
+    from reachgrasp.evaluation.feasibility import LABEL_PLANNERS, LabelSettings, label_scenes, read_labels
+
+    plist = [p.strip() for p in (planners or ",".join(LABEL_PLANNERS if label_feasibility else DEFAULT_PLANNERS)).split(",") if p.strip()]
     for p in plist:
         if p not in PLANNERS:
             _fail(f"--planners: unknown planner {p!r}; choose from {list(PLANNERS)}")
     if not plist:
         _fail("--planners: empty list")
     plist = list(dict.fromkeys(plist))
-    slist = _int_list(steps, "--steps", 0) if steps is not None else list(QUICK_STEPS if quick else FULL_STEPS)
-    dlist = _int_list(seeds, "--seeds", 0) if seeds is not None else ([0] if quick else [0, 1, 2])
+    label_defaults = LabelSettings()
+    slist = _int_list(steps, "--steps", 0) if steps is not None else (
+        [label_defaults.steps] if label_feasibility else list(QUICK_STEPS if quick else FULL_STEPS))
+    dlist = _int_list(seeds, "--seeds", 0) if seeds is not None else (
+        list(label_defaults.seeds) if label_feasibility else ([0] if quick else [0, 1, 2]))
+    if label_feasibility and len(slist) != 1:
+        _fail(f"--steps: --label-feasibility takes one step count, got {slist}")
+    if feasibility is not None and not feasibility.is_file():
+        _fail(f"--feasibility: file not found: {feasibility}")
+    other = None
+    if compare_with is not None:
+        try:
+            other = json.loads((compare_with / "summary.json").read_text())
+        except (OSError, ValueError) as e:
+            _fail(f"--compare-with: cannot read {compare_with / 'summary.json'} ({e})")
     if quick and seeds is None:
         dlist = dlist[:1]
     if out.exists() and not out.is_dir():
@@ -131,7 +154,21 @@ def eval_command(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         _fail(f"--out: cannot create {out} ({e.strerror})")
-    settings = EvalSettings(max_attempts=max_attempts, motion_time_limit=motion_time, lift=not no_lift)
+    settings = EvalSettings(max_attempts=max_attempts, motion_time_limit=motion_time, lift=not no_lift,
+                            cross_check=not no_cross_check)  # fmt: skip
+    argv = sys.argv[1:] if Path(sys.argv[0]).name == "reachgrasp" and sys.argv[1:2] == ["eval"] else None
+    command = "reachgrasp " + " ".join(shlex.quote(a) for a in argv) if argv else None
+    if label_feasibility:
+        ls = LabelSettings(steps=slist[0], seeds=tuple(dlist), planners=tuple(plist))
+        lst = label_scenes(specs, robot_name, out, ls, workers=workers, command=command, progress=progress)
+        if as_json:
+            typer.echo(json.dumps(lst))
+        else:
+            per = "–" if lst["seconds_per_scene"] is None else f"{lst['seconds_per_scene']:.0f}"
+            typer.echo(f"{lst['ran']} scenes labelled ({lst['skipped']} already in {out / 'feasibility.json'}) in "
+                       f"{lst['seconds']:.0f} s ({per} s per scene): {lst['feasible']} feasible, {lst['infeasible']} "
+                       f"infeasible, {lst['undecided']} undecided")  # fmt: skip
+        return
     stats = run_matrix(specs, robot_name, plist, slist, dlist, out, workers=workers, settings=settings, progress=progress)
     # Report on every record in runs.jsonl for these scenes (as they are now): earlier invocations into the same
     # --out (other planners, steps or seeds) add to the summary; stale records of changed scenes do not.
@@ -140,14 +177,15 @@ def eval_command(
     current = {s.name: s.hash for s in specs}
     recs = [r for r in read_records(out).values() if current.get(r.get("scene")) == r.get("scene_hash")]
     machine = machine_description(workers)
-    argv = sys.argv[1:] if Path(sys.argv[0]).name == "reachgrasp" and sys.argv[1:2] == ["eval"] else None
-    command = "reachgrasp " + " ".join(shlex.quote(a) for a in argv) if argv else None
     log = out / "commands.log"
     if command and stats["ran"]:
         with open(log, "a") as f:
             f.write(f"{command}  # {stats['ran']} runs, {stats['seconds']:.0f} s, {machine}\n")
     commands = [c for c in log.read_text().splitlines() if c.strip()] if log.is_file() else ([command] if command else [])
-    summary = write_outputs(recs, out, robot_name, report_steps, command=commands or None, machine=machine)
+    labels = read_labels(feasibility if feasibility is not None else out, specs)
+    names = (out.name or str(out), compare_with.name if compare_with is not None else "other")
+    summary = write_outputs(recs, out, robot_name, report_steps, command=commands or None, machine=machine,
+                            feasibility=labels, compare_with=other, compare_names=names)  # fmt: skip
     summary["run_stats"] = stats
     if as_json:
         typer.echo(json.dumps(summary))

@@ -1,0 +1,196 @@
+"""Feasibility labels of evaluation scenes: is there any grasp at all that is IK-verified and in force closure?
+
+A scene is **feasible** as soon as one planner at one seed returns one grasp that has closed-hand force closure and
+a collision-free IK solution in the scene (:func:`reachgrasp.evaluation.ground_truth.grasp_ik`, the evaluation's
+ground truth); the search stops there. It is **infeasible** when no planner (default: all of
+:data:`~reachgrasp.evaluation.harness.PLANNERS`, the IK-verifying ``reachgrasp`` first) at any of the seeds
+(default 0-4) found one at 40K annealing steps. Grasps are checked in the planner's order, force closure first (it
+is known from the plan), so a feasible scene costs one or a few plans; an infeasible one costs them all.
+
+Labels are written to ``<out>/feasibility.json`` after every scene (``{"command", "settings", "scenes": {name:
+label}}``), keyed by scene name and scene hash: a rerun labels only new or changed scenes. The report reads them
+(:func:`read_labels`) and computes the issue targets over the feasible scenes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+from reachgrasp.evaluation.harness import PLANNERS, Backends, SceneCache, base_planner, _clean, _json_default
+from reachgrasp.evaluation.scenes import SceneEntry
+
+__all__ = ["LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "label_scene", "label_scenes", "read_labels"]
+
+LABELS_FILE = "feasibility.json"
+LABEL_PLANNERS = ("reachgrasp", "sa-ours", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp")
+"""Search order: the planner that verifies and returns force-closure grasps first, the baseline last."""
+assert set(LABEL_PLANNERS) == set(PLANNERS)
+
+
+@dataclass(frozen=True)
+class LabelSettings:
+    """The exhaustive search per scene (recorded in the labels file)."""
+
+    steps: int = 40000
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    planners: tuple[str, ...] = LABEL_PLANNERS
+    n_grasps: int = 20
+
+
+def label_scene(spec: SceneEntry, settings: LabelSettings, cache: SceneCache) -> dict[str, Any]:
+    """Search one scene (module docstring) -> its label: ``feasible`` (bool, None if every attempt errored),
+    ``witness`` (planner, seed, rank, epsilon of the first feasible grasp), ``tried`` (one entry per plan),
+    ``seconds``. Errors of one plan are recorded in ``tried`` and the search goes on."""
+    b = cache.backends
+    t_start = time.perf_counter()
+    tried: list[dict[str, Any]] = []
+    witness = None
+    for seed in settings.seeds:
+        for planner in settings.planners:
+            t0 = time.perf_counter()
+            entry: dict[str, Any] = {"planner": planner, "seed": int(seed)}
+            try:
+                scene, sdf, _ = cache.sdf_for(spec, planner)
+                scene.sdf = sdf
+                res = b.plan(scene, base_planner(planner), settings.steps, settings.n_grasps, int(seed))
+                grasps = list(res.grasps)
+                fc = [k for k, g in enumerate(grasps) if bool(getattr(g, "force_closure", False))]
+                entry.update(n_grasps=len(grasps), n_force_closure=len(fc), n_ik_checked=0)
+                for k in fc:
+                    entry["n_ik_checked"] += 1
+                    (r,) = b.grasp_ik(scene, [grasps[k]])
+                    if bool(getattr(r, "success", False)):
+                        g = grasps[k]
+                        witness = {"planner": planner, "seed": int(seed), "rank": k,
+                                   "epsilon": getattr(g, "epsilon", None)}  # fmt: skip
+                        break
+            except Exception as e:  # one failing plan does not decide the label
+                entry["error"] = f"{type(e).__name__}: {e}"
+            entry["seconds"] = time.perf_counter() - t0
+            tried.append(entry)
+            if witness is not None:
+                break
+        if witness is not None:
+            break
+    errors = sum("error" in t for t in tried)
+    feasible: bool | None = True if witness is not None else (None if errors == len(tried) else False)
+    return _clean({"scene": spec.name, "scene_hash": spec.hash, "kind": spec.kind, "object": spec.object_id,
+                   "feasible": feasible, "complete": witness is not None or errors == 0, "witness": witness,
+                   "plans": len(tried), "errors": errors, "tried": tried,
+                   "seconds": time.perf_counter() - t_start})  # fmt: skip
+
+
+def _load(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {}
+    try:
+        d = json.loads(path.read_text())
+    except ValueError:
+        return {}
+    return d if isinstance(d, dict) else {}
+
+
+def read_labels(where: str | Path, specs: Sequence[SceneEntry] | None = None) -> dict[str, bool] | None:
+    """A labels file (or ``<dir>/feasibility.json``) -> {scene name: feasible} for labels that are decided (complete
+    search, not every plan errored) and, with ``specs``, whose hash matches the scene as it is now; None without a
+    file."""
+    path = Path(where)
+    path = path / LABELS_FILE if path.is_dir() else path
+    d = _load(path)
+    if not d:
+        return None
+    current = None if specs is None else {s.name: s.hash for s in specs}
+    out: dict[str, bool] = {}
+    for name, lab in (d.get("scenes") or {}).items():
+        if not isinstance(lab, dict) or lab.get("feasible") is None or not lab.get("complete", True):
+            continue
+        if current is not None and current.get(name) != lab.get("scene_hash"):
+            continue
+        out[name] = bool(lab["feasible"])
+    return out
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init(robot: str, backends: Backends) -> None:
+    from reachgrasp.evaluation import harness
+
+    harness._init_worker(robot, backends)
+    _WORKER["cache"] = harness._WORKER["cache"]
+
+
+def _work(spec: SceneEntry, settings: LabelSettings) -> dict[str, Any]:
+    return label_scene(spec, settings, _WORKER["cache"])
+
+
+def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, settings: LabelSettings = LabelSettings(),
+                 workers: int = 1, backends: Backends = Backends(), command: str | None = None,
+                 progress: bool = True, start_method: str = "spawn") -> dict[str, Any]:  # fmt: skip
+    """Label every scene not yet labelled (same name and hash, decided) into ``<out_dir>/feasibility.json``.
+
+    Returns ``{"total", "skipped", "ran", "feasible", "infeasible", "undecided", "seconds", "seconds_per_scene"}``
+    (counts over all of ``specs``; seconds for the scenes labelled now).
+    """
+    for p in settings.planners:
+        if p not in PLANNERS:
+            raise ValueError(f"planner: unknown {p!r}; choose from {list(PLANNERS)}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LABELS_FILE
+    data = _load(path)
+    labels: dict[str, Any] = dict(data.get("scenes") or {})
+    done = read_labels(out, specs) or {}
+    todo = [s for s in specs if s.name not in done]
+    commands = list(data.get("commands") or [])
+    if command and todo:
+        commands.append(command)
+    t0 = time.perf_counter()
+    secs: list[float] = []
+
+    def save(lab: dict[str, Any]) -> None:
+        labels[lab["scene"]] = lab
+        secs.append(float(lab.get("seconds") or 0.0))
+        doc = {"commands": commands, "robot": robot, "settings": {**asdict(settings), "seeds": list(settings.seeds),
+               "planners": list(settings.planners)}, "scenes": labels}  # fmt: skip
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(doc, indent=1, default=_json_default, allow_nan=False) + "\n")
+        os.replace(tmp, path)
+
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"feasibility {robot}", unit="scene", file=sys.stderr, dynamic_ncols=True)
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            cache = SceneCache(backends)
+            for s in todo:
+                save(label_scene(s, settings, cache))
+                if bar:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(start_method), initializer=_init,
+                                     initargs=(robot, backends)) as ex:  # fmt: skip
+                futs = [ex.submit(_work, s, settings) for s in todo]
+                for f in as_completed(futs):
+                    save(f.result())
+                    if bar:
+                        bar.update(1)
+    finally:
+        if bar:
+            bar.close()
+    final = read_labels(out, specs) or {}
+    return {"total": len(specs), "skipped": len(specs) - len(todo), "ran": len(todo),
+            "feasible": sum(final.values()), "infeasible": sum(not v for v in final.values()),
+            "undecided": len(specs) - len(final), "seconds": time.perf_counter() - t0,
+            "seconds_per_scene": (sum(secs) / len(secs)) if secs else None}  # fmt: skip
