@@ -388,7 +388,7 @@ def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path
 
     specs = _specs(tmp_path, 2)
     be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
-    ls = LabelSettings(steps=400, seeds=(0, 1, 2), planners=("reachgrasp", "sa-ours", "sa-ours-embedded", "sa-cp"))
+    ls = LabelSettings(steps=400, seeds=(0, 1, 2), planners=("reachgrasp", "sa-ours", "sa-ours-embedded", "sa-cp"), quick_steps=None)
     CALLS.clear()
     st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, command="reachgrasp eval --label-feasibility", progress=False)
     assert (st["feasible"], st["infeasible"], st["undecided"]) == (1, 1, 0)
@@ -397,12 +397,18 @@ def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path
     assert len([c for c in CALLS if c[0] == "s1"]) == 12  # infeasible: every planner at every seed
     doc = json.loads((tmp_path / "out" / "feasibility.json").read_text())
     assert doc["commands"] == ["reachgrasp eval --label-feasibility"] and doc["settings"]["steps"] == 400
-    assert doc["scenes"]["s0"]["witness"] == {"planner": "sa-cp", "seed": 1, "rank": 3, "epsilon": pytest.approx(0.3)}
+    assert doc["scenes"]["s0"]["witness"] == {"planner": "sa-cp", "seed": 1, "steps": 400, "rank": 3, "epsilon": pytest.approx(0.3)}
     assert doc["scenes"]["s1"]["feasible"] is False and doc["scenes"]["s1"]["plans"] == 12
     assert read_labels(tmp_path / "out", specs) == {"s0": True, "s1": False}
     CALLS.clear()
     st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, progress=False)
     assert st["ran"] == 0 and CALLS == []
+    # the cheap first pass (each planner at the first seed, fewer steps) comes before the exhaustive one
+    CALLS.clear()
+    quick = dataclasses.replace(ls, quick_steps=100, seeds=(1, 2))
+    label_scenes(specs[:1], "fetch", tmp_path / "q", quick, backends=be, progress=False)
+    assert [c[1::2] for c in CALLS] == [("reachgrasp", 100), ("sa-ours", 100), ("sa-ours", 100), ("sa-cp", 100)]  # embedded: sa-ours
+    assert read_labels(tmp_path / "q") == {"s0": True}
     changed = parse_scene_list({"scenes": [_scene(name="s0", object={"mesh": MESH, "pose": [0.9, 0, 0.75, 0, 0, 0, 1]}), _scene(name="s1")]}, tmp_path)
     assert read_labels(tmp_path / "out", changed) == {"s1": False}  # a changed scene's label is stale
 

@@ -3,9 +3,11 @@
 A scene is **feasible** as soon as one planner at one seed returns one grasp that has closed-hand force closure and
 a collision-free IK solution in the scene (:func:`reachgrasp.evaluation.ground_truth.grasp_ik`, the evaluation's
 ground truth); the search stops there. It is **infeasible** when no planner (default: all of
-:data:`~reachgrasp.evaluation.harness.PLANNERS`, the IK-verifying ``reachgrasp`` first) at any of the seeds
-(default 0-4) found one at 40K annealing steps. Grasps are checked in the planner's order, force closure first (it
-is known from the plan), so a feasible scene costs one or a few plans; an infeasible one costs them all.
+:data:`~reachgrasp.evaluation.harness.PLANNERS`) at any of the seeds (default 0-4) found one at 40K annealing
+steps. Any witness proves feasibility, whatever found it, so the search starts with a cheap pass (each planner at
+the first seed with 10K steps, the fastest planner first) and only scenes without a witness get the exhaustive
+40K pass. Of a plan's grasps only those in force closure (known from the plan) are solved for IK, one at a time,
+stopping at the first solution. A feasible scene costs one or a few plans; an infeasible one costs them all.
 
 Labels are written to ``<out>/feasibility.json`` after every scene (``{"command", "settings", "scenes": {name:
 label}}``), keyed by scene name and scene hash: a rerun labels only new or changed scenes. The report reads them
@@ -28,8 +30,8 @@ from reachgrasp.evaluation.scenes import SceneEntry
 __all__ = ["LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "label_scene", "label_scenes", "read_labels"]
 
 LABELS_FILE = "feasibility.json"
-LABEL_PLANNERS = ("reachgrasp", "sa-ours", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp")
-"""Search order: the planner that verifies and returns force-closure grasps first, the baseline last."""
+LABEL_PLANNERS = ("sa-ours", "reachgrasp", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp")
+"""Search order: the fastest planner first, then the one that verifies and returns force-closure grasps first."""
 assert set(LABEL_PLANNERS) == set(PLANNERS)
 
 
@@ -41,6 +43,14 @@ class LabelSettings:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     planners: tuple[str, ...] = LABEL_PLANNERS
     n_grasps: int = 20
+    quick_steps: int | None = 10000
+    """Steps of the cheap first pass (each planner, the first seed); None: straight to the exhaustive pass."""
+
+    def passes(self) -> list[tuple[int, int, str]]:
+        """(steps, seed, planner) in search order."""
+        quick = [] if self.quick_steps is None or self.quick_steps >= self.steps else [
+            (self.quick_steps, int(self.seeds[0]), p) for p in self.planners]  # fmt: skip
+        return quick + [(self.steps, int(sd), p) for sd in self.seeds for p in self.planners]
 
 
 def label_scene(spec: SceneEntry, settings: LabelSettings, cache: SceneCache) -> dict[str, Any]:
@@ -51,37 +61,34 @@ def label_scene(spec: SceneEntry, settings: LabelSettings, cache: SceneCache) ->
     t_start = time.perf_counter()
     tried: list[dict[str, Any]] = []
     witness = None
-    for seed in settings.seeds:
-        for planner in settings.planners:
-            t0 = time.perf_counter()
-            entry: dict[str, Any] = {"planner": planner, "seed": int(seed)}
-            try:
-                scene, sdf, _ = cache.sdf_for(spec, planner)
-                scene.sdf = sdf
-                res = b.plan(scene, base_planner(planner), settings.steps, settings.n_grasps, int(seed))
-                grasps = list(res.grasps)
-                fc = [k for k, g in enumerate(grasps) if bool(getattr(g, "force_closure", False))]
-                entry.update(n_grasps=len(grasps), n_force_closure=len(fc), n_ik_checked=0)
-                for k in fc:
-                    entry["n_ik_checked"] += 1
-                    (r,) = b.grasp_ik(scene, [grasps[k]])
-                    if bool(getattr(r, "success", False)):
-                        g = grasps[k]
-                        witness = {"planner": planner, "seed": int(seed), "rank": k,
-                                   "epsilon": getattr(g, "epsilon", None)}  # fmt: skip
-                        break
-            except Exception as e:  # one failing plan does not decide the label
-                entry["error"] = f"{type(e).__name__}: {e}"
-            entry["seconds"] = time.perf_counter() - t0
-            tried.append(entry)
-            if witness is not None:
-                break
+    for steps, seed, planner in settings.passes():
+        t0 = time.perf_counter()
+        entry: dict[str, Any] = {"planner": planner, "seed": seed, "steps": steps}
+        try:
+            scene, sdf, _ = cache.sdf_for(spec, planner)
+            scene.sdf = sdf
+            res = b.plan(scene, base_planner(planner), steps, settings.n_grasps, seed)
+            grasps = list(res.grasps)
+            fc = [k for k, g in enumerate(grasps) if bool(getattr(g, "force_closure", False))]
+            entry.update(n_grasps=len(grasps), n_force_closure=len(fc), n_ik_checked=0)
+            for k in fc:
+                entry["n_ik_checked"] += 1
+                (r,) = b.grasp_ik(scene, [grasps[k]])
+                if bool(getattr(r, "success", False)):
+                    witness = {"planner": planner, "seed": seed, "steps": steps, "rank": k,
+                               "epsilon": getattr(grasps[k], "epsilon", None)}  # fmt: skip
+                    break
+        except Exception as e:  # one failing plan does not decide the label
+            entry["error"] = f"{type(e).__name__}: {e}"
+        entry["seconds"] = time.perf_counter() - t0
+        tried.append(entry)
         if witness is not None:
             break
     errors = sum("error" in t for t in tried)
     feasible: bool | None = True if witness is not None else (None if errors == len(tried) else False)
     return _clean({"scene": spec.name, "scene_hash": spec.hash, "kind": spec.kind, "object": spec.object_id,
                    "feasible": feasible, "complete": witness is not None or errors == 0, "witness": witness,
+                   "settings": {**asdict(settings), "seeds": list(settings.seeds), "planners": list(settings.planners)},
                    "plans": len(tried), "errors": errors, "tried": tried,
                    "seconds": time.perf_counter() - t_start})  # fmt: skip
 
@@ -159,6 +166,8 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
         secs.append(float(lab.get("seconds") or 0.0))
         doc = {"commands": commands, "robot": robot, "settings": {**asdict(settings), "seeds": list(settings.seeds),
                "planners": list(settings.planners)}, "scenes": labels}  # fmt: skip
+        if any(lab.get("settings") not in (None, doc["settings"]) for lab in labels.values()):
+            doc["note"] = "labels searched with other settings keep theirs (per-scene 'settings')"
         tmp = path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(doc, indent=1, default=_json_default, allow_nan=False) + "\n")
         os.replace(tmp, path)
