@@ -12,7 +12,6 @@ import json
 import math
 import os
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import replace
 
 import numpy as np
@@ -22,26 +21,11 @@ PAPER_REACHABLE = 102_692
 
 
 def _tracik_solver(robot, timeout: float):
-    """TRAC-IK on the URDF chain from the first planning joint's parent link to the ee frame.
+    """TRAC-IK (Speed mode) on the planning chain: the evaluation's cross-check solver
+    (:func:`reachgrasp.evaluation.tracik_check.tracik_solver`)."""
+    from reachgrasp.evaluation.tracik_check import tracik_solver
 
-    Joints outside the group keep their fixed values through the fixed transform T_base_chainroot.
-    """
-    import pytracik
-
-    from reachgrasp.kinematics.chain import chain_of
-
-    urdf = robot.config.urdf.read_text()
-    root = ET.fromstring(urdf)
-    ch = chain_of(robot)
-    first = robot.joint_names[int(ch.order[0])]
-    parent = next(j.find("parent").get("link") for j in root.iter("joint") if j.get("name") == first)
-    s = pytracik.TRAC_IK(parent, robot.config.ee_frame, urdf, timeout, 1e-5, pytracik.SolveType.Speed)
-    # pytracik misreads URDF limits: set them (continuous joints get a wide finite range).
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -2 * np.pi)[ch.order]
-    hi = np.where(np.isfinite(robot.upper), robot.upper, 2 * np.pi)[ch.order]
-    pytracik.set_joint_limits(s, list(lo), list(hi))
-    T_base_root = robot.fk(np.zeros((1, robot.n_dof)), frame=parent)[0]
-    return s, np.linalg.inv(T_base_root), ch.order
+    return tracik_solver(robot, timeout, 1e-5, "Speed")
 
 
 def run_tracik(robot, T: np.ndarray, timeout: float = 0.005):
