@@ -321,6 +321,15 @@ def test_cli_quick_writes_everything(tmp_path):
     assert all(x["lift_success"] is None or isinstance(x["lift_success"], bool) for x in recs)
     assert any(x["plan_found"] for x in recs) and any(x["lift_success"] is not None for x in recs)
     assert all(math.isfinite(x["plan_seconds"]) and x["plan_seconds"] > 0 for x in recs)
+    from reachgrasp.evaluation.tracik_check import tracik_available
+
+    # the independent check ran on every run (or is reported unavailable), with one verdict per returned grasp
+    want = "ok" if tracik_available() else "unavailable"
+    assert all(x["tracik_status"] == want for x in recs), {x["tracik_status"] for x in recs}
+    if want == "ok":
+        assert all(len(x["tracik_verdicts"]) == len(x["ik_verdicts"]) == x["n_grasps"] for x in recs)
+        assert all(x["ik_only"] + x["tracik_only"] <= x["n_grasps"] for x in recs)
+        assert s["headline"]["sa-ours"]["tracik_runs"] == s["headline"]["sa-ours"]["runs"]
     # resumable from the CLI too: a rerun does nothing new
     r2 = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out), "--quick", "--json", "--no-progress"])
     assert r2.exit_code == 0 and json.loads(r2.stdout)["run_stats"]["ran"] == 0
