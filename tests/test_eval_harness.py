@@ -131,8 +131,13 @@ def _fake_embed(scene, mode):
     return f"embedded-{mode}"
 
 
+def _fake_cross_check(scene, grasps):
+    # the independent solver: agrees except on rank 0, where it finds no IK
+    return [SimpleNamespace(success=(i > 0), reason="ok" if i > 0 else "no_ik") for i in range(len(grasps))]
+
+
 FAKES = Backends(build_scene=_fake_build, plan=_fake_plan, grasp_ik=_fake_ik, motion=_fake_motion, lift=_fake_lift,
-                 mass=_fake_mass, embed=_fake_embed)  # fmt: skip
+                 mass=_fake_mass, embed=_fake_embed, cross_check=_fake_cross_check)  # fmt: skip
 
 
 def _specs(tmp_path, n=2):
@@ -152,7 +157,13 @@ def test_run_matrix_resumes(tmp_path):
     assert r["attempts"] == 17 and r["first_valid_rank"] == 16 and r["motion_failures"] == 1 and r["lift_success"] is True
     e = recs[RunKey("s1", "sa-ours-embedded", 200, 1).id]
     assert e["reachable_fraction"] == pytest.approx(0.95) and e["attempts"] == 3 and e["sdf_reachable"] == 0.5
-    assert {c[2] for c in CALLS if c[1] == "sa-ours"} == {"embedded-paper"}  # embedded planner plans on the embedded field
+    assert {c[2] for c in CALLS if c[1] == "sa-ours"} == {"embedded-paper"}
+    # both verdicts per grasp and their disagreement: the evaluation's IK verifies ranks 1..19, TRAC-IK 1..19
+    assert e["tracik_status"] == "ok" and e["ik_verdicts"] == e["tracik_verdicts"] == [False] + [True] * 19
+    assert e["ik_only"] == e["tracik_only"] == 0 and e["reachable_fraction_tracik"] == pytest.approx(0.95)
+    # sa-cp: the evaluation's IK verifies only ranks 15..19; TRAC-IK also ranks 1..14 (14 TRAC-IK-only grasps)
+    assert r["n_reachable_tracik"] == 19 and r["tracik_only"] == 14 and r["ik_only"] == 0
+    assert r["n_feasible"] == 5 and r["fc_verdicts"] == [True] * 20  # embedded planner plans on the embedded field
     # rerun: nothing new
     CALLS.clear()
     st = run_matrix(specs, "fetch", ["sa-cp", "sa-ours-embedded"], [100, 200], [0, 1], tmp_path / "out", **kw)
@@ -199,7 +210,7 @@ def test_run_matrix_parallel_workers(tmp_path):
     assert st["ran"] == 8 and st["errors"] == 0
     serial = tmp_path / "serial"
     run_matrix(specs, "fetch", ["sa-cp", "sa-ours"], [100], [0, 1], serial, backends=FAKES, progress=False)
-    drop = ("total_seconds", "plan_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "embed_seconds")
+    drop = ("total_seconds", "plan_seconds", "ik_seconds", "motion_seconds", "lift_seconds", "embed_seconds", "tracik_seconds")
     par = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(tmp_path / "out").items()}
     ser = {k: {f: v for f, v in r.items() if f not in drop} for k, r in read_records(serial).items()}
     assert par == ser
@@ -277,6 +288,9 @@ def test_cli_bad_input(tmp_path):
     _bad([*base, "--workers", "0"], "--workers")
     _bad([*base, "--only", "no_such_scene*"], "--only")
     _bad([*base, "--sdf", str(tmp_path / "no_such_sdf.npz")], "--sdf")
+    _bad([*base, "--label-feasibility", "--steps", "10000,40000"], "--steps")
+    _bad([*base, "--feasibility", str(tmp_path / "none.json")], "--feasibility")
+    _bad([*base, "--compare-with", str(tmp_path / "no_such_dir")], "--compare-with")
     _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch
     (tmp_path / "f").write_text("x")
     _bad([*base[:4], "--out", str(tmp_path / "f")], "--out")
@@ -307,6 +321,134 @@ def test_cli_quick_writes_everything(tmp_path):
     assert all(x["lift_success"] is None or isinstance(x["lift_success"], bool) for x in recs)
     assert any(x["plan_found"] for x in recs) and any(x["lift_success"] is not None for x in recs)
     assert all(math.isfinite(x["plan_seconds"]) and x["plan_seconds"] > 0 for x in recs)
+    from reachgrasp.evaluation.tracik_check import tracik_available
+
+    # the independent check ran on every run (or is reported unavailable), with one verdict per returned grasp
+    want = "ok" if tracik_available() else "unavailable"
+    assert all(x["tracik_status"] == want for x in recs), {x["tracik_status"] for x in recs}
+    if want == "ok":
+        assert all(len(x["tracik_verdicts"]) == len(x["ik_verdicts"]) == x["n_grasps"] for x in recs)
+        assert all(x["ik_only"] + x["tracik_only"] <= x["n_grasps"] for x in recs)
+        assert s["headline"]["sa-ours"]["tracik_runs"] == s["headline"]["sa-ours"]["runs"]
     # resumable from the CLI too: a rerun does nothing new
     r2 = runner.invoke(app, ["eval", "--robot", "fetch", "--scenes", str(SCENES / "fetch.toml"), "--out", str(out), "--quick", "--json", "--no-progress"])
     assert r2.exit_code == 0 and json.loads(r2.stdout)["run_stats"]["ran"] == 0
+
+
+def test_scene_hash_follows_file_contents_not_the_checkout_path(tmp_path):
+    """The same scene file and mesh in two directories (a moved checkout) hash alike; a renamed mesh with the same
+    bytes too; changed mesh bytes or a changed pose give a new hash."""
+    text = '[[scenes]]\nname = "s0"\nrobot = "fetch"\nobject = {{ mesh = "{m}", pose = [0.8, 0, 0.75, 0, 0, 0, 1] }}\n'
+    hashes = {}
+    for name, mesh in (("a", "mug.obj"), ("b", "mug.obj"), ("renamed", "cup.obj")):
+        d = tmp_path / name / "scenes"
+        d.mkdir(parents=True)
+        shutil.copy(MESH, d / mesh)
+        (d / "s.toml").write_text(text.format(m=mesh))
+        (spec,) = load_scene_file(d / "s.toml")
+        hashes[name] = spec.hash
+    assert hashes["a"] == hashes["b"] == hashes["renamed"]
+    d = tmp_path / "a" / "scenes"
+    with open(d / "mug.obj", "a") as f:
+        f.write("v 0.0 0.0 0.0\n")
+    (changed,) = load_scene_file(d / "s.toml")
+    assert changed.hash != hashes["a"]
+    (d / "t.toml").write_text(text.format(m="mug.obj").replace("0.8, 0,", "0.9, 0,"))
+    assert load_scene_file(d / "t.toml")[0].hash not in (hashes["a"], changed.hash)
+
+
+def test_missing_or_failing_independent_check_is_never_agreement(tmp_path):
+    """Without pytracik (the check returns None) or when it raises, a run records no TRAC-IK verdicts and the report
+    shows the check as unavailable, not as 0 disagreements."""
+    specs = _specs(tmp_path, 1)
+
+    def boom(scene, grasps):
+        raise RuntimeError("solver crashed")
+
+    for name, cc, status in (("none", lambda scene, grasps: None, "unavailable"), ("boom", boom, "error: RuntimeError: solver crashed")):
+        out = tmp_path / name
+        run_matrix(specs, "fetch", ["sa-ours"], [100], [0], out, backends=dataclasses.replace(FAKES, cross_check=cc), progress=False)
+        (rec,) = read_records(out).values()
+        assert rec["error"] is None and rec["tracik_status"] == status
+        assert rec["tracik_verdicts"] is None and rec["ik_only"] is None and rec["tracik_only"] is None
+        s = aggregate([rec], "fetch")
+        h = s["headline"]["sa-ours"]
+        assert h["tracik_runs"] == 0 and h["reachable_pct_tracik"] is None and h["ik_only"] is None
+        assert h["tracik_unavailable_runs"] == 1
+        assert "TRAC-IK: not available" in markdown(s)
+
+
+# -- feasibility labels ---------------------------------------------------------------------------------------------
+def _label_plan(scene, planner, steps, n_grasps, seed):
+    """s0: only sa-cp at seed 1 returns a force-closure grasp with IK (rank 3); s1: force closure never has IK."""
+    CALLS.append((scene.name, planner, scene.sdf, steps, seed))
+    good = scene.name == "s0" and planner == "sa-cp" and seed == 1
+    gs = [SimpleNamespace(R=1.0, epsilon=0.1 * i, force_closure=(i == 3) if good else (i % 2 == 0), dofs=[0.0],
+                          ik=good and i == 3) for i in range(n_grasps)]  # fmt: skip
+    return SimpleNamespace(grasps=gs, dropped_in_collision=0)
+
+
+def _label_ik(scene, grasps):
+    return [SimpleNamespace(success=bool(g.ik), q=np.zeros(2), reason="ok" if g.ik else "no_ik") for g in grasps]
+
+
+def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path):
+    from reachgrasp.evaluation.feasibility import LabelSettings, label_scenes, read_labels
+
+    specs = _specs(tmp_path, 2)
+    be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
+    ls = LabelSettings(steps=400, seeds=(0, 1, 2), planners=("reachgrasp", "sa-ours", "sa-ours-embedded", "sa-cp"), quick_steps=None)
+    CALLS.clear()
+    st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, command="reachgrasp eval --label-feasibility", progress=False)
+    assert (st["feasible"], st["infeasible"], st["undecided"]) == (1, 1, 0)
+    s0 = [c for c in CALLS if c[0] == "s0"]
+    assert len(s0) == 8 and s0[-1][1:] == ("sa-cp", "base", 400, 1)  # stopped at the witness: seed 0 x 4, seed 1 x 4
+    assert len([c for c in CALLS if c[0] == "s1"]) == 12  # infeasible: every planner at every seed
+    doc = json.loads((tmp_path / "out" / "feasibility.json").read_text())
+    assert doc["commands"] == ["reachgrasp eval --label-feasibility"] and doc["settings"]["steps"] == 400
+    assert doc["scenes"]["s0"]["witness"] == {"planner": "sa-cp", "seed": 1, "steps": 400, "rank": 3, "epsilon": pytest.approx(0.3)}
+    assert doc["scenes"]["s1"]["feasible"] is False and doc["scenes"]["s1"]["plans"] == 12
+    assert read_labels(tmp_path / "out", specs) == {"s0": True, "s1": False}
+    CALLS.clear()
+    st = label_scenes(specs, "fetch", tmp_path / "out", ls, backends=be, progress=False)
+    assert st["ran"] == 0 and CALLS == []
+    # the cheap first pass (each planner at the first seed, fewer steps) comes before the exhaustive one
+    CALLS.clear()
+    quick = dataclasses.replace(ls, quick_steps=100, seeds=(1, 2))
+    label_scenes(specs[:1], "fetch", tmp_path / "q", quick, backends=be, progress=False)
+    assert [c[1::2] for c in CALLS] == [("reachgrasp", 100), ("sa-ours", 100), ("sa-ours", 100), ("sa-cp", 100)]  # embedded: sa-ours
+    assert read_labels(tmp_path / "q") == {"s0": True}
+    changed = parse_scene_list({"scenes": [_scene(name="s0", object={"mesh": MESH, "pose": [0.9, 0, 0.75, 0, 0, 0, 1]}), _scene(name="s1")]}, tmp_path)
+    assert read_labels(tmp_path / "out", changed) == {"s1": False}  # a changed scene's label is stale
+
+
+def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():
+    from reachgrasp.evaluation.report import compare_sets
+
+    def rec(scene, seed, frac, fc, n_feasible, attempts=1, lift=True):
+        return {**_rec("reachgrasp", 10000, seed, scene, frac, attempts, lift), "force_closure": fc, "n_feasible": n_feasible}
+
+    recs = [rec(s, sd, 1.0, 0.9, 20) for s in ("a", "b") for sd in (0, 1, 2)] + [rec("x", sd, 0.0, 0.0, 0, None) for sd in (0, 1, 2)]
+    labels = {"a": True, "b": True, "x": False}
+    s = aggregate(recs, "fetch", feasibility=labels)
+    h = s["headline"]["reachgrasp"]
+    assert h["runs"] == 9 and h["seeds"] == [0, 1, 2] and set(h["by_seed"]) == {"0", "1", "2"}
+    assert h["reachable_pct"] == pytest.approx(200 / 3) and h["any_feasible_rate"] == pytest.approx(6 / 9)
+    f = s["feasibility"]
+    assert f["labelled"] and f["feasible_scenes"] == 2 and f["infeasible_scenes"] == ["x"]
+    fh = f["feasible_headline"]["reachgrasp"]
+    assert fh["runs"] == 6 and fh["reachable_pct"] == 100.0 and fh["force_closure_pct"] == pytest.approx(90.0)
+    t = f["targets"]["reachgrasp"]
+    assert t["reachable_pct"]["met"] and t["any_feasible_rate"]["met"] and t["plan_attempts"]["met"]
+    assert t["force_closure_pct"]["met"] is True and f["infeasible_headline"]["reachgrasp"]["runs"] == 3
+    md = markdown(s)
+    assert "over feasible scenes" in md and "`x`" in md and "seed 2" in md
+    unl = aggregate(recs, "fetch")["feasibility"]
+    assert not unl["labelled"] and unl["targets"]["reachgrasp"]["reachable_pct"]["met"] is False  # all scenes
+    other = aggregate([rec(sc, 0, 0.9, 0.9, 20) for sc in ("c", "d")] + [rec("y", 0, 0.0, 0.0, 0, None)], "fetch",
+                      feasibility={"c": True, "d": True, "y": False})  # fmt: skip
+    c = compare_sets(s, other, ("tuning", "report"))["planners"]["reachgrasp"]
+    assert c["reachable_pct"]["points"] == pytest.approx(10.0) and c["reachable_pct"]["within"] is False
+    assert c["force_closure_pct"]["within"] is True and c["plan_attempts"]["points"] == 0.0
+    s["comparison"] = compare_sets(s, other, ("tuning", "report"))
+    assert "tuning vs report set" in markdown(s)
