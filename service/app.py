@@ -24,6 +24,8 @@ log = logging.getLogger("service")
 
 API_VERSION = "1.0.0"
 OPEN_PATHS = ("/healthz",)
+UPLOAD_LIMITS = {"/v1/meshes": "max_upload_bytes", "/v1/robots": "max_robot_upload_bytes"}
+"""Upload routes and the setting limiting their file (checked on ``Content-Length`` before the body is read)."""
 UPLOAD_SLACK = 64 * 1024
 """Bytes of multipart framing and form fields allowed beyond the mesh upload limit in ``Content-Length``."""
 
@@ -50,6 +52,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         from .state import AppState
         from .storage import Storage
 
+        from workers.robot_build import use_robots_dir
+
+        use_robots_dir(settings.data_dir)  # robots added over HTTP, for this process and its runners
         storage = Storage(settings.data_dir)
         metrics = Metrics()
         if settings.redis_url:  # Dramatiq workers on Redis (the workers package); else the embedded runners
@@ -104,12 +109,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 if not any(hmac.compare_digest(token.encode(), k) for k in keys):
                     return problem_response(ApiProblem(403, "Authorization: the API key is not valid",
                                                        "Authorization").problem(request.url.path))
-            if request.method == "POST" and request.url.path == "/v1/meshes":
+            upload_limit = UPLOAD_LIMITS.get(request.url.path) if request.method == "POST" else None
+            if upload_limit is not None:
                 size = request.headers.get("content-length", "")
-                if size.isdigit() and int(size) > settings.max_upload_bytes + UPLOAD_SLACK:  # refuse before parsing
+                lim = getattr(settings, upload_limit)
+                if size.isdigit() and int(size) > lim + UPLOAD_SLACK:  # refuse before parsing
                     return problem_response(ApiProblem(
-                        413, f"file: larger than the upload limit of {settings.max_upload_bytes} bytes "
-                             "(REACHGRASP_MAX_UPLOAD_BYTES)", "file", limit="max_upload_bytes").problem(request.url.path))
+                        413, f"file: larger than the upload limit of {lim} bytes "
+                             f"(REACHGRASP_{upload_limit.upper()})", "file", limit=upload_limit).problem(request.url.path))
             response = await call_next(request)
             route = request.scope.get("route")
             st = getattr(request.app.state, "reachgrasp", None)

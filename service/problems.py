@@ -41,6 +41,8 @@ class Problem(BaseModel):
     detail: str = Field(..., description="What went wrong, for a person.")
     field: str | None = Field(None, description="Dotted path of the offending input (body, query, header or path).")
     limit: str | None = Field(None, description="The setting (REACHGRASP_<NAME>) whose limit was exceeded.")
+    member: str | None = Field(None, description="The file inside an uploaded archive the problem is about.")
+    package_field: str | None = Field(None, description="The entry of that file (e.g. a robot.toml key).")
     instance: str | None = Field(None, description="The request path.")
     errors: list[dict[str, Any]] | None = Field(None, description="Every validation error when there are several.")
 
@@ -49,15 +51,18 @@ class ApiProblem(Exception):
     """Raise from a route to answer with a problem response."""
 
     def __init__(self, status: int, detail: str, field: str | None = None, slug: str | None = None,
-                 limit: str | None = None, headers: dict[str, str] | None = None) -> None:
+                 limit: str | None = None, headers: dict[str, str] | None = None, member: str | None = None,
+                 package_field: str | None = None) -> None:
         super().__init__(detail)
         self.status, self.detail, self.field, self.limit, self.headers = status, detail, field, limit, headers
+        self.member, self.package_field = member, package_field
         self.slug = slug or {404: "not-found", 409: "conflict", 413: "limit", 401: "unauthorized",
                              403: "forbidden"}.get(status, "validation" if status == 422 else "error")
 
     def problem(self, instance: str | None = None) -> Problem:
         return Problem(type=PROBLEM_TYPE + self.slug, title=_TITLES.get(self.status, "Error"), status=self.status,
-                       detail=self.detail, field=self.field, limit=self.limit, instance=instance)
+                       detail=self.detail, field=self.field, limit=self.limit, instance=instance,
+                       member=self.member, package_field=self.package_field)
 
 
 def problem_response(p: Problem, headers: dict[str, str] | None = None) -> JSONResponse:

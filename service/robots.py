@@ -11,7 +11,7 @@ import numpy as np
 
 from .schemas import Frames, Grid, HandInfo, PlanningGroup, ReachabilityInfo, RobotInfo
 
-__all__ = ["robot_names", "robot_info"]
+__all__ = ["robot_names", "robot_info", "space_path"]
 
 _NON_COMMERCIAL = ("non-commercial", "noncommercial", "-nc")
 
@@ -27,14 +27,27 @@ def _grid(g: object) -> Grid:
     return Grid(mins=list(g.mins), maxs=list(g.maxs), steps=list(g.steps), shape=list(g.shape))  # type: ignore[attr-defined]
 
 
-@lru_cache(maxsize=32)
+def space_path(name: str) -> Path:
+    """Where the robot's planning reads its reachability space (``<package>/reachability/paper.npz``)."""
+    from reachgrasp.kinematics.robot import find_robot_config
+    from reachgrasp.resources import DEFAULT_SPACE_NAME
+
+    return find_robot_config(name, allow_path=False).parent / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
+
+
 def robot_info(name: str) -> RobotInfo:
     """Everything a client needs to know about a robot; raises KeyError for an unknown name."""
+    if name not in robot_names():
+        raise KeyError(name)
+    p = space_path(name)
+    return _robot_info(name, p.stat().st_mtime_ns if p.is_file() else 0)
+
+
+@lru_cache(maxsize=32)
+def _robot_info(name: str, space_mtime_ns: int) -> RobotInfo:
     from reachgrasp.grasping.hand import HandConfig
     from reachgrasp.kinematics.robot import RobotConfig
 
-    if name not in robot_names():
-        raise KeyError(name)
     cfg = RobotConfig.load(name)
     hand = HandConfig.from_robot_config(cfg)
     reach = None
@@ -56,5 +69,5 @@ def robot_info(name: str) -> RobotInfo:
         grid=_grid(cfg.grid()),
         hand=HandInfo(type=hand.name, dofs=[d.name for d in hand.dofs],
                       eigengrasps=np.asarray(hand.eigengrasps_graspit).tolist(), links=list(hand.links)),
-        reachability=reach,
+        reachability=reach, reachability_status="ready" if reach is not None else "missing",
     )

@@ -7,6 +7,7 @@ from typing import Any
 from reachgrasp.models import MeshObstacle, SceneSpec
 
 from .problems import ApiProblem
+from .robot_upload import require_ready
 from .robots import robot_names
 from .state import AppState
 
@@ -25,6 +26,7 @@ def check_scene(state: AppState, spec: SceneSpec, prefix: str = "") -> None:
     known = robot_names()
     if spec.robot not in known:
         raise ApiProblem(422, f"{f('robot')}: unknown robot {spec.robot!r}; known robots: {known}", f("robot"))
+    require_ready(state, spec.robot, f("robot"))
     if spec.sdf not in ("default", None):
         raise ApiProblem(422, f"{f('sdf')}: the service plans with the robot's shipped field ('default') or none "
                               "(null); file paths are not accepted", f("sdf"))

@@ -13,7 +13,7 @@ from .problems import Problem
 
 __all__ = [
     "RobotInfo", "RobotList", "MeshInfo", "SceneInfo", "PlanCreate", "PlanBatch", "JobStatus", "Progress",
-    "JobTimings", "Job", "JobList", "JobBatch", "RankBody", "RankResponse", "Health", "Ready",
+    "JobTimings", "Job", "JobList", "JobBatch", "RankBody", "RankResponse", "Health", "Ready", "RobotCreated",
 ]
 
 _HASH = "3f2a0c9e7d6b5a4f3e2d1c0b9a8f7e6d5c4b3a2f1e0d9c8b7a6f5e4d3c2b1a0f"
@@ -82,12 +82,24 @@ class RobotInfo(BaseModel):
     planning_group: PlanningGroup
     grid: Grid
     hand: HandInfo
-    reachability: ReachabilityInfo | None = Field(description="the shipped reachability space; null if none")
+    reachability: ReachabilityInfo | None = Field(description="the robot's reachability space; null until built")
+    reachability_status: Literal["ready", "building", "failed", "missing"] = Field(
+        "ready", description="`ready`: the space exists and scenes for the robot are accepted; `building`: its build "
+                             "job runs (`build_job`); `failed`: that job failed; `missing`: no space and no build")
+    build_job: str | None = Field(None, description="the job that builds (or built) the space of a robot added "
+                                                    "over HTTP (GET /v1/jobs/{id})")
 
 
 class RobotList(BaseModel):
     model_config = _ex({"robots": [RobotInfo.model_config["json_schema_extra"]["examples"][0]]})  # type: ignore[index]
     robots: list[RobotInfo]
+
+
+class RobotCreated(BaseModel):
+    model_config = _ex({"robot": "myarm", "job": {"id": _JOB, "kind": "robot", "status": "queued", "robot": "myarm",
+                                                 "created_at": 1765800000.0}})
+    robot: str = Field(description="the stored robot's name (GET /v1/robots/{robot})")
+    job: "Job" = Field(description="the job building its reachability space (GET /v1/jobs/{id})")
 
 
 # -- meshes -----------------------------------------------------------------------------------------------------
@@ -143,8 +155,8 @@ FINISHED: tuple[str, ...] = ("succeeded", "failed", "cancelled")
 
 class Progress(BaseModel):
     model_config = _ex({"phase": "annealing", "fraction": 0.42})
-    phase: Literal["queued", "preparing", "sdf", "annealing", "closing", "done"] = "queued"
-    fraction: float = Field(0.0, ge=0, le=1, description="of the current phase")
+    phase: Literal["queued", "preparing", "sdf", "annealing", "closing", "reachability", "assembling", "done"] = "queued"
+    fraction: float = Field(0.0, ge=0, le=1, description="of the current phase (`reachability`: chunks finished)")
 
 
 class JobTimings(BaseModel):
@@ -157,6 +169,7 @@ class JobTimings(BaseModel):
     annealing: float | None = None
     closing: float | None = None
     plan: float | None = Field(None, description="s inside reachgrasp.plan()")
+    reachability: float | None = Field(None, description="s building a robot's space, chunks and assembly (robot jobs)")
     total: float | None = Field(None, description="s from submission to the result")
 
 
@@ -167,10 +180,12 @@ class Job(BaseModel):
                         "progress": {"phase": "done", "fraction": 1.0}, "timings": JobTimings.model_config["json_schema_extra"]["examples"][0],  # type: ignore[index]
                         "attempts": 1, "error": None, "result": None})
     id: str
-    kind: Literal["plan"] = "plan"
+    kind: Literal["plan", "robot"] = Field("plan", description="`plan`: grasps for a scene; `robot`: the "
+                                                               "reachability space of a robot added over HTTP")
     status: JobStatus
-    scene_id: str
-    request: PlanRequest
+    scene_id: str | None = Field(None, description="the planned scene (plan jobs)")
+    request: PlanRequest | None = Field(None, description="the planner settings (plan jobs)")
+    robot: str | None = Field(None, description="the robot whose space is built (robot jobs)")
     created_at: float = Field(description="unix time (s)")
     started_at: float | None = None
     finished_at: float | None = None
@@ -190,6 +205,9 @@ class JobList(BaseModel):
 class JobBatch(BaseModel):
     model_config = _ex({"jobs": [Job.model_config["json_schema_extra"]["examples"][0]]})  # type: ignore[index]
     jobs: list[Job]
+
+
+RobotCreated.model_rebuild()
 
 
 # -- rank -------------------------------------------------------------------------------------------------------

@@ -53,6 +53,16 @@ class Settings(BaseSettings):
     max_attempts: int = Field(2, ge=1, description="Runs of a job interrupted by a server restart or a runner crash.")
     retry_after_s: int = Field(1, ge=0, description="`Retry-After` (s) sent with 202 responses.")
     page_size: int = Field(50, ge=1, le=1000, description="Default page size of `GET /v1/jobs`.")
+    max_robot_upload_bytes: int = Field(64 * 1024 * 1024, ge=1, description="Largest robot package archive (413 beyond).")
+    max_robot_files: int = Field(2000, ge=1, description="Most members of a robot package archive (413 beyond).")
+    max_robot_unpacked_bytes: int = Field(512 * 1024 * 1024, ge=1,
+                                          description="Largest unpacked size of a robot package (413 beyond).")
+    max_robot_ratio: float = Field(100.0, gt=1, description="Largest decompression ratio of a robot package archive "
+                                                            "or of one of its members over 1 MiB (422 beyond: a zip bomb).")
+    robot_srdf_samples: int = Field(10000, ge=1, description="Random configurations of the self-collision matrix "
+                                                            "generated for a robot package without an SRDF.")
+    robot_chunk_size: int = Field(0, ge=0, description="Grid poses per chunk of a new robot's reachability build "
+                                                      "(0: the core's default, as `reachgrasp reachability build`).")
 
     @field_validator("warmup_robots", "api_keys", mode="before")
     @classmethod

@@ -8,6 +8,10 @@ Layout (``root`` = the ``data_dir`` setting)::
     jobs/<job_id>.json         job record                 user data
     results/<job_id>.json      PlanResult                 user data
     idempotency/<sha256>.json  Idempotency-Key -> job     user data
+    robots/<name>/             robot packages added over HTTP (their space in reachability/paper.npz)
+    robot-builds/<name>.json   the robot's latest build job user data
+    cache/reachability/chunks/ finished reachability chunks (resumable robot builds): cache
+    tmp/                       archives being unpacked and checked (removed after each upload)
     cache/sdf/<key>.bin        ReachabilitySDF.to_bytes() cache: rebuilt from the scene on a miss
     cache/objects/<id>.json    'prepared' marker          cache: the mesh's distance field is built
     run/<job_id>/              progress.json, stop        live state shared with the runner processes
@@ -30,6 +34,7 @@ __all__ = ["Storage", "atomic_write", "HEX64", "JOB_ID"]
 
 HEX64 = re.compile(r"^[0-9a-f]{64}$")
 JOB_ID = re.compile(r"^j[0-9a-f]{16}[0-9a-f]{8}$")
+NAME = re.compile(r"^[a-z0-9_-]{1,64}$")
 MESH_EXTS = ("stl", "obj", "ply", "glb")
 
 
@@ -135,6 +140,15 @@ class Storage:
         atomic_write(self.root / "idempotency" / f"{key_hash}.json", json.dumps(entry).encode())
 
     # -- cache ------------------------------------------------------------------------------------------------
+    def robot_build(self, name: str) -> str | None:
+        """The id of the latest job building robot ``name``'s space, if it was added over HTTP."""
+        d = _read_json(self.root / "robot-builds" / f"{name}.json") if NAME.match(name) else None
+        return None if d is None else str(d["job_id"])
+
+    def put_robot_build(self, name: str, job_id: str) -> None:
+        assert NAME.match(name) and JOB_ID.match(job_id)
+        atomic_write(self.root / "robot-builds" / f"{name}.json", json.dumps({"job_id": job_id}).encode())
+
     def sdf_path(self, key: str) -> Path:
         assert HEX64.match(key), key
         return self.root / "cache" / "sdf" / f"{key}.bin"

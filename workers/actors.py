@@ -14,6 +14,9 @@ is redelivered by the broker and claimed again):
 * ``prepare_mesh(mesh_id)``: an uploaded mesh's distance field, stored once per mesh id.
 * ``build_scene_sdf(spec_json)``: a scene's obstacle-embedded field into the Redis cache.
 * ``run_call(call_id, fn, args)``: ranking and slice images; the reply goes to a Redis list the API waits on.
+* ``build_reachability_chunk(job_id, robot, chunk_size, index, n_chunks)``: one chunk of a robot's reachability
+  space into the shared chunk cache; the worker whose chunk completes the job's Redis set of finished chunks sends
+* ``assemble_reachability(job_id, robot, chunk_size)``: the space file from the chunks; the job succeeds.
 """
 
 from __future__ import annotations
@@ -28,13 +31,15 @@ from dramatiq.middleware import Middleware, TimeLimitExceeded
 from .broker import make_broker
 from .settings import QUEUE, WorkerSettings
 
-__all__ = ["broker", "plan_grasps", "prepare_mesh", "build_scene_sdf", "run_call", "TIME_LIMIT_GRACE_S"]
+__all__ = ["broker", "plan_grasps", "prepare_mesh", "build_scene_sdf", "run_call", "build_reachability_chunk",
+           "assemble_reachability", "TIME_LIMIT_GRACE_S"]
 
 log = logging.getLogger("workers")
 
 TIME_LIMIT_GRACE_S = 30.0
 """Beyond a job's ``timeout_s``: the planner stops itself at the timeout; the broker's limit catches the rest."""
 CALL_TIME_LIMIT_S = 300.0
+ASSEMBLY_TIME_LIMIT_S = 3600.0
 
 IDLE_POLL_MS = 50
 """Longest sleep of an idle consumer between fetches (Dramatiq's ``worker_timeout``, default 1 s, would add up to
@@ -95,3 +100,18 @@ def run_call(call_id: str, fn: str, args: list[Any]) -> None:
     from . import tasks
 
     tasks.run_call(call_id, fn, args)
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int(CALL_TIME_LIMIT_S * 1000))
+def build_reachability_chunk(job_id: str, robot: str, chunk_size: int, index: int, n_chunks: int) -> None:
+    from . import tasks
+
+    if tasks.build_reachability_chunk(job_id, robot, chunk_size, index, n_chunks):
+        assemble_reachability.send(job_id, robot, chunk_size)
+
+
+@dramatiq.actor(queue_name=QUEUE, max_retries=0, time_limit=int(ASSEMBLY_TIME_LIMIT_S * 1000))
+def assemble_reachability(job_id: str, robot: str, chunk_size: int) -> None:
+    from . import tasks
+
+    tasks.assemble_reachability(job_id, robot, chunk_size)

@@ -63,6 +63,25 @@ class JobClient:
             raise
         return rec
 
+    def build_robot(self, job_id: str, robot: str, chunk_size: int, n_chunks: int,
+                    created_at: float) -> dict[str, Any]:
+        """Record a robot build job and send one ``build_reachability_chunk`` message per chunk (any worker takes
+        any chunk; the one that finishes the set sends ``assemble_reachability``); returns the record."""
+        rec = self.store.create_robot_build(job_id, robot, chunk_size, n_chunks, created_at)
+        try:
+            for i in range(n_chunks):
+                enqueue(self.broker, "build_reachability_chunk", (job_id, robot, chunk_size, i, n_chunks))
+        except redis_lib.RedisError:
+            try:
+                self.store.finish(job_id, None, "failed", {}, error={
+                    "type": "https://reachgrasp.dev/problems/unavailable", "title": "Service unavailable",
+                    "status": 503, "detail": "the build could not be queued (Redis went away); POST "
+                                             f"/v1/robots/{robot}/reachability resumes it"})
+            except redis_lib.RedisError:
+                pass
+            raise
+        return rec
+
     def get(self, job_id: str) -> dict[str, Any] | None:
         return self.store.record(job_id)
 

@@ -52,3 +52,13 @@ def sdf_fence(key: str) -> str:
 
 
 SDF_PATTERN = PREFIX + "sdf:*"
+
+
+def robot_chunks(job_id: str) -> str:
+    """Set of the finished chunk indices of a robot build job (the fan-in: the last one triggers the assembly)."""
+    return f"{PREFIX}robot-chunks:{job_id}"
+
+
+def robot_computed(job_id: str) -> str:
+    """List of ``<chunk>:<worker id>`` for every chunk a worker computed (not read from the chunk cache)."""
+    return f"{PREFIX}robot-computed:{job_id}"

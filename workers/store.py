@@ -56,6 +56,26 @@ end
 if st == 'running' then redis.call('set', KEYS[2], '1', 'EX', ARGV[2]) end
 return st
 """
+_CHUNK_START = """
+local st = redis.call('hget', KEYS[1], 'status')
+if not st then return '' end
+if st == 'queued' then
+  redis.call('hset', KEYS[1], 'status', 'running', 'started_at', ARGV[1], 'attempts', 1, 'worker', ARGV[2])
+  return 'running'
+end
+return st
+"""
+_CHUNK_DONE = """
+local st = redis.call('hget', KEYS[1], 'status')
+if not st then return {-1, 0} end
+if st == 'succeeded' or st == 'failed' or st == 'cancelled' then return {-2, 0} end
+redis.call('sadd', KEYS[2], ARGV[1])
+redis.call('expire', KEYS[2], ARGV[3])
+local n = redis.call('scard', KEYS[2])
+redis.call('hset', KEYS[1], 'chunks_done', n)
+if n >= tonumber(ARGV[2]) then return {n, 1} end
+return {n, 0}
+"""
 
 
 def _loads(raw: Any, default: Any) -> Any:
@@ -79,6 +99,8 @@ class JobStore:
         self._claim = redis.register_script(_CLAIM)
         self._finish = redis.register_script(_FINISH)
         self._cancel = redis.register_script(_CANCEL)
+        self._chunk_start = redis.register_script(_CHUNK_START)
+        self._chunk_done = redis.register_script(_CHUNK_DONE)
 
     # -- records -----------------------------------------------------------------------------------------------
     def create(self, job_id: str, scene_id: str, request_json: dict[str, Any], created_at: float) -> dict[str, Any]:
@@ -90,6 +112,35 @@ class JobStore:
             p.zadd(keys.JOBS, {job_id: 0})
             p.execute()
         return self.mirror(job_id) or {}
+
+    def create_robot_build(self, job_id: str, robot: str, chunk_size: int, n_chunks: int,
+                           created_at: float) -> dict[str, Any]:
+        """A new queued robot build record (its chunks are sent by the caller); returns it."""
+        with self.r.pipeline(transaction=True) as p:
+            p.hset(keys.job(job_id), mapping={
+                "id": job_id, "kind": "robot", "status": "queued", "robot": robot, "chunk_size": chunk_size,
+                "n_chunks": n_chunks, "chunks_done": 0, "created_at": repr(created_at), "attempts": 0,
+                "timings": "{}", "error": ""})
+            p.zadd(keys.JOBS, {job_id: 0})
+            p.execute()
+        return self.mirror(job_id) or {}
+
+    def chunk_started(self, job_id: str, worker_id: str) -> str:
+        """A worker takes a chunk: the job turns ``running`` (first chunk); returns its status ('' if unknown)."""
+        st = self._chunk_start(keys=[keys.job(job_id)], args=[repr(time.time()), worker_id])
+        return st.decode() if isinstance(st, bytes) else str(st or "")
+
+    def chunk_done(self, job_id: str, index: int, n_chunks: int) -> tuple[int, bool]:
+        """Add a finished chunk to the job's set and count the set in one step (a Lua script): ``(finished, all
+        done)``; all done is true for whoever completes the set (and for a redelivered chunk message after it, so
+        a worker killed between the count and sending the assembly does not strand the job; the assembly is
+        idempotent). ``(-1|-2, False)``: unknown or already finished job."""
+        n, last = self._chunk_done(keys=[keys.job(job_id), keys.robot_chunks(job_id)],
+                                   args=[index, n_chunks, LIVE_TTL_S])
+        return int(n), bool(int(last))
+
+    def set_assembling(self, job_id: str) -> None:
+        self.r.hset(keys.job(job_id), "assembling", 1)
 
     def record(self, job_id: str, live: bool = True) -> dict[str, Any] | None:
         """The record as the API's ``Job`` model reads it (progress merged in when ``live``), or None."""
@@ -112,15 +163,22 @@ class JobStore:
     @staticmethod
     def _to_record(h: dict[bytes, bytes], prog: bytes | None) -> dict[str, Any]:
         g = {k.decode(): v.decode() for k, v in h.items()}
+        kind = g.get("kind", "plan")
         rec: dict[str, Any] = {
-            "id": g["id"], "kind": "plan", "status": g["status"], "scene_id": g["scene_id"],
-            "request": _loads(g.get("request"), {}), "created_at": float(g["created_at"]),
+            "id": g["id"], "kind": kind, "status": g["status"], "scene_id": g.get("scene_id"),
+            "request": _loads(g.get("request"), {}) if kind == "plan" else None, "robot": g.get("robot"),
+            "created_at": float(g["created_at"]),
             "started_at": _num(g.get("started_at")), "finished_at": _num(g.get("finished_at")),
             "progress": {"phase": "queued", "fraction": 0.0}, "timings": _loads(g.get("timings"), {}),
             "attempts": int(g.get("attempts") or 0), "error": _loads(g.get("error"), None),
         }
         if rec["status"] == "succeeded":
             rec["progress"] = {"phase": "done", "fraction": 1.0}
+        elif kind == "robot":
+            if rec["status"] == "running":
+                n = max(1, int(g.get("n_chunks") or 1))
+                rec["progress"] = ({"phase": "assembling", "fraction": 0.0} if g.get("assembling") else
+                                   {"phase": "reachability", "fraction": min(1.0, int(g.get("chunks_done") or 0) / n)})
         elif rec["status"] in ("queued", "running") and prog:
             p = _loads(prog, {})
             if p.get("attempt") == rec["attempts"] and "phase" in p:

@@ -20,14 +20,15 @@ from typing import Any, Callable
 
 import redis as redis_lib
 
-from . import calls, keys
+from . import calls, keys, robot_build
 from .broker import beat
 from .datadir import DataDir
 from .sdf_cache import SDFCache
 from .settings import WorkerSettings
 from .store import JobStore
 
-__all__ = ["boot", "run_plan", "prepare_mesh", "build_scene_sdf", "run_call", "state"]
+__all__ = ["boot", "run_plan", "prepare_mesh", "build_scene_sdf", "run_call", "state", "build_reachability_chunk",
+           "assemble_reachability"]
 
 log = logging.getLogger("workers")
 
@@ -51,6 +52,7 @@ def _open(settings: WorkerSettings) -> None:
     r = redis_lib.Redis.from_url(settings.redis_url, socket_connect_timeout=2, socket_timeout=10,
                                  health_check_interval=5)
     data = DataDir(settings.data_dir)
+    robot_build.use_robots_dir(data.root)  # robots added over HTTP
     # object distance fields: the core's disk cache, by default on the data volume so every host shares them
     os.environ.setdefault("REACHGRASP_CACHE", str(data.core_cache))
     _STATE.update(settings=settings, redis=r, data=data, store=JobStore(r, data),
@@ -373,6 +375,68 @@ def _caused_by(e: BaseException, kind: type[BaseException]) -> bool:
         seen.add(id(cur))
         cur = cur.__cause__ or cur.__context__
     return False
+
+
+# -- robot builds -------------------------------------------------------------------------------------------------
+def _build_failed(store: JobStore, job_id: str, e: Exception) -> None:
+    import reachgrasp
+
+    err = _core_problem(e) if isinstance(e, reachgrasp.ReachgraspError) else _internal(e)
+    _retry(lambda: store.finish(job_id, None, "failed", {}, error=err), "finish")
+
+
+def build_reachability_chunk(job_id: str, robot: str, chunk_size: int, index: int, n_chunks: int) -> bool:
+    """One chunk of a robot build into the shared chunk cache; returns whether the build's set of finished chunks
+    is complete (the caller then sends the assembly). A chunk already in the cache is not computed again, so a
+    message redelivered after its worker died, or a resumed build, costs a file read."""
+    st = state()
+    store: JobStore = st["store"]
+    s: WorkerSettings = st["settings"]
+    status = _retry(lambda: store.chunk_started(job_id, s.worker_id), "claim")
+    if status not in ("running", "queued"):
+        return False
+    if _retry(lambda: store.stop_requested(job_id), "stop"):
+        _retry(lambda: store.finish(job_id, None, "cancelled", {}), "finish")
+        return False
+    st["info"].update(job=job_id)
+    try:
+        out = robot_build.run_chunk(_resources(), st["data"].root, robot, chunk_size, index)
+    except Exception as e:  # noqa: BLE001 - the build fails with the reason; finished chunks stay cached
+        _build_failed(store, job_id, e)
+        return False
+    finally:
+        st["info"].update(job=None)
+    if out["computed"]:
+        def note() -> None:
+            with st["redis"].pipeline(transaction=True) as p:
+                p.rpush(keys.robot_computed(job_id), f"{index}:{s.worker_id}")
+                p.expire(keys.robot_computed(job_id), 86400)
+                p.execute()
+
+        _retry(note, "chunk note")
+    _, last = _retry(lambda: store.chunk_done(job_id, index, n_chunks), "chunk done")
+    return last
+
+
+def assemble_reachability(job_id: str, robot: str, chunk_size: int) -> str:
+    """Assemble a robot's chunks into its space file and finish the job (idempotent); returns the job's status."""
+    st = state()
+    store: JobStore = st["store"]
+    rec = _retry(lambda: store.record(job_id, live=False), "record")
+    if rec is None or rec["status"] in ("succeeded", "failed", "cancelled"):
+        return rec["status"] if rec else "unknown"
+    _retry(lambda: store.set_assembling(job_id), "assembling")
+    try:
+        robot_build.assemble_space(_resources(), st["data"].root, robot, chunk_size)
+    except Exception as e:  # noqa: BLE001
+        _build_failed(store, job_id, e)
+        return "failed"
+    started = rec.get("started_at") or rec["created_at"]
+    now = time.time()
+    timings = {"queue_wait": started - rec["created_at"], "reachability": now - started,
+               "total": now - rec["created_at"]}
+    _retry(lambda: store.finish(job_id, None, "succeeded", timings), "finish")
+    return "succeeded"
 
 
 # -- short synchronous tasks (the API waits for their reply) ------------------------------------------------------

@@ -42,6 +42,10 @@ class JobBackend(Protocol):
     def submit(self, scene_id: str, spec_json: dict[str, Any], request: PlanRequest) -> Job:
         """Queue a plan of a stored scene; returns the queued job record."""
 
+    def build_robot(self, robot: str, chunk_size: int, n_chunks: int) -> Job:
+        """Queue the build of a stored robot's reachability space in ``n_chunks`` chunks of ``chunk_size`` poses
+        (finished chunks in the data directory's chunk cache are reused); returns the ``robot`` job."""
+
     def get(self, job_id: str) -> Job | None:
         """The job's record with its current progress (and its result once succeeded), or None."""
 

@@ -47,6 +47,7 @@ class EmbeddedBackend:
         self._pending: deque[str] = deque()  # queued job ids, oldest first; _futures holds the running ones
         self._specs: dict[str, dict[str, Any]] = {}
         self._preparing: dict[str, Future] = {}
+        self._builds: dict[str, dict[str, Any]] = {}  # robot jobs: chunk size, chunk count, done, futures
         self._executor: ProcessPoolExecutor | None = None
         self._generation = 0  # bumped whenever a broken pool is replaced
         self._closed = False
@@ -88,7 +89,11 @@ class EmbeddedBackend:
                 self._jobs[job.id] = job
                 if job.status in FINISHED:
                     continue
-                spec = self.storage.scene(job.scene_id)
+                if job.kind == "robot":  # resumes from the chunks its last run finished
+                    log.info("resuming robot build %s interrupted by a restart", job.id)
+                    self._start_build(job)
+                    continue
+                spec = self.storage.scene(job.scene_id or "")
                 if spec is None or job.attempts >= self.settings.max_attempts:
                     self._finish(job, "failed", error=self._interrupted(job))
                     continue
@@ -141,9 +146,10 @@ class EmbeddedBackend:
             job = self._jobs[self._pending.popleft()]
             job.attempts += 1
             self._save(job)
-            timeout = min(job.request.timeout_s or self.settings.max_timeout_s, self.settings.max_timeout_s)
+            request = job.request or PlanRequest()
+            timeout = min(request.timeout_s or self.settings.max_timeout_s, self.settings.max_timeout_s)
             fut = self._executor.submit(runner.run_plan, job.id, self._specs[job.id],
-                                        job.request.model_dump(mode="json"),
+                                        request.model_dump(mode="json"),
                                         job.created_at if job.attempts == 1 else time.time(), timeout)
             self._futures[job.id] = fut
             fut.add_done_callback(lambda f, jid=job.id, gen=self._generation: self._done(jid, f, gen))
@@ -271,7 +277,11 @@ class EmbeddedBackend:
                 return None
             if job.status in FINISHED:
                 return self._live(job)
-            if job_id in self._pending:
+            if job.kind == "robot":
+                for fut in self._builds.pop(job_id, {}).get("futures", []):
+                    fut.cancel()  # queued chunks never start; running ones finish into the cache
+                self._finish(job, "cancelled")
+            elif job_id in self._pending:
                 self._pending.remove(job_id)
                 self._finish(job, "cancelled")
             else:
@@ -300,6 +310,83 @@ class EmbeddedBackend:
                 raise RuntimeError("job backend stopped")
             fut = self._executor.submit(getattr(runner, fn), *args)
         return await asyncio.wrap_future(fut)
+
+    # -- robot builds -------------------------------------------------------------------------------------------
+    def build_robot(self, robot: str, chunk_size: int, n_chunks: int) -> Job:
+        """Build a robot's reachability space: every chunk a task on the runners, then one assembly task."""
+        job = Job(id=new_job_id(), kind="robot", status="queued", robot=robot, created_at=time.time())
+        with self._lock:
+            self._jobs[job.id] = job
+            self._builds[job.id] = {"chunk_size": chunk_size, "n": n_chunks}
+            self._start_build(job)
+        return job.model_copy()
+
+    def _start_build(self, job: Job) -> None:
+        """Queue every chunk of a robot job on the pool (lock held); cached chunks return at once."""
+        b = self._builds.get(job.id)
+        if b is None:  # recovered after a restart: the plan follows from the robot and the settings
+            from workers.robot_build import grid_plan
+
+            size, n = grid_plan(job.robot or "", self.settings.robot_chunk_size or None)
+            b = self._builds[job.id] = {"chunk_size": size, "n": n}
+        b.update(done=set(), computed=0, seconds=0.0, futures=[], started=time.time())
+        job.attempts += 1
+        job.status, job.progress = "queued", Progress()
+        self._save(job)
+        if self._executor is None:
+            return
+        for i in range(b["n"]):
+            fut = self._executor.submit(runner.build_reachability_chunk, job.robot, b["chunk_size"], i)
+            b["futures"].append(fut)
+            fut.add_done_callback(lambda f, jid=job.id, i=i: self._chunk_done(jid, i, f))
+
+    def _build_failed(self, job: Job, detail: str, error: dict[str, Any] | None = None) -> None:
+        self._builds.pop(job.id, None)
+        self._finish(job, "failed", error=error or {
+            "type": "https://reachgrasp.dev/problems/runner", "title": "Runner failed", "status": 500,
+            "detail": f"{detail}; POST /v1/robots/{job.robot}/reachability resumes from the finished chunks"})
+
+    def _chunk_done(self, job_id: str, index: int, fut: Future) -> None:
+        with self._lock:
+            job, b = self._jobs.get(job_id), self._builds.get(job_id)
+            if job is None or b is None or job.status in FINISHED or fut.cancelled():
+                return
+            exc = fut.exception()
+            out = fut.result() if exc is None else {"error": None}
+            if exc is not None or out.get("error"):
+                self._build_failed(job, f"chunk {index} failed ({type(exc).__name__ if exc else 'error'})",
+                                   out.get("error"))
+                return
+            b["done"].add(index)
+            b["computed"] += int(out["computed"])
+            if job.status == "queued":
+                job.status, job.started_at = "running", b["started"]
+            job.progress = Progress(phase="reachability", fraction=len(b["done"]) / b["n"])
+            if len(b["done"]) < b["n"]:
+                self._save(job)
+                return
+            job.progress = Progress(phase="assembling", fraction=0.0)
+            self._save(job)
+            if self._executor is None:
+                return
+            f2 = self._executor.submit(runner.assemble_reachability, job.robot, b["chunk_size"])
+            f2.add_done_callback(lambda f, jid=job_id: self._assembled(jid, f))
+
+    def _assembled(self, job_id: str, fut: Future) -> None:
+        with self._lock:
+            job, b = self._jobs.get(job_id), self._builds.pop(job_id, None)
+            if job is None or b is None or job.status in FINISHED or fut.cancelled():
+                return
+            exc = fut.exception()
+            out = fut.result() if exc is None else {"error": None}
+            if exc is not None or out.get("error"):
+                self._builds[job_id] = b
+                self._build_failed(job, f"assembling the space failed ({type(exc).__name__ if exc else 'error'})",
+                                   out.get("error"))
+                return
+            job.timings = JobTimings(queue_wait=(job.started_at or job.created_at) - job.created_at,
+                                     reachability=time.time() - b["started"])
+            self._finish(job, "succeeded")
 
     def prepare_mesh(self, mesh_id: str) -> None:
         with self._lock:

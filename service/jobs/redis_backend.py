@@ -147,6 +147,10 @@ class RedisJobBackend:
                                                      request.model_dump(mode="json"), timeout, time.time()))
         return self._job(rec)
 
+    def build_robot(self, robot: str, chunk_size: int, n_chunks: int) -> Job:
+        rec = self._guard(lambda: self.client.build_robot(new_job_id(), robot, chunk_size, n_chunks, time.time()))
+        return self._job(rec)
+
     def get(self, job_id: str) -> Job | None:
         rec = self._guard(lambda: self.client.get(job_id))
         if rec is None:

@@ -19,11 +19,12 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable
 
-from workers import calls
+from workers import calls, robot_build
 
 from ..storage import Storage, atomic_write
 
-__all__ = ["init_runner", "warm", "run_plan", "prepare_mesh", "rank", "reachability_png"]
+__all__ = ["init_runner", "warm", "run_plan", "prepare_mesh", "rank", "reachability_png",
+           "build_reachability_chunk", "assemble_reachability"]
 
 log = logging.getLogger("service.runner")
 
@@ -38,6 +39,7 @@ def init_runner(data_dir: str, robots: list[str]) -> None:
     :func:`reachgrasp.data.cache_dir`): cache, not user data, rebuilt from the stored mesh on a miss."""
     import reachgrasp
 
+    robot_build.use_robots_dir(data_dir)
     _STATE["storage"] = Storage(data_dir)
     _STATE["resources"] = reachgrasp.Resources()
     t = time.perf_counter()
@@ -265,3 +267,15 @@ def scene_glb(spec_json: dict[str, Any], result_json: dict[str, Any]) -> dict[st
 def base_placement(request_json: dict[str, Any]) -> dict[str, Any]:
     """Base placement: ``{"result": ..., "png": bytes}``."""
     return _answer(calls.base_placement, _STATE["resources"], _mesh_source, request_json)
+
+
+# -- robot builds -----------------------------------------------------------------------------------------------
+def build_reachability_chunk(robot: str, chunk_size: int, index: int) -> dict[str, Any]:
+    """One chunk of a robot's space into the data directory's chunk cache: ``{"computed", "seconds", "pid"}``."""
+    return {**_answer(robot_build.run_chunk, _STATE["resources"], str(_storage().root), robot, chunk_size, index),
+            "pid": os.getpid()}
+
+
+def assemble_reachability(robot: str, chunk_size: int) -> dict[str, Any]:
+    """Assemble a robot's finished chunks into its space file: ``{"n_poses", "n_reachable", ...}``."""
+    return _answer(robot_build.assemble_space, _STATE["resources"], str(_storage().root), robot, chunk_size)

@@ -53,6 +53,9 @@ class Server:
         env = {**os.environ, "REACHGRASP_HOST": "127.0.0.1", "REACHGRASP_PORT": str(self.port),
                "REACHGRASP_DATA_DIR": str(self.data_dir), "REACHGRASP_WORKERS": "1",
                "REACHGRASP_WARMUP_ROBOTS": "fetch", "PYTHONPATH": str(ROOT),
+               "REACHGRASP_ROBOT_SRDF_SAMPLES": "300", "REACHGRASP_ROBOT_CHUNK_SIZE": "1024",
+               "REACHGRASP_MAX_ROBOT_UNPACKED_BYTES": str(16 * 1024 * 1024),
+               "REACHGRASP_MAX_ROBOT_UPLOAD_BYTES": str(8 * 1024 * 1024),
                **({"REACHGRASP_CACHE": str(CORE_CACHE[0])} if CORE_CACHE else {}), **self.env}
         self._logf = open(self.log, "ab")
         self.proc = subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env,
