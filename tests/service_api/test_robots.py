@@ -1,0 +1,240 @@
+"""createRobot: a robot package uploaded as an archive is refused (nothing stored) when hostile or invalid, and
+otherwise stored, its reachability space built as a job (on both backends), and then planned with. On Redis, two
+worker processes share a build, and a build whose workers are SIGKILLed resumes from the finished chunks."""
+
+from __future__ import annotations
+
+import io
+import os
+import tarfile
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from .conftest import BACKENDS, OBJECTS, Server, is_problem, upload, wait_job
+from .robot_package import make_base, tar_gz, variant, with_tar_member, zip_of
+
+
+@pytest.fixture(scope="module")
+def pkgs(tmp_path_factory) -> tuple[Path, Path]:
+    """(the checked base package, a directory for variants)."""
+    root = tmp_path_factory.mktemp("robot-pkgs")
+    return make_base(root / "tx60l_base"), root
+
+
+def _post(c, data: bytes, name: str = "robot.tar.gz"):
+    return c.post("/v1/robots", files={"file": (name, data, "application/octet-stream")})
+
+
+def _stored(server: Server) -> list[str]:
+    d = server.data_dir / "robots"
+    return sorted(os.listdir(d)) if d.is_dir() else []
+
+
+def _tmp_left(server: Server) -> list[str]:
+    d = server.data_dir / "tmp"
+    return os.listdir(d) if d.is_dir() else []
+
+
+def _broken_urdf(d: Path) -> None:
+    u = d / "tx60l_base.urdf"
+    u.write_text(u.read_text().replace("</robot>", "<link name='x'>"))
+
+
+def _missing_config(d: Path) -> None:
+    (d / "robot.toml").unlink()
+
+
+def _bad_home(d: Path) -> None:
+    cfg = d / "robot.toml"
+    cfg.write_text(cfg.read_text().replace("[home]", "[home]\nno_such_joint = 0.0", 1))
+
+
+def _traversal(d: Path) -> bytes:
+    return zip_of(d, {f"{d.name}/../../evil.txt": b"evil"})
+
+
+def _absolute(d: Path) -> bytes:
+    return zip_of(d, {"/tmp/evil.txt": b"evil"})
+
+
+def _symlink(d: Path) -> bytes:
+    info = tarfile.TarInfo(f"{d.name}/meshes/link.stl")
+    info.type, info.linkname = tarfile.SYMTYPE, "/etc/passwd"
+    return with_tar_member(d, info)
+
+
+def _bomb(d: Path) -> bytes:
+    return zip_of(d, {f"{d.name}/meshes/bomb.stl": bytes(12 << 20)})
+
+
+def _oversized(d: Path) -> bytes:
+    import numpy as np
+
+    # one random bit per byte: ~7x smaller packed (under the 8 MiB archive limit and the ratio limit), over the
+    # unpacked limit (16 MiB in the tests)
+    big = np.random.default_rng(0).integers(0, 2, 17 << 20, dtype=np.uint8).tobytes()
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as t:
+        t.add(d, arcname=d.name)
+        info = tarfile.TarInfo(f"{d.name}/meshes/huge.bin")
+        info.size = len(big)
+        t.addfile(info, io.BytesIO(big))
+    return buf.getvalue()
+
+
+# (case, make the package / the archive, status, member, package field, words in the detail)
+CASES = [
+    ("traversal", _traversal, 422, "rej_traversal/../../evil.txt", None, "'..'"),
+    ("absolute", _absolute, 422, "/tmp/evil.txt", None, "absolute"),
+    ("symlink", _symlink, 422, "rej_symlink/meshes/link.stl", None, "symlink"),
+    ("zip_bomb", _bomb, 422, "rej_zip_bomb/meshes/bomb.stl", None, "ratio"),
+    ("oversized", _oversized, 413, "rej_oversized/meshes/huge.bin", None, "bytes"),
+    ("broken_urdf", _broken_urdf, 422, "tx60l_base.urdf", "<file>", "malformed"),
+    ("missing_config", _missing_config, 422, "robot.toml", "<file>", "missing"),
+    ("bad_home", _bad_home, 422, "robot.toml", "home.no_such_joint", "unknown joint"),
+]
+
+
+@pytest.mark.parametrize("case,make,status,member,pfield,words", CASES, ids=[c[0] for c in CASES])
+def test_refused_package_stores_nothing(server, client, pkgs, case, make, status, member, pfield, words):
+    base, root = pkgs
+    d = variant(base, root, f"rej_{case}")
+    out = make(d)
+    data = out if isinstance(out, bytes) else tar_gz(d)
+    before = _stored(server)
+    body = is_problem(_post(client, data), status, "file")
+    assert body.get("member") == member, body
+    assert body.get("package_field") == pfield, body
+    assert words in body["detail"], body
+    assert str(root) not in body["detail"] and str(server.data_dir) not in body["detail"]  # no server paths
+    assert _stored(server) == before and not _tmp_left(server)
+    assert f"rej_{case}" not in [r["name"] for r in client.get("/v1/robots").json()["robots"]]
+
+
+def test_upload_limit_and_name_clash(server, client, pkgs):
+    base, root = pkgs
+    is_problem(_post(client, os.urandom(9 << 20)), 413, "file")  # over the archive limit (8 MiB in the tests)
+    clash = variant(base, root, "fetch")
+    before = _stored(server)
+    is_problem(_post(client, tar_gz(clash)), 409, "name")
+    assert _stored(server) == before and not _tmp_left(server)
+
+
+def test_good_package_builds_and_plans(server, client, pkgs):
+    base, root = pkgs
+    name = f"tx60l_{server.backend.kind}"
+    d = variant(base, root, name)
+    (d / "tx60l_base.srdf").unlink()  # generated by the service, as `robot init` does
+    cfg = d / "robot.toml"
+    cfg.write_text("\n".join(l for l in cfg.read_text().splitlines() if not l.startswith("srdf =")) + "\n")
+    r = _post(client, zip_of(d), "robot.zip")
+    assert r.status_code == 202, r.text
+    job = r.json()["job"]
+    assert r.headers["location"] == f"/v1/jobs/{job['id']}" and job["kind"] == "robot" and job["robot"] == name
+    assert name in _stored(server) and (server.data_dir / "robots" / name / "tx60l_base.srdf").is_file()
+    mesh = upload(client, OBJECTS / "006_mustard_bottle" / "mesh.obj").json()["mesh_id"]
+    scene = {"robot": name, "object": {"mesh": mesh, "pose": [0.6, 0.0, 0.2, 0, 0, 0, 1]}}
+    early = client.post("/v1/scenes", json=scene)
+    if early.status_code != 201:  # refused while the space is being built
+        body = is_problem(early, 409, "robot")
+        assert "being built" in body["detail"] and job["id"] in body["detail"]
+    info = client.get(f"/v1/robots/{name}").json()
+    assert info["build_job"] == job["id"] and info["reachability_status"] in ("building", "ready")
+    done = wait_job(client, job["id"])
+    assert done["status"] == "succeeded", done
+    assert done["progress"] == {"phase": "done", "fraction": 1.0} and done["timings"]["reachability"] > 0
+    info = client.get(f"/v1/robots/{name}").json()
+    assert info["reachability_status"] == "ready"
+    assert info["reachability"]["n_poses"] == 16384 and 0 < info["reachability"]["reachable"] < 16384
+    assert name in [x["name"] for x in client.get("/v1/robots").json()["robots"]]
+    r = client.post("/v1/scenes", json=scene)
+    assert r.status_code in (200, 201), r.text
+    r = client.post("/v1/plans", json={"scene_id": r.json()["scene_id"],
+                                       "request": {"steps": 200, "n_grasps": 2, "seed": 0}})
+    assert r.status_code == 202, r.text
+    plan = wait_job(client, r.json()["id"])
+    assert plan["status"] == "succeeded", plan
+    assert plan["result"]["robot"] == name and len(plan["result"]["grasps"]) >= 1
+    is_problem(client.post(f"/v1/robots/{name}/reachability"), 409, "robot")  # ready: nothing to resume
+    is_problem(_post(client, zip_of(d), "robot.zip"), 409, "name")
+
+
+# -- two workers on Redis -----------------------------------------------------------------------------------------
+needs_redis = pytest.mark.skipif("redis" not in BACKENDS, reason="the Redis backend needs the redis-server executable "
+                                 "(apt-get install redis-server; .ci/run installs it) and the test extra's dramatiq and redis")
+
+
+class Stack:
+    """A private Redis, two worker processes and an API server, with builds in 512-pose chunks (32 chunks)."""
+
+    def __init__(self, base: Path) -> None:
+        from .conftest import CORE_CACHE
+        from .stack import RedisServer, Workers
+
+        self.redis = RedisServer(base / "redis").start()
+        cache = {"REACHGRASP_CACHE": str(CORE_CACHE[0])} if CORE_CACHE else {}
+        self.workers = Workers(self.redis.url, base / "data", base, **cache).start(2)
+        self.server = Server(base / "data", REDIS_URL=self.redis.url, REACHGRASP_ROBOT_CHUNK_SIZE="512").start()
+        self.r = self.redis.client()
+
+    def stop(self) -> None:
+        self.server.stop()
+        self.workers.stop()
+        self.redis.stop()
+
+    def computed(self, job_id: str) -> list[tuple[int, str]]:
+        """(chunk, worker id) of every chunk a worker computed for the job (not read from the chunk cache)."""
+        out = []
+        for raw in self.r.lrange(f"rg:robot-computed:{job_id}", 0, -1):
+            idx, worker = raw.decode().split(":", 1)
+            out.append((int(idx), worker))
+        return out
+
+    def finished(self, job_id: str) -> set[int]:
+        return {int(x) for x in self.r.smembers(f"rg:robot-chunks:{job_id}")}
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    if "redis" not in BACKENDS:
+        pytest.skip("no Redis backend")
+    s = Stack(tmp_path_factory.mktemp("robot-stack"))
+    yield s
+    s.stop()
+
+
+@needs_redis
+def test_two_workers_share_a_build_and_a_killed_build_resumes(stack, pkgs):
+    base, root = pkgs
+    with stack.server.client() as c:
+        r = _post(c, tar_gz(variant(base, root, "tx60l_shared")))
+        assert r.status_code == 202, r.text
+        job = wait_job(c, r.json()["job"]["id"])
+        assert job["status"] == "succeeded", job
+        computed = stack.computed(job["id"])
+        assert sorted(i for i, _ in computed) == list(range(32))  # every chunk computed once
+        assert len({w for _, w in computed}) == 2  # by both worker processes
+
+        r = _post(c, tar_gz(variant(base, root, "tx60l_killed")))
+        jid = r.json()["job"]["id"]
+        deadline = time.monotonic() + 120
+        while len(stack.finished(jid)) < 4:
+            assert time.monotonic() < deadline, c.get(f"/v1/jobs/{jid}").json()
+            time.sleep(0.02)
+        for p in list(stack.workers.procs):
+            stack.workers.kill(p)
+        before = stack.finished(jid)
+        n_computed = len(stack.computed(jid))
+        running = c.get(f"/v1/jobs/{jid}").json()
+        assert running["status"] == "running" and running["progress"]["phase"] == "reachability"
+        assert 0 < running["progress"]["fraction"] < 1
+        stack.workers.start(2)  # new processes: the broker redelivers the dead workers' messages
+        job = wait_job(c, jid)
+        assert job["status"] == "succeeded", job
+        after = stack.computed(jid)[n_computed:]
+        assert not {i for i, _ in after} & before  # finished chunks were not computed again
+        assert {i for i, _ in stack.computed(jid)} == set(range(32))
+        assert c.get("/v1/robots/tx60l_killed").json()["reachability_status"] == "ready"
