@@ -16,6 +16,7 @@ is redelivered by the broker and claimed again):
 * ``run_call(call_id, fn, args)``: ranking and slice images; the reply goes to a Redis list the API waits on.
 * ``build_reachability_chunk(job_id, robot, chunk_size, index, n_chunks)``: one chunk of a robot's reachability
   space into the shared chunk cache; the worker whose chunk completes the job's Redis set of finished chunks sends
+  the assembly.
 * ``assemble_reachability(job_id, robot, chunk_size)``: the space file from the chunks; the job succeeds.
 """
 
