@@ -2,7 +2,8 @@
 its build job) against the single-machine ``reachgrasp reachability build --workers 2``, in the same run.
 
 The robot is the bare Staubli TX60L (``tests/data/staubli_tx60l``) onboarded by ``reachgrasp robot init`` (its
-SRDF included in the package, so the upload does not generate one), under a fresh name and fresh chunk caches for
+SRDF included in the package, so the upload does not generate one) on the paper's grid resolution
+(:data:`PAPER_GRID`), under a fresh name and fresh chunk caches for
 both builds. Printed: the CLI's wall time (process start to exit), the service's upload time (POST /v1/robots:
 unpack + ``robot check``), its build time (the job's ``created_at`` to ``finished_at``) and upload + build, and
 the ratio service / CLI (target <= 1.2). Workers are started and warmed (Fetch) before the upload, as a deployment
@@ -33,6 +34,16 @@ sys.path.insert(0, str(ROOT / "bench"))
 from service import Service  # noqa: E402 - the service benchmark's process wrapper
 
 TX60L = ROOT / "tests" / "data" / "staubli_tx60l"
+PAPER_GRID = """[grids.paper]
+x = [-1.0, 1.0, 0.1]
+y = [-1.0, 1.0, 0.1]
+z = [-0.6, 1.5, 0.1]
+roll = ["-pi", "pi", "pi"]
+pitch = ["-pi", "pi", "pi/4"]
+yaw = ["-pi", "pi", "pi/4"]
+"""
+"""The paper's resolution (10 cm, pi/4, roll step pi as Fetch's paper grid) around the arm's 0.92 m reach: 537,600
+poses (``robot init`` suggests a finer 7.5 cm grid for this 6-DOF arm, 5.6 M poses)."""
 
 
 def _package(parent: Path, name: str, samples: int) -> Path:
@@ -43,7 +54,8 @@ def _package(parent: Path, name: str, samples: int) -> Path:
     (d / "staubli_tx60l.urdf").rename(d / f"{name}.urdf")
     init_robot(d, samples=samples)
     cfg = d / "robot.toml"
-    cfg.write_text(cfg.read_text().replace('licence = "unknown"', 'licence = "Apache-2.0"'))
+    text = cfg.read_text().replace('licence = "unknown"', 'licence = "Apache-2.0"')
+    cfg.write_text(text[: text.index("[grids.paper]")] + PAPER_GRID)
     return d
 
 
@@ -84,7 +96,10 @@ def service_build(pkg: Path, base: Path, workers: int) -> dict:
             done = time.perf_counter() - t
             if j["status"] != "succeeded":
                 raise SystemExit(f"build job {j['status']}: {j.get('error')}")
-            info = c.get(f"/v1/robots/{pkg.name}").json()["reachability"]
+            got = c.get(f"/v1/robots/{pkg.name}")
+            if got.status_code != 200:
+                raise SystemExit(f"getRobot answered {got.status_code}: {got.text}")
+            info = got.json()["reachability"]
             import redis
 
             rc = redis.Redis.from_url(svc.redis_url)

@@ -49,7 +49,7 @@ def _robot_info(name: str, space_mtime_ns: int) -> RobotInfo:
     from reachgrasp.kinematics.robot import RobotConfig
 
     cfg = RobotConfig.load(name)
-    hand = HandConfig.from_robot_config(cfg)
+    hand = HandConfig.from_robot_config(cfg) if cfg.has_hand else None
     reach = None
     space = Path(cfg.root) / "reachability" / "paper.npz"
     if space.is_file():
@@ -67,7 +67,8 @@ def _robot_info(name: str, space_mtime_ns: int) -> RobotInfo:
         frames=Frames(base=cfg.base_frame, end_effector=cfg.ee_frame, palm=cfg.palm_frame),
         planning_group=PlanningGroup(name=cfg.group, joints=list(cfg.joints)),
         grid=_grid(cfg.grid()),
-        hand=HandInfo(type=hand.name, dofs=[d.name for d in hand.dofs],
-                      eigengrasps=np.asarray(hand.eigengrasps_graspit).tolist(), links=list(hand.links)),
+        hand=None if hand is None else HandInfo(type=hand.name, dofs=[d.name for d in hand.dofs],
+                                                eigengrasps=np.asarray(hand.eigengrasps_graspit).tolist(),
+                                                links=list(hand.links)),
         reachability=reach, reachability_status="ready" if reach is not None else "missing",
     )

@@ -81,7 +81,7 @@ class RobotInfo(BaseModel):
     frames: Frames
     planning_group: PlanningGroup
     grid: Grid
-    hand: HandInfo
+    hand: HandInfo | None = Field(description="the hand model; null for an arm without a [hand] section (no plans)")
     reachability: ReachabilityInfo | None = Field(description="the robot's reachability space; null until built")
     reachability_status: Literal["ready", "building", "failed", "missing"] = Field(
         "ready", description="`ready`: the space exists and scenes for the robot are accepted; `building`: its build "

@@ -191,12 +191,7 @@ class EmbeddedBackend:
         """A runner process died under the job (lock held): a new pool (once per broken pool), then re-run or
         fail the job."""
         log.error("runner failed on job %s: %r", job.id, exc)
-        if isinstance(exc, BrokenProcessPool) and not self._closed and generation == self._generation:
-            self._generation += 1
-            old, self._executor = self._executor, None
-            if old is not None:
-                old.shutdown(wait=False, cancel_futures=True)
-            self._executor = self._new_executor()
+        self._replace_broken_pool(exc, generation)
         spec = self._specs.get(job.id)
         if not self._closed and spec is not None and job.attempts < self.settings.max_attempts:
             job.status, job.progress = "queued", Progress()
@@ -206,6 +201,15 @@ class EmbeddedBackend:
                 "type": "https://reachgrasp.dev/problems/runner", "title": "Runner failed", "status": 500,
                 "detail": f"the runner process running this job died ({type(exc).__name__}) after "
                           f"{job.attempts} attempt(s)"})
+
+    def _replace_broken_pool(self, exc: BaseException, generation: int) -> None:
+        """A new pool once per broken pool (lock held)."""
+        if isinstance(exc, BrokenProcessPool) and not self._closed and generation == self._generation:
+            self._generation += 1
+            old, self._executor = self._executor, None
+            if old is not None:
+                old.shutdown(wait=False, cancel_futures=True)
+            self._executor = self._new_executor()
 
     def _interrupted(self, job: Job) -> dict[str, Any]:
         return {"type": "https://reachgrasp.dev/problems/interrupted", "title": "Interrupted", "status": 500,
@@ -338,7 +342,7 @@ class EmbeddedBackend:
         for i in range(b["n"]):
             fut = self._executor.submit(runner.build_reachability_chunk, job.robot, b["chunk_size"], i)
             b["futures"].append(fut)
-            fut.add_done_callback(lambda f, jid=job.id, i=i: self._chunk_done(jid, i, f))
+            fut.add_done_callback(lambda f, jid=job.id, i=i, g=self._generation: self._chunk_done(jid, i, f, g))
 
     def _build_failed(self, job: Job, detail: str, error: dict[str, Any] | None = None) -> None:
         self._builds.pop(job.id, None)
@@ -346,12 +350,14 @@ class EmbeddedBackend:
             "type": "https://reachgrasp.dev/problems/runner", "title": "Runner failed", "status": 500,
             "detail": f"{detail}; POST /v1/robots/{job.robot}/reachability resumes from the finished chunks"})
 
-    def _chunk_done(self, job_id: str, index: int, fut: Future) -> None:
+    def _chunk_done(self, job_id: str, index: int, fut: Future, generation: int) -> None:
         with self._lock:
             job, b = self._jobs.get(job_id), self._builds.get(job_id)
             if job is None or b is None or job.status in FINISHED or fut.cancelled():
                 return
             exc = fut.exception()
+            if exc is not None:
+                self._replace_broken_pool(exc, generation)
             out = fut.result() if exc is None else {"error": None}
             if exc is not None or out.get("error"):
                 self._build_failed(job, f"chunk {index} failed ({type(exc).__name__ if exc else 'error'})",
