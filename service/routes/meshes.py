@@ -70,7 +70,7 @@ def _info(state: AppState, meta: dict[str, Any]) -> MeshInfo:
              summary="Upload a mesh (STL, OBJ, PLY, GLB)",
              responses={201: {"links": _LINKS}, 200: {"model": MeshInfo, "description": "The mesh was already stored",
                                                       "links": _LINKS},
-                        **problem_responses(413, 422)})
+                        **problem_responses(400, 413, 422)})
 async def upload_mesh(
     response: Response,
     file: Annotated[UploadFile, File(description="the mesh file; its name's extension gives the format")],

@@ -44,7 +44,7 @@ async def get_robot(robot: str, state: AppState = Depends(get_state)) -> RobotIn
 
 @router.post("", operation_id="createRobot", response_model=RobotCreated, status_code=202,
              summary="Add a robot package (zip or tar); its reachability space is built as a job",
-             responses={202: {"links": _LINKS}, **problem_responses(409, 413, 422)})
+             responses={202: {"links": _LINKS}, **problem_responses(400, 409, 413, 422)})
 async def create_robot(
     response: Response,
     file: Annotated[UploadFile, File(description="a zip or tar(.gz) of one robot package: robot.toml, the URDF, "
