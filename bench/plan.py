@@ -12,7 +12,15 @@ Targets (issue 4): SA-Ours 10K steps <= 1.0 s (Fetch) and <= 2.0 s (Barrett); th
 * quality: contact energy + potential epsilon (numba hull)
 * loop: the annealer itself (neighbours, acceptance, best list) = total - the above
 
-``plan_seconds`` is the full ``plan()`` call (annealing + closing the 20 listed hands + 6-D quality).
+``plan_seconds`` is the full ``plan()`` call (annealing + closing the 20 listed hands + 6-D quality), timed after
+one untimed warm-up call of the same ``plan()`` (a server warms up at start, see ``reachgrasp.warmup``). Its split
+comes from one more call with wrappers around the stages:
+
+* annealing: the SA chain(s) (``run_chain``)
+* closing: autograsp of the candidates (``Hand.autograsp``)
+* quality: 6-D epsilon and volume of the closed grasps (force-closure test + qhull)
+* ik: collision-free IK of the closed grasps (``reachgrasp`` only, ``GraspVerifier.verify``)
+* other: the rest (candidate energies, result models) = total - the above
 
 Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--json]``;
 ``--json`` prints one JSON object as the last line.
@@ -67,9 +75,62 @@ PLAN_TARGET_SECONDS = {"fetch": 1.0, "staubli_barrett": 2.0}
 """Targets for the whole reachgrasp plan() call (annealing, closing, quality, IK verification) on one core."""
 
 
+PLAN_STAGES = ("annealing", "closing", "quality", "ik", "other")
+
+
+def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, float, dict[str, float]]:
+    """One ``plan()`` call with perf_counter wrappers around its stages -> (result, seconds, split seconds)."""
+    from reachgrasp.grasping import closing, planner as planner_mod, quality, verify
+    from reachgrasp.grasping.hand import Hand
+
+    acc = dict.fromkeys(PLAN_STAGES, 0.0)
+    patches = [(planner_mod, "run_chain", "annealing"), (Hand, "autograsp", "closing"), (verify.GraspVerifier, "verify", "ik")]
+    patches += [(mod, name, "quality") for mod in (closing, quality) for name in ("grasp_quality", "gws_quality", "origin_in_hull")
+                if hasattr(mod, name)]  # fmt: skip
+    saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
+    depth = [0]  # nested quality calls count once
+
+    def wrap(fn, stage):
+        def inner(*a, **k):
+            if stage == "quality" and depth[0]:
+                return fn(*a, **k)
+            depth[0] += stage == "quality"
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[stage] += time.perf_counter() - t0
+                depth[0] -= stage == "quality"
+        return inner
+
+    for obj, name, stage in patches:
+        setattr(obj, name, wrap(getattr(obj, name), stage))
+    try:
+        t0 = time.perf_counter()
+        res = planner_mod.plan(scene, planner, steps=steps, seed=seed)
+        total = time.perf_counter() - t0
+    finally:
+        for obj, name, fn in saved:
+            setattr(obj, name, fn)
+    acc["other"] = max(total - sum(v for k, v in acc.items() if k != "other"), 0.0)
+    return res, total, acc
+
+
+def _timed_plan(scene, planner: str, steps: int, seed: int) -> tuple[object, float, dict[str, float]]:
+    """Warm-up ``plan()``, then the timed call (the headline), then the instrumented one (the split)."""
+    from reachgrasp.grasping.planner import plan
+
+    plan(scene, planner, steps=steps, seed=seed)
+    t0 = time.perf_counter()
+    res = plan(scene, planner, steps=steps, seed=seed)
+    seconds = time.perf_counter() - t0
+    _, _, split = _plan_split(scene, planner, steps, seed)
+    return res, seconds, split
+
+
 def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
     from reachgrasp.grasping.energy import GraspEnergy
-    from reachgrasp.grasping.planner import plan, run_chain
+    from reachgrasp.grasping.planner import run_chain
 
     en = GraspEnergy.for_planner(planner)
     run_chain(scene, en, min(steps, 500), seed, 20)  # warm-up
@@ -81,9 +142,7 @@ def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
     prof_total = time.perf_counter() - t0
     split = dict(ev.timers)
     split["loop"] = max(prof_total - sum(split.values()), 0.0)
-    t0 = time.perf_counter()
-    pr = plan(scene, planner, steps=steps, seed=seed)
-    plan_seconds = time.perf_counter() - t0
+    pr, plan_seconds, plan_split = _timed_plan(scene, planner, steps, seed)
     st = res.stats
     return {
         "seconds": seconds,
@@ -98,12 +157,15 @@ def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
         "force_closure_fraction": float(np.mean([g.force_closure for g in pr.grasps])) if pr.grasps else None,
         "profiled_seconds": prof_total,
         "split_seconds": split,
+        "plan_split_seconds": plan_split,
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    from reachgrasp.grasping.planner import plan
+def _print_split(split: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.3f}" for k, v in split.items())
 
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
@@ -134,13 +196,15 @@ def main(argv: list[str] | None = None) -> int:
             for stage in rows["sa-ours"]["split_seconds"]:
                 vals = [rows[p]["split_seconds"][stage] for p in ("sa-ours", "sa-cp")]
                 print(f"  {stage:20s}" + "".join(f"{v:12.3f}" for v in vals))
-            t0 = time.perf_counter()
-            rg_res = plan(scene, "reachgrasp", steps=args.steps, seed=args.seed)
-            rg_s = time.perf_counter() - t0
+            for p in ("sa-ours", "sa-cp"):
+                print(f"  {p} plan() split (s): {_print_split(rows[p]['plan_split_seconds'])}")
+            rg_res, rg_s, rg_split = _timed_plan(scene, "reachgrasp", args.steps, args.seed)
             rg_fc = float(np.mean([g.force_closure for g in rg_res.grasps])) if rg_res.grasps else None
             print(f"reachgrasp (IK-verified) plan(): {rg_s:.3f} s for {rg_res.n_returned} grasps, force closure "
                   f"{'-' if rg_fc is None else f'{rg_fc:.2f}'}, {len(rg_res.stats)} annealing round(s) "
                   f"(target {PLAN_TARGET_SECONDS.get(robot, float('nan'))} s for the whole call)")
+            print(f"  reachgrasp plan() split (s): {_print_split(rg_split)}")
+            out[f"reachgrasp_{short}_plan_split_seconds"] = rg_split
             out[f"reachgrasp_{short}_plan_seconds"] = rg_s
             out[f"reachgrasp_{short}_force_closure_fraction"] = rg_fc
             out[f"reachgrasp_{short}_rounds"] = len(rg_res.stats)
@@ -152,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                 out[f"{key}_seconds"] = rows[p]["seconds"]
                 out[f"{key}_plan_seconds"] = rows[p]["plan_seconds"]
                 out[f"{key}_split"] = rows[p]["split_seconds"]
+                out[f"{key}_plan_split_seconds"] = rows[p]["plan_split_seconds"]
                 out[f"{key}_evaluations"] = rows[p]["evaluations"]
             out[f"sa_ours_{short}_speedup_vs_paper"] = PAPER_SECONDS[robot] / s if robot in PAPER_SECONDS else None
             out[f"sa_ours_{short}_meets_target"] = bool(s <= TARGET_SECONDS.get(robot, float("inf")))
