@@ -80,13 +80,13 @@ PLAN_STAGES = ("annealing", "closing", "quality", "ik", "other")
 
 def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, float, dict[str, float]]:
     """One ``plan()`` call with perf_counter wrappers around its stages -> (result, seconds, split seconds)."""
-    from reachgrasp.grasping import closing, planner as planner_mod, quality, verify
+    from reachgrasp.grasping import closing, planner as planner_mod, verify
     from reachgrasp.grasping.hand import Hand
 
     acc = dict.fromkeys(PLAN_STAGES, 0.0)
     patches = [(planner_mod, "run_chain", "annealing"), (Hand, "autograsp", "closing"), (verify.GraspVerifier, "verify", "ik")]
-    patches += [(mod, name, "quality") for mod in (closing, quality) for name in ("grasp_quality", "gws_quality", "origin_in_hull")
-                if hasattr(mod, name)]  # fmt: skip
+    patches += [(closing, name, "quality") for name in ("grasp_quality", "grasp_wrenches", "gws_prefilter", "gws_quality")
+                if hasattr(closing, name)]  # fmt: skip
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
     depth = [0]  # nested quality calls count once
 

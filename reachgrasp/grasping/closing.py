@@ -9,6 +9,7 @@ GraspIt! does). :func:`make_grasp` turns a scored candidate into the result mode
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -17,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.energy import EnergyTerms, GraspEnergy, grasp_energy_terms
-from reachgrasp.grasping.quality import grasp_quality
+from reachgrasp.grasping.quality import GWSQuality, grasp_wrenches, gws_prefilter, gws_quality
 from reachgrasp.grasping.search_space import states_to_poses
 from reachgrasp.models import Grasp, Pose, PlanRequest
 from reachgrasp.rotations import invert_transform
@@ -25,7 +26,7 @@ from reachgrasp.rotations import invert_transform
 if TYPE_CHECKING:
     from reachgrasp.scene import Scene
 
-__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "score_candidates", "make_grasp"]
+__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "finish_quality", "ee_matrix", "score_candidates", "make_grasp"]
 
 
 class GridClosest:
@@ -56,7 +57,11 @@ class GridClosest:
 
 @dataclass
 class Closed:
-    """One closed grasp (autograsp) and its quality, from the real contacts."""
+    """One closed grasp (autograsp) and its quality, from the real contacts.
+
+    With the hull deferred (``close_one(..., defer_hull=True)``) and not yet decided by the cheap test,
+    ``epsilon`` and ``volume`` are NaN and ``wrenches`` holds the (M, 6) contact wrenches for
+    :func:`finish_quality`."""
 
     in_collision: bool
     dofs: NDArray[np.float64]
@@ -64,11 +69,28 @@ class Closed:
     epsilon: float
     volume: float
     n_contacts: int
+    wrenches: NDArray[np.float64] | None = None
+
+    @property
+    def pending(self) -> bool:
+        """The 6-D hull is still to be computed (:func:`finish_quality`)."""
+        return self.wrenches is not None
+
+    @property
+    def may_hold(self) -> bool:
+        """Force closure is possible: proved (epsilon > 0) or not yet ruled out (pending)."""
+        return self.pending or self.epsilon > 0.0
 
 
-def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any) -> Closed:
+def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any,
+              defer_hull: bool = False) -> Closed:  # fmt: skip
     """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
-    scaled by the object's max radius."""
+    scaled by the object's max radius.
+
+    ``defer_hull``: decide force closure only where that needs no hull (no contacts, or the origin outside the
+    wrenches' hull: one small LP); otherwise leave the 6-D hull for :func:`finish_quality`, so a caller that
+    rejects the grasp on other grounds (e.g. its arm has no IK) never pays for it. The finished quality is the
+    same as without deferring."""
     hand, obj = scene.hand, scene.object
     res = hand.autograsp(T_base_palm, pre_dofs, scene.world, grasp_obj)
     closed = np.asarray(res.dofs, dtype=np.float64).ravel()
@@ -84,8 +106,27 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     cn = -np.asarray(res.contact_normals_world, dtype=np.float64).reshape(-1, 3)
     cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
     cn_o = cn @ T_ob[:3, :3].T
-    q = grasp_quality(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
+    w = grasp_wrenches(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
+    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w)
+    if q is None:
+        if defer_hull:
+            return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w)
+        q = gws_quality(w, prefiltered=True)
     return Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp))
+
+
+def finish_quality(closed: Closed) -> Closed:
+    """``closed`` with its deferred 6-D hull computed (unchanged when nothing is pending)."""
+    if closed.wrenches is None:
+        return closed
+    q = gws_quality(closed.wrenches, prefiltered=True)
+    return dataclasses.replace(closed, epsilon=float(q.epsilon), volume=float(q.volume), wrenches=None)
+
+
+def ee_matrix(c: "Candidates", i: int) -> NDArray[np.float64]:
+    """``T_base_ee`` (4, 4) of candidate ``i`` exactly as its :class:`~reachgrasp.models.Grasp` states it
+    (``make_grasp(...).ee_pose.matrix()``: through the pose's quaternion)."""
+    return Pose.from_matrix(c.terms.T_base_ee[i]).matrix()
 
 
 def opt(x: float) -> float | None:

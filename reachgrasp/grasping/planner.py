@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
-from reachgrasp.grasping.closing import GridClosest, close_one, make_grasp, score_candidates
+from reachgrasp.grasping.closing import GridClosest, close_one, ee_matrix, finish_quality, make_grasp, score_candidates
 from reachgrasp.grasping.search_space import SearchSpace
 from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
 
@@ -166,20 +166,23 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if should_stop is not None and should_stop():
                 raise PlanCancelled("stopped while closing and verifying the candidates")
             T_bp = T_bo @ c.T_op[i]
-            closed = close_one(scene, T_bp, c.pre[i], grasp_obj)
+            closed = close_one(scene, T_bp, c.pre[i], grasp_obj, defer_hull=True)
             st.closed += 1
             if closed.in_collision:
                 st.dropped += 1
                 continue
-            fc = closed.epsilon > 0.0
-            if not fc and len(fill) >= n - len(good):
+            if not closed.may_hold and len(fill) >= n - len(good):
                 continue  # could not be returned: no need to verify it
-            g = make_grasp(scene, c, int(i), T_bp, closed, request)
-            ik = verifier.verify(g)
+            ik = verifier.verify_pose(ee_matrix(c, int(i)), closed.dofs)  # before the hull: IK is cheaper
             st.ik_checked += 1
             if not ik.success:
                 st.ik_failed += 1
                 continue
+            closed = finish_quality(closed)
+            fc = closed.epsilon > 0.0
+            if not fc and len(fill) >= n - len(good):
+                continue
+            g = make_grasp(scene, c, int(i), T_bp, closed, request)
             g.reachable, g.reachability_test = True, "ik"
             g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
             (good if fc else fill).append(g)

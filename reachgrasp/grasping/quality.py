@@ -42,6 +42,8 @@ __all__ = [
     "GWSQuality",
     "gws_quality",
     "origin_in_hull",
+    "gws_prefilter",
+    "grasp_wrenches",
     "grasp_quality",
     "SF_MAX_DISTANCE_MM",
     "SF_MIN_COS",
@@ -559,22 +561,37 @@ def origin_in_hull(wrenches: ArrayLike) -> bool:
     return bool(res.status != 2)  # 2 = infeasible; anything else (solved, numerical trouble) goes to the hull
 
 
-def gws_quality(wrenches: ArrayLike, volume: bool = False) -> GWSQuality:
+def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False) -> GWSQuality | None:
+    """The quality of (M, d) wrenches when it needs no hull, else None (the hull decides).
+
+    No hull is needed for wrenches that cannot span the space (fewer than d + 1, not finite, all zero) and, unless
+    ``volume`` is asked for, for those whose hull cannot contain the origin (:func:`origin_in_hull` is False: no
+    force closure, volume NaN). :func:`gws_quality` is this test followed by the hull."""
+    w = wrenches
+    if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
+        return GWSQuality(-1.0, 0.0)
+    if float(np.linalg.norm(w, axis=1).max()) == 0.0:
+        return GWSQuality(-1.0, 0.0)
+    if not volume and not origin_in_hull(w):
+        return GWSQuality(-1.0, float("nan"))
+    return None
+
+
+def gws_quality(wrenches: ArrayLike, volume: bool = False, prefiltered: bool = False) -> GWSQuality:
     """Epsilon and volume of the convex hull of (M, d) wrenches (qhull with joggle, as GraspIt).
 
     Unless ``volume`` is asked for, wrenches whose hull cannot contain the origin (:func:`origin_in_hull` is
     False: no force closure) skip the hull; their volume is then NaN (not computed). The epsilon verdict is the
-    same either way."""
+    same either way. ``prefiltered``: the caller already ran :func:`gws_prefilter` on these wrenches and it
+    returned None, so only the hull is left."""
     from scipy.spatial import ConvexHull, QhullError
 
     w = np.asarray(wrenches, dtype=np.float64)
-    if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
-        return GWSQuality(-1.0, 0.0)
+    if not prefiltered:
+        q = gws_prefilter(w, volume)
+        if q is not None:
+            return q
     scale = float(np.linalg.norm(w, axis=1).max())
-    if scale == 0.0:
-        return GWSQuality(-1.0, 0.0)
-    if not volume and not origin_in_hull(w):
-        return GWSQuality(-1.0, float("nan"))
     try:
         hull = ConvexHull(w, qhull_options="QJ")
     except (QhullError, ValueError):
@@ -584,6 +601,22 @@ def gws_quality(wrenches: ArrayLike, volume: bool = False) -> GWSQuality:
     if eps <= FC_TOL_6D * scale:
         eps = -1.0
     return GWSQuality(eps, float(hull.volume))
+
+
+def grasp_wrenches(
+    positions: ArrayLike,
+    normals: ArrayLike,
+    center: ArrayLike,
+    radius: float,
+    mu: float | ArrayLike = 0.4,
+    edges: ArrayLike = FRICTION_EDGES_PCWF,
+) -> NDArray[np.float64]:
+    """(M, 3) real contacts of a closed grasp -> (M * E, 6) friction-cone edge wrenches (:func:`grasp_quality`'s
+    inputs and defaults); (0, 6) without contacts."""
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros((0, 6))
+    return edge_wrenches(p, normals, mu, np.asarray(edges, dtype=np.float64), center, radius)
 
 
 def grasp_quality(
@@ -603,8 +636,7 @@ def grasp_quality(
     ``volume``: always compute the hull volume (else it is NaN for grasps without force closure, see
     :func:`gws_quality`).
     """
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    if len(p) == 0:
+    w = grasp_wrenches(positions, normals, center, radius, mu, edges)
+    if len(w) == 0:
         return GWSQuality(-1.0, 0.0)
-    w = edge_wrenches(p, normals, mu, np.asarray(edges, dtype=np.float64), center, radius)
     return gws_quality(w, volume=volume)

@@ -85,16 +85,21 @@ class GraspVerifier:
 
     def verify(self, grasp: Any) -> GraspIK:
         """Collision-free IK of one grasp (``ee_pose`` and closed ``dofs``)."""
+        return self.verify_pose(_ee_matrix(grasp), grasp.dofs)
+
+    def verify_pose(self, T_base_ee: NDArray[np.float64], dofs: Any) -> GraspIK:
+        """Collision-free IK of the end-effector pose ``T_base_ee`` (4, 4) with the hand at the closed ``dofs``
+        (n_dof,): :meth:`verify` before the grasp's result model exists."""
         robot, s = self.scene.robot, self.settings
         t0 = time.perf_counter()
-        dofs = np.asarray(grasp.dofs, dtype=np.float64).reshape(-1)
+        dofs = np.asarray(dofs, dtype=np.float64).reshape(-1)
         key = tuple(np.round(dofs, 9))
         world = self._worlds.get(key)
         if world is None:
             world = self._worlds[key] = RobotWorld(robot, self.scene.obstacles, self.obj, hand_dofs=dofs, hand=self.scene.hand)
         world.hits = {c: 0 for c in world.hits}
         self.solver.checker = world  # collision-aware restarts: every converged start is checked against the scene
-        T = _ee_matrix(grasp)[None]
+        T = np.asarray(T_base_ee, dtype=np.float64).reshape(1, 4, 4)
         seeds = robot.home[None] if self.seed_home else None
         h = int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
         res = self.solver.solve(T, seeds=seeds, rng=np.random.default_rng([s.seed, h]))
