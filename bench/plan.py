@@ -84,23 +84,24 @@ def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, flo
     from reachgrasp.grasping.hand import Hand
 
     acc = dict.fromkeys(PLAN_STAGES, 0.0)
-    patches = [(planner_mod, "run_chain", "annealing"), (Hand, "autograsp", "closing"), (verify.GraspVerifier, "verify", "ik")]
+    patches = [(planner_mod, "run_chain", "annealing"), (Hand, "autograsp", "closing")]
+    patches += [(verify.GraspVerifier, name, "ik") for name in ("verify", "verify_pose") if hasattr(verify.GraspVerifier, name)]
     patches += [(closing, name, "quality") for name in ("grasp_quality", "grasp_wrenches", "gws_prefilter", "gws_quality")
                 if hasattr(closing, name)]  # fmt: skip
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
-    depth = [0]  # nested quality calls count once
+    depth = dict.fromkeys(PLAN_STAGES, 0)  # nested calls of one stage count once
 
     def wrap(fn, stage):
         def inner(*a, **k):
-            if stage == "quality" and depth[0]:
+            if depth[stage]:
                 return fn(*a, **k)
-            depth[0] += stage == "quality"
+            depth[stage] += 1
             t0 = time.perf_counter()
             try:
                 return fn(*a, **k)
             finally:
                 acc[stage] += time.perf_counter() - t0
-                depth[0] -= stage == "quality"
+                depth[stage] -= 1
         return inner
 
     for obj, name, stage in patches:

@@ -726,12 +726,17 @@ class GraspObject:
                 C[bad], D[bad], Nn[bad] = self.closest_points_exact(P[bad])
         return C, D, Nn
 
+    @cached_property
+    def _vertex_tree(self) -> Any:
+        """KD-tree of the mesh's referenced vertices (what ``trimesh.proximity.nearby_faces`` builds per call)."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.mesh.vertices[self.mesh.referenced_vertices])
+
     def closest_points_exact(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
         """Exact (trimesh) closest points; distance signed by the closest face's normal; normal = face normal."""
-        import trimesh
-
         P = np.asarray(points_object, dtype=np.float64).reshape(-1, 3)
-        C, d, f = trimesh.proximity.closest_point(self.mesh, P)
+        C, d, f = _trimesh_closest_point(self.mesh, P, self._vertex_tree)
         n = self.mesh.face_normals[f]
         s = np.sign(np.einsum("ij,ij->i", P - C, n))
         s[s == 0] = 1.0
@@ -746,6 +751,59 @@ class GraspObject:
     def to_world(self, points_object: ArrayLike) -> F64:
         P = np.asarray(points_object, dtype=np.float64)
         return P @ self.T_base_object[:3, :3].T + self.T_base_object[:3, 3]
+
+
+def _trimesh_closest_point(mesh: Any, points: F64, kdtree: Any) -> tuple[F64, F64, NDArray[np.int64]]:
+    """``trimesh.proximity.closest_point(mesh, points)`` (trimesh 4-5, MIT licence) with the vertex KD-tree passed
+    in instead of rebuilt on every call; same steps, so the same closest points, distances and face ids.
+
+    ``points`` (N, 3) -> closest points (N, 3), unsigned distances (N,), triangle ids (N,)."""
+    from trimesh import proximity
+    from trimesh.constants import tol
+    from trimesh.triangles import closest_point as corresponding
+    from trimesh.util import diagonal_dot
+
+    if len(points) == 0:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64)
+    # nearby_faces: faces whose AABB meets the box around each point out to its nearest vertex
+    rtree = mesh.triangles_tree
+    chunk = max(1, proximity._MEMORY_LIMIT // (16 * len(mesh.faces)))
+    candidates: list[Any] = []
+    for start in range(0, len(points), chunk):
+        query = points[start : start + chunk]
+        distance = kdtree.query(query)[0].reshape((-1, 1)) + tol.merge
+        try:  # rtree's batch API (>= 1.4.1), else one query per box as trimesh falls back to
+            ids, counts = rtree.intersection_v(query - distance, query + distance)
+            candidates.extend(np.array_split(ids, np.cumsum(counts)[:-1]))
+        except BaseException:  # noqa: BLE001 - trimesh's own fallback condition
+            candidates.extend(list(rtree.intersection(b)) for b in np.hstack((query - distance, query + distance)))
+    triangles = mesh.triangles.view(np.ndarray)
+    all_candidates = np.concatenate(candidates)
+    num_candidates = list(map(len, candidates))
+    tile_idxs = np.repeat(np.arange(len(points)), num_candidates)
+    query_point = points[tile_idxs, :]
+    query_close = corresponding(triangles[all_candidates], query_point)
+    query_group = np.cumsum(num_candidates)[:-1]
+    query_vector = query_point - query_close
+    query_distance = diagonal_dot(query_vector, query_vector)
+    qds = np.array_split(query_distance, query_group)
+    idxs = np.int32([qd.argsort()[:2] if len(qd) > 1 else [0, 0] for qd in qds])
+    idxs[1:] += query_group.reshape(-1, 1)
+    two_points = query_close[idxs]
+    two_dists = query_distance[idxs]
+    two_candidates = all_candidates[idxs]
+    result_close = query_close[idxs[:, 0]]
+    result_tid = two_candidates[:, 0]
+    result_distance = two_dists[:, 0]
+    # the same closest point on two faces: take the face whose normal points most toward the query point
+    c_mask = (np.ptp(two_dists, axis=1) < tol.merge) & np.all(np.abs(two_dists) > tol.merge, axis=1)
+    normals = mesh.face_normals[two_candidates[c_mask]]
+    vectors = query_vector[idxs[c_mask]] / two_dists[c_mask].reshape(-1, 2, 1) ** 0.5
+    c_idxs = (normals * vectors).sum(axis=2).argmax(axis=1)
+    result_tid[c_mask] = two_candidates[c_mask, c_idxs]
+    result_distance[c_mask] = two_dists[c_mask, c_idxs]
+    result_close[c_mask] = two_points[c_mask, c_idxs]
+    return result_close, result_distance**0.5, result_tid
 
 
 def _split_components(mesh: Any) -> list[Any]:
