@@ -8,7 +8,7 @@ links touch the collision world, then reports the contacts with the target objec
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +21,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["AutograspResult", "autograsp"]
 
 F64 = NDArray[np.float64]
+
+CLEAR_MARGIN = 1e-9
+"""Slack (m) of the broadphase shortcut: a moved link counts as clear only if its world AABB, grown by this much,
+overlaps no body's, so rounding differences with the exact check never matter."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
         T = T_wp @ hand._geometry_transforms_q(qq)
         return world.colliding_geometries(G, T, aabb)
 
+    step_collides = _step_check(hand, T_wp, world, collides_q)
     if collides_q(q):
         return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
 
@@ -97,13 +102,13 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
         q_new = q.copy()
         moving = ~joint_stopped & ~dof_done[dof_of]
         q_new[moving] = ratio[moving] * new_dof[dof_of[moving]]
-        hit = collides_q(q_new)
+        hit = step_collides(q_new, q)
         if hit:
             lo_t, hi_t = 0.0, 1.0
             motion = float(np.sum(np.abs(q_new - q) * reach))
             while (hi_t - lo_t) * motion > resolution:
                 mid = 0.5 * (lo_t + hi_t)
-                h = collides_q(q + mid * (q_new - q))
+                h = step_collides(q + mid * (q_new - q), q)
                 if h:
                     hi_t, hit = mid, h
                 else:
@@ -131,6 +136,37 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     if obj is not None:
         pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
     return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
+
+
+def _step_check(hand: "Hand", T_wp: F64, world: "CollisionWorld",
+                collides_q: Callable[[F64], set[int]]) -> Callable[[F64, F64], set[int]]:  # fmt: skip
+    """``check(q_new, q)``: the geometries colliding at joint values ``q_new``, knowing that the hand does not collide
+    at ``q``. Geometries whose joints did not move keep their (collision-free) pose; when every moved one is clear of
+    all bodies' AABBs (:func:`~reachgrasp.grasping.hand.moved_geometries_clear`) nothing collides and the exact check (``collides_q``) is skipped; else it
+    runs as before. A world without broadphase boxes always gets the exact check."""
+    from reachgrasp.grasping.hand import moved_geometries_clear
+
+    boxes = getattr(world, "broadphase_boxes", None)
+    if boxes is None:
+        return lambda q_new, q: collides_q(q_new)
+    centers, halves, lo, hi = boxes()
+    k = hand.kin
+    parent = np.asarray(k.parent, dtype=np.int64)
+    gj = np.asarray(hand._geom_joint, dtype=np.int64)
+    chain = np.zeros((len(gj), len(parent)), dtype=np.bool_)  # chain[g, j]: joint j moves geometry g
+    for g, j in enumerate(gj):
+        while j >= 0:
+            chain[g, j] = True
+            j = int(parent[j])
+    args = (np.ascontiguousarray(T_wp), parent, *hand._kin_args()[1:], gj, np.ascontiguousarray(hand._T_joint_geom), chain,
+            np.ascontiguousarray(hand.geom_aabb_local, dtype=np.float64), centers, halves, lo, hi, CLEAR_MARGIN)  # fmt: skip
+
+    def check(q_new: F64, q: F64) -> set[int]:
+        if moved_geometries_clear(np.ascontiguousarray(q_new, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64), *args):
+            return set()
+        return collides_q(q_new)
+
+    return check
 
 
 def _joint_reach(hand: "Hand") -> F64:

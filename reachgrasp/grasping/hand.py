@@ -131,6 +131,61 @@ def _frames(dofs: F64, coupling: F64, parent: NDArray[np.int64], T_pj: F64, axis
 
 
 @nb.njit(cache=True)
+def moved_geometries_clear(q_new: F64, q: F64, T_wp: F64, parent: Any, T_pj: F64, axis: F64, prismatic: Any, geom_joint: Any,
+                 T_jg: F64, chain: Any, aabb_local: F64, centers: F64, halves: F64, lo: F64, hi: F64,
+                 margin: float) -> bool:  # fmt: skip
+    """True when every hand geometry moved between joint values ``q`` and ``q_new`` (J,) has, at ``q_new``, a world
+    AABB (grown by ``margin``) that overlaps no body box (centres/half extents (B, 3), bounds ``lo``/``hi``): the
+    exact broadphase would then find no pair for them."""
+    J = q.shape[0]
+    G = geom_joint.shape[0]
+    moved = np.zeros(J, dtype=np.bool_)
+    for j in range(J):
+        moved[j] = q_new[j] != q[j]
+    Tj = np.empty((J, 4, 4))
+    _fk_joint(q_new, parent, T_pj, axis, prismatic, Tj)
+    Tg = np.empty((4, 4))
+    Tw = np.empty((4, 4))
+    cw = np.empty(3)
+    hw = np.empty(3)
+    for g in range(G):
+        m = False
+        for j in range(J):
+            if chain[g, j] and moved[j]:
+                m = True
+                break
+        if not m:
+            continue
+        j = geom_joint[g]
+        if j < 0:
+            Tg[:, :] = T_jg[g]
+        else:
+            Tg[:, :] = Tj[j] @ T_jg[g]
+        Tw[:, :] = T_wp @ Tg
+        for a in range(3):
+            c = 0.0
+            h = 0.0
+            for b in range(3):
+                lc = 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
+                lh = 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
+                c += Tw[a, b] * lc
+                h += abs(Tw[a, b]) * lh
+            cw[a] = c + Tw[a, 3]
+            hw[a] = h + margin
+        if not (np.isfinite(cw[0]) and np.isfinite(cw[1]) and np.isfinite(cw[2]) and np.isfinite(hw[0])
+                and np.isfinite(hw[1]) and np.isfinite(hw[2])):
+            return False  # let the exact check decide
+        if (cw[0] + hw[0] < lo[0] or cw[0] - hw[0] > hi[0] or cw[1] + hw[1] < lo[1] or cw[1] - hw[1] > hi[1]
+                or cw[2] + hw[2] < lo[2] or cw[2] - hw[2] > hi[2]):
+            continue
+        for b in range(centers.shape[0]):
+            if (abs(cw[0] - centers[b, 0]) <= hw[0] + halves[b, 0] and abs(cw[1] - centers[b, 1]) <= hw[1] + halves[b, 1]
+                    and abs(cw[2] - centers[b, 2]) <= hw[2] + halves[b, 2]):
+                return False
+    return True
+
+
+@nb.njit(cache=True)
 def hand_contacts_kernel(dofs: F64, coupling: F64, parent: NDArray[np.int64], T_pj: F64, axis: F64,
                          prismatic: NDArray[np.bool_], contact_joint: NDArray[np.int64], p_joint: F64,
                          n_joint: F64) -> tuple[F64, F64]:

@@ -171,6 +171,11 @@ class CollisionWorld:
         else:
             self._lo, self._hi = np.full(3, np.inf), np.full(3, -np.inf)
 
+    def broadphase_boxes(self) -> tuple[F64, F64, F64, F64]:
+        """The bodies' world AABBs as the broadphase sees them: centres (B, 3), half extents (B, 3) and the
+        bounds of all of them, ``lo`` (3,) and ``hi`` (3,) (+inf / -inf for an empty world)."""
+        return self._centers, self._halves, self._lo, self._hi
+
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(b.name for b in self._bodies)
