@@ -368,6 +368,8 @@ class PlanRequest(BaseModel):
     pregrasp_distance: float = Field(default=0.10, ge=0, le=1.0, allow_inf_nan=False, description="palm backed off along the approach (m)")
     timeout_s: float | None = Field(default=None, gt=0, le=86400, allow_inf_nan=False, description="time limit enforced by the job runner (s)")
     extra_rounds: int = Field(default=2, ge=0, le=20, description="reachgrasp: further annealing chains when too few verified grasps hold")
+    gws_volume: bool = Field(default=False, description="also compute each closed grasp's 6-D wrench-space volume (the whole "
+                             "6-D hull, several times the cost of epsilon and the force-closure verdict, which do not need it)")
 
     @model_validator(mode="after")
     def _candidates(self) -> "PlanRequest":
@@ -400,7 +402,7 @@ class Grasp(BaseModel):
     virtual_force_closure: bool = Field(description="the energy's force-closure test on the pre-grasp's virtual contacts")
     force_closure: bool = Field(description="the closed grasp's real contacts resist every wrench (6-D epsilon > 0)")
     epsilon: float | None = Field(description="Ferrari-Canny epsilon (L1, 6-D) of the closed grasp; null without force closure")
-    volume: float | None = Field(description="volume of the closed grasp's 6-D wrench space")
+    volume: float | None = Field(description="volume of the closed grasp's 6-D wrench space; null unless the request asked for it (gws_volume)")
     R: float | None = Field(description="reachability SDF value at ee_pose (> 0 reachable); null without an SDF")
     reachable: bool | None = Field(description="reachable by the test named in reachability_test")
     reachability_test: Literal["sdf", "ik"] | None = Field(description="what decided 'reachable'")

@@ -68,6 +68,16 @@ def test_returned_grasps_are_sorted_collision_free_rigid(scene, ours, cp):
             assert np.all(np.array(g.dofs) >= scene.hand.dof_lower) and np.all(np.array(g.dofs) <= scene.hand.dof_upper)
 
 
+def test_volume_only_when_asked_and_the_same_grasps(scene, ours):
+    assert all(g.volume is None for g in ours.grasps)
+    vol = plan(scene, "sa-ours", steps=STEPS, seed=3, gws_volume=True)
+    assert any(g.volume is not None and g.volume > 0 for g in vol.grasps)
+    keys = ("pose_in_object", "dofs", "force_closure", "energy", "R")
+    assert [[g.model_dump()[k] for k in keys] for g in vol.grasps] == [[g.model_dump()[k] for k in keys] for g in ours.grasps]
+    for a, b in zip(vol.grasps, ours.grasps):  # the full hull's epsilon and the certified subset's agree
+        assert (a.epsilon is None) == (b.epsilon is None) and (a.epsilon is None or a.epsilon == pytest.approx(b.epsilon, rel=1e-6))
+
+
 def test_result_serialises_to_json(ours):
     d = json.loads(ours.model_dump_json())
     g = d["grasps"][0]

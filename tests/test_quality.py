@@ -192,3 +192,32 @@ def test_lp_prefilter_gives_the_same_verdict_as_the_hull():
             assert not full.force_closure and np.isnan(fast.volume)
         verdicts.append(full.force_closure)
     assert 0 < sum(verdicts) < len(verdicts)
+
+
+def _contact_wrenches(rng, k):
+    """Edge wrenches of k point contacts on a unit sphere (normals inward), with a few on a shared flat patch."""
+    p = rng.normal(size=(k, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    n = -p.copy()
+    n[: k // 3] = n[0]  # a flat pad: several contacts with the same normal
+    return edge_wrenches(p, n, 0.4, FRICTION_EDGES_PCWF, np.zeros(3), 1.0)
+
+
+def test_epsilon_without_the_whole_hull_equals_the_hulls():
+    from reachgrasp.grasping.quality import gws_epsilon, gws_quality_no_volume
+
+    rng = np.random.default_rng(11)
+    held = 0
+    for k in range(40):
+        w = _contact_wrenches(rng, 4 + k % 21) if k % 2 else rng.normal(size=(60, 6)) + [rng.uniform(0, 1.5), 0, 0, 0, 0, 0]
+        full = gws_quality(w, volume=True)
+        h = ConvexHull(w, qhull_options="QJ")
+        eps = gws_epsilon(w)
+        q = gws_quality_no_volume(w)
+        assert q.force_closure == full.force_closure and np.isnan(q.volume)
+        if full.force_closure:
+            held += 1
+            assert q.epsilon == pytest.approx(full.epsilon, rel=1e-6)
+        if eps is not None:  # the certified subset epsilon is the whole hull's (up to qhull's joggle)
+            assert eps == pytest.approx(float((-h.equations[:, -1]).min()), rel=1e-6, abs=1e-9)
+    assert 5 < held < 40

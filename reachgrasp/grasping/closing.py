@@ -3,8 +3,8 @@
 
 A candidate is a palm pose in the object frame (``T_object_palm``) plus a pre-grasp hand posture. Closing runs the
 hand's autograsp in the scene's collision world; the closed grasp is scored from its **real** contacts (6-D L1
-Ferrari-Canny epsilon and wrench-space volume, torques scaled by the object's max radius, in the object frame as
-GraspIt! does). :func:`make_grasp` turns a scored candidate into the result model with its pre-grasp pose.
+Ferrari-Canny epsilon and, when asked for, the wrench-space volume, torques scaled by the object's max radius, in
+the object frame as GraspIt! does). :func:`make_grasp` turns a scored candidate into the result model with its pre-grasp pose.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.energy import EnergyTerms, GraspEnergy, grasp_energy_terms
-from reachgrasp.grasping.quality import GWSQuality, grasp_wrenches, gws_prefilter, gws_quality
+from reachgrasp.grasping.quality import GWSQuality, grasp_wrenches, gws_prefilter, gws_quality, gws_quality_no_volume
 from reachgrasp.grasping.search_space import states_to_poses
 from reachgrasp.models import Grasp, Pose, PlanRequest
 from reachgrasp.rotations import invert_transform
@@ -82,10 +82,18 @@ class Closed:
         return self.pending or self.epsilon > 0.0
 
 
+def _hull_quality(w: NDArray[np.float64], volume: bool) -> GWSQuality:
+    """Quality of wrenches the prefilter left open: the whole hull with ``volume``, else the epsilon alone."""
+    return gws_quality(w, volume=volume, prefiltered=True) if volume else gws_quality_no_volume(w, prefiltered=True)
+
+
 def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any,
-              defer_hull: bool = False) -> Closed:  # fmt: skip
+              defer_hull: bool = False, volume: bool = False) -> Closed:  # fmt: skip
     """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
     scaled by the object's max radius.
+
+    ``volume``: also compute the wrench space's volume (the whole 6-D hull, several times the cost of the epsilon
+    alone, :func:`~reachgrasp.grasping.quality.gws_epsilon`); else ``volume`` is NaN.
 
     ``defer_hull``: decide force closure only where that needs no hull (no contacts, or the origin outside the
     wrenches' hull: one small LP); otherwise leave the 6-D hull for :func:`finish_quality`, so a caller that
@@ -107,19 +115,20 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
     cn_o = cn @ T_ob[:3, :3].T
     w = grasp_wrenches(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
-    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w)
+    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume)
     if q is None:
         if defer_hull:
             return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w)
-        q = gws_quality(w, prefiltered=True)
+        q = _hull_quality(w, volume)
     return Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp))
 
 
-def finish_quality(closed: Closed) -> Closed:
-    """``closed`` with its deferred 6-D hull computed (unchanged when nothing is pending)."""
+def finish_quality(closed: Closed, volume: bool = False) -> Closed:
+    """``closed`` with its deferred 6-D quality computed (unchanged when nothing is pending); ``volume`` as for
+    :func:`close_one` (the same value it was closed with)."""
     if closed.wrenches is None:
         return closed
-    q = gws_quality(closed.wrenches, prefiltered=True)
+    q = _hull_quality(closed.wrenches, volume)
     return dataclasses.replace(closed, epsilon=float(q.epsilon), volume=float(q.volume), wrenches=None)
 
 

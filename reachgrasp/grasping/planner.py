@@ -3,8 +3,8 @@
 :func:`plan` runs GraspIt!'s simulated annealing (:mod:`reachgrasp.grasping.annealing`) over the axis-angle +
 eigengrasp space (:mod:`reachgrasp.grasping.search_space`) with the chosen energy
 (:mod:`reachgrasp.grasping.energy`), closes the hand on the best-list states (``hand.autograsp``) in selection
-order (SA-Ours: SDF-reachable first, then energy), scores each closed grasp (6-D L1 Ferrari-Canny epsilon and GWS
-volume from the real contacts) and returns the first ``n_grasps`` collision-free ones as a
+order (SA-Ours: SDF-reachable first, then energy), scores each closed grasp (6-D L1 Ferrari-Canny epsilon, and the
+GWS volume with ``request.gws_volume``, from the real contacts) and returns the first ``n_grasps`` collision-free ones as a
 :class:`~reachgrasp.models.PlanResult`.
 
 :func:`rank` scores a list of given grasps (palm pose in the object frame + hand posture) with the same energy,
@@ -111,7 +111,7 @@ def _close_and_score(scene: "Scene", states: NDArray[np.float64], energy: GraspE
         if should_stop is not None and should_stop():
             raise PlanCancelled("stopped while closing the hand on the candidates")
         T_bp = T_bo @ c.T_op[i]
-        closed = close_one(scene, T_bp, c.pre[i], grasp_obj)
+        closed = close_one(scene, T_bp, c.pre[i], grasp_obj, volume=request.gws_volume)
         if closed.in_collision:
             dropped += 1
             continue
@@ -166,7 +166,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if should_stop is not None and should_stop():
                 raise PlanCancelled("stopped while closing and verifying the candidates")
             T_bp = T_bo @ c.T_op[i]
-            closed = close_one(scene, T_bp, c.pre[i], grasp_obj, defer_hull=True)
+            closed = close_one(scene, T_bp, c.pre[i], grasp_obj, defer_hull=True, volume=request.gws_volume)
             st.closed += 1
             if closed.in_collision:
                 st.dropped += 1
@@ -178,7 +178,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if not ik.success:
                 st.ik_failed += 1
                 continue
-            closed = finish_quality(closed)
+            closed = finish_quality(closed, volume=request.gws_volume)
             fc = closed.epsilon > 0.0
             if not fc and len(fill) >= n - len(good):
                 continue

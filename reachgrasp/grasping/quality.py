@@ -15,7 +15,9 @@ Conventions follow GraspIt! (``notes/graspit_spec.md`` §3.3, §6):
 ``potential_epsilon`` is the inner-loop quantity of the potential-quality energy: 3-D force space only, forces
 scaled per contact by the distance/alignment factor ``sf``. It runs in a numba incremental convex hull (no scipy
 call overhead) and agrees with ``scipy.spatial.ConvexHull`` to 1e-9 (tests). The 6-D Ferrari–Canny epsilon and
-volume of a closed grasp use scipy/qhull.
+volume of a closed grasp use scipy/qhull: the volume needs the whole hull (~10-20 thousand facets for 16-24
+contacts); the epsilon alone (:func:`gws_epsilon`) needs only the hull of a small subset of the wrenches whose
+nearest facet is certified to be a facet of the whole hull.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ __all__ = [
     "gws_quality",
     "origin_in_hull",
     "gws_prefilter",
+    "gws_epsilon",
+    "gws_quality_no_volume",
+    "EPS_CERT_TOL",
     "grasp_wrenches",
     "grasp_quality",
     "SF_MAX_DISTANCE_MM",
@@ -577,6 +582,59 @@ def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False) -> GWSQua
     return None
 
 
+EPS_CERT_TOL = 1e-10
+"""Certificate tolerance of :func:`gws_epsilon`, relative to the largest wrench norm: a wrench beyond a facet by
+less than this counts as on it (qhull's joggle moves points by ~1e-11 relative)."""
+
+_CERT_MAX_ROUNDS = 40
+
+
+def _cert_directions(d: int) -> NDArray[np.float64]:
+    """(4 d, d) fixed start directions of :func:`gws_epsilon`: the +-axes and 2 d seeded random unit directions."""
+    r = np.random.default_rng(0).normal(size=(2 * d, d))
+    return np.vstack([np.eye(d), -np.eye(d), r / np.linalg.norm(r, axis=1, keepdims=True)])
+
+
+def gws_epsilon(wrenches: NDArray[np.float64]) -> float | None:
+    """Epsilon (min facet offset, may be <= 0) of the hull of (M, d) wrenches without building the whole hull, or None
+    when the subset hull fails (the caller then builds the whole hull).
+
+    The hull of a subset S (the extreme wrenches along fixed directions, then the wrenches found beyond its facets)
+    lies inside the whole hull, so its epsilon is a lower bound; when no wrench lies beyond the subset hull's nearest
+    facet (by more than :data:`EPS_CERT_TOL`), that facet bounds the whole hull too and the two epsilons are equal.
+    Each round adds, for the nearest facets, the wrench farthest beyond each; a few rounds and ~50 of the wrenches
+    usually suffice, so this is several times cheaper than the whole hull (qhull, joggled as in :func:`gws_quality`;
+    the two agree to the joggle's size)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    w = wrenches
+    m, d = w.shape
+    scale = float(np.linalg.norm(w, axis=1).max())
+    tol = EPS_CERT_TOL * scale
+    in_s = np.zeros(m, dtype=bool)
+    in_s[np.argmax(w @ _cert_directions(d).T, axis=0)] = True
+    for _ in range(_CERT_MAX_ROUNDS):
+        idx = np.flatnonzero(in_s)
+        if len(idx) <= d or len(idx) == m:
+            return None
+        try:
+            eq = ConvexHull(w[idx], qhull_options="QJ").equations
+        except (QhullError, ValueError):
+            return None
+        off = -eq[:, -1]
+        near = np.argsort(off, kind="stable")[: max(8, len(off) // 20)]
+        s = w @ eq[near, :-1].T  # (M, k) support of every wrench along the nearest facets' normals
+        far = np.argmax(s, axis=0)
+        beyond = s[far, np.arange(len(near))] > off[near] + tol
+        if not beyond[0]:
+            return float(off[near[0]])  # certified: the nearest facet bounds every wrench
+        new = far[beyond & ~in_s[far]]
+        if len(new) == 0:
+            return None  # a wrench of S beyond its own hull: numerical trouble
+        in_s[new] = True
+    return None
+
+
 def gws_quality(wrenches: ArrayLike, volume: bool = False, prefiltered: bool = False) -> GWSQuality:
     """Epsilon and volume of the convex hull of (M, d) wrenches (qhull with joggle, as GraspIt).
 
@@ -601,6 +659,22 @@ def gws_quality(wrenches: ArrayLike, volume: bool = False, prefiltered: bool = F
     if eps <= FC_TOL_6D * scale:
         eps = -1.0
     return GWSQuality(eps, float(hull.volume))
+
+
+def gws_quality_no_volume(wrenches: ArrayLike, prefiltered: bool = False) -> GWSQuality:
+    """:func:`gws_quality`'s epsilon and verdict by :func:`gws_epsilon` (the whole hull only when that fails);
+    volume NaN (not computed)."""
+    w = np.asarray(wrenches, dtype=np.float64)
+    if not prefiltered:
+        q = gws_prefilter(w)
+        if q is not None:
+            return q
+    eps = gws_epsilon(w)
+    if eps is None:
+        return GWSQuality(gws_quality(w, prefiltered=True).epsilon, float("nan"))
+    if eps <= FC_TOL_6D * float(np.linalg.norm(w, axis=1).max()):
+        eps = -1.0
+    return GWSQuality(eps, float("nan"))
 
 
 def grasp_wrenches(
