@@ -22,9 +22,13 @@ __all__ = ["AutograspResult", "autograsp"]
 
 F64 = NDArray[np.float64]
 
+BOX_SLACK = 1e-9
+"""Slack (m) of the contact search's shortcut: a link is skipped without posing its samples only if the corners of
+their box miss the object's box by this much more than the contact tolerance."""
+
 CLEAR_MARGIN = 1e-9
-"""Slack (m) of the broadphase shortcut: a moved link counts as clear only if its world AABB, grown by this much,
-overlaps no body's, so rounding differences with the exact check never matter."""
+"""Slack (m) of the broadphase shortcut: a moved link counts as clear only if its boxes, grown by this much, miss
+every body's, so rounding differences with the exact check never matter."""
 
 
 @dataclass(frozen=True)
@@ -94,11 +98,11 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     joint_stopped = np.zeros(J, dtype=bool)
     dof_done = hand.close_velocity == 0
     steps = 0
-    while steps < max_steps and not np.all(dof_done):
+    while steps < max_steps and not dof_done.all():
         steps += 1
         new_dof = dof_val.copy()
-        for k in np.flatnonzero(~dof_done):
-            new_dof[k] = np.clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
+        for k in (~dof_done).nonzero()[0]:
+            new_dof[k] = _clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
         q_new = q.copy()
         moving = ~joint_stopped & ~dof_done[dof_of]
         q_new[moving] = ratio[moving] * new_dof[dof_of[moving]]
@@ -127,7 +131,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
                     dof_done[k] = True
         q = q_new
         dof_val = new_dof
-        for k in np.flatnonzero(~dof_done):
+        for k in (~dof_done).nonzero()[0]:
             if dof_val[k] == target[k]:
                 dof_done[k] = True
     # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
@@ -138,18 +142,29 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one value, with the ufunc's own comparisons (so ties and NaN give the same bits), without
+    its per-call overhead."""
+    m = x if (x != x or x > lo) else lo
+    return m if (m != m or m < hi) else hi
+
+
 def _step_check(hand: "Hand", T_wp: F64, world: "CollisionWorld",
                 collides_q: Callable[[F64], set[int]]) -> Callable[[F64, F64], set[int]]:  # fmt: skip
     """``check(q_new, q)``: the geometries colliding at joint values ``q_new``, knowing that the hand does not collide
     at ``q``. Geometries whose joints did not move keep their (collision-free) pose; when every moved one is clear of
     all bodies' AABBs (:func:`~reachgrasp.grasping.hand.moved_geometries_clear`) nothing collides and the exact check (``collides_q``) is skipped; else it
-    runs as before. A world without broadphase boxes always gets the exact check."""
+    runs as before. A world without broadphase boxes always gets the exact check. The world's bodies are read once:
+    the world must not change while the hand closes."""
     from reachgrasp.grasping.hand import moved_geometries_clear
 
     boxes = getattr(world, "broadphase_boxes", None)
     if boxes is None:
         return lambda q_new, q: collides_q(q_new)
     centers, halves, lo, hi = boxes()
+    obbs = world.oriented_boxes() if hasattr(world, "oriented_boxes") else (np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    if len(obbs[0]) != len(centers):
+        return lambda q_new, q: collides_q(q_new)
     k = hand.kin
     parent = np.asarray(k.parent, dtype=np.int64)
     gj = np.asarray(hand._geom_joint, dtype=np.int64)
@@ -159,7 +174,7 @@ def _step_check(hand: "Hand", T_wp: F64, world: "CollisionWorld",
             chain[g, j] = True
             j = int(parent[j])
     args = (np.ascontiguousarray(T_wp), parent, *hand._kin_args()[1:], gj, np.ascontiguousarray(hand._T_joint_geom), chain,
-            np.ascontiguousarray(hand.geom_aabb_local, dtype=np.float64), centers, halves, lo, hi, CLEAR_MARGIN)  # fmt: skip
+            np.ascontiguousarray(hand.geom_aabb_local, dtype=np.float64), centers, halves, lo, hi, *obbs, CLEAR_MARGIN)  # fmt: skip
 
     def check(q_new: F64, q: F64) -> set[int]:
         if moved_geometries_clear(np.ascontiguousarray(q_new, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64), *args):
@@ -220,9 +235,13 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     Tl = hand.link_transforms_from_joints(q[None])[0]
     lo_o, hi_o = obj.mesh.bounds
     pts, nrm, links = [], [], []
+    boxes = hand._link_sample_boxes
     for name, S in hand._link_samples.items():
         li = hand.kin.link_index(name)
         T_ol = T_ow @ T_world_palm @ Tl[li]
+        C = boxes[name] @ T_ol[:3, :3].T + T_ol[:3, 3]  # the corners of the samples' box contain the samples
+        if np.any(C.max(0) < lo_o - tol - BOX_SLACK) or np.any(C.min(0) > hi_o + tol + BOX_SLACK):
+            continue
         V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
         if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
@@ -245,10 +264,21 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
 
 
+def _first_rows(key: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index of the first occurrence of each distinct row of (M, 3) integer ``key``, as
+    ``np.unique(key, axis=0, return_index=True)[1]`` (same set), through one packed int64 per row when it fits."""
+    off = 1 << 20
+    if len(key) and np.all(np.abs(key) < off):
+        k = key + off
+        packed = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+        return np.asarray(np.unique(packed, return_index=True)[1], dtype=np.int64)
+    return np.asarray(np.unique(key, axis=0, return_index=True)[1], dtype=np.int64)
+
+
 def _reduce_patch(P: F64, N: F64, cell: float, max_points: int) -> tuple[F64, F64]:
     """Merge contact points closer than ``cell`` and keep at most ``max_points`` spread-out ones."""
     key = np.floor(P / cell).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
+    first = _first_rows(key)
     P, N = P[np.sort(first)], N[np.sort(first)]
     if len(P) <= max_points:
         return P, N

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.autograsp import AutograspResult, _joint_reach, autograsp
+from reachgrasp.grasping.hand_collider import _obb_overlap
 from reachgrasp.grasping.hand_config import (
     DofSpec,
     HandConfig,
@@ -132,11 +133,13 @@ def _frames(dofs: F64, coupling: F64, parent: NDArray[np.int64], T_pj: F64, axis
 
 @nb.njit(cache=True)
 def moved_geometries_clear(q_new: F64, q: F64, T_wp: F64, parent: Any, T_pj: F64, axis: F64, prismatic: Any, geom_joint: Any,
-                 T_jg: F64, chain: Any, aabb_local: F64, centers: F64, halves: F64, lo: F64, hi: F64,
-                 margin: float) -> bool:  # fmt: skip
-    """True when every hand geometry moved between joint values ``q`` and ``q_new`` (J,) has, at ``q_new``, a world
-    AABB (grown by ``margin``) that overlaps no body box (centres/half extents (B, 3), bounds ``lo``/``hi``): the
-    exact broadphase would then find no pair for them."""
+                           T_jg: F64, chain: Any, aabb_local: F64, centers: F64, halves: F64, lo: F64, hi: F64,
+                           obb_R: F64, obb_c: F64, obb_h: F64, margin: float) -> bool:  # fmt: skip
+    """True when every hand geometry moved between joint values ``q`` and ``q_new`` (J,) is, at ``q_new``, certainly
+    clear of every body: its world AABB (grown by ``margin``) overlaps no body's world AABB (centres/half extents
+    (B, 3), bounds ``lo``/``hi``), or its oriented box (local AABB posed, grown by ``margin``) is separated from the
+    body's oriented box (``obb_R`` (B, 3, 3), ``obb_c`` / ``obb_h`` (B, 3)). Each geometry lies inside its box, so
+    the exact check would find no collision for them."""
     J = q.shape[0]
     G = geom_joint.shape[0]
     moved = np.zeros(J, dtype=np.bool_)
@@ -148,6 +151,8 @@ def moved_geometries_clear(q_new: F64, q: F64, T_wp: F64, parent: Any, T_pj: F64
     Tw = np.empty((4, 4))
     cw = np.empty(3)
     hw = np.empty(3)
+    ha = np.empty(3)
+    hb = np.empty(3)
     for g in range(G):
         m = False
         for j in range(J):
@@ -181,7 +186,11 @@ def moved_geometries_clear(q_new: F64, q: F64, T_wp: F64, parent: Any, T_pj: F64
         for b in range(centers.shape[0]):
             if (abs(cw[0] - centers[b, 0]) <= hw[0] + halves[b, 0] and abs(cw[1] - centers[b, 1]) <= hw[1] + halves[b, 1]
                     and abs(cw[2] - centers[b, 2]) <= hw[2] + halves[b, 2]):
-                return False
+                for a in range(3):
+                    ha[a] = 0.5 * (aabb_local[g, 1, a] - aabb_local[g, 0, a]) + margin
+                    hb[a] = obb_h[b, a] + margin
+                if _obb_overlap(Tw[:3, :3], cw, ha, obb_R[b], obb_c[b], hb):
+                    return False
     return True
 
 
@@ -524,8 +533,12 @@ class Hand:
         return _frames(d, self.coupling, *self._kin_args(), self._geom_joint, self._T_joint_geom)
 
     def _geometry_transforms_q(self, q: F64) -> F64:
-        return _frames(np.ascontiguousarray(q[None]), np.eye(len(q)), *self._kin_args(), self._geom_joint,
+        return _frames(np.ascontiguousarray(q[None]), self._eye_joints, *self._kin_args(), self._geom_joint,
                        self._T_joint_geom)[0]
+
+    @cached_property
+    def _eye_joints(self) -> F64:
+        return np.eye(len(self.kin.joint_names))
 
     # -- collision ----------------------------------------------------------------------------------------
     def collision_objects(self, dofs: ArrayLike) -> list[tuple[Any, F64]]:
@@ -558,6 +571,15 @@ class Hand:
             n = int(min(20000, max(200, m.area / 2e-3**2)))
             S, _ = trimesh.sample.sample_surface(m, n, seed=0)
             out[name] = np.concatenate([np.asarray(S), m.vertices])
+        return out
+
+    @cached_property
+    def _link_sample_boxes(self) -> dict[str, F64]:
+        """(8, 3) corners of the axis-aligned box of each link's surface samples (link frame)."""
+        out = {}
+        for name, S in self._link_samples.items():
+            lo, hi = S.min(0), S.max(0)
+            out[name] = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         return out
 
     def link_meshes(self) -> dict[str, Any]:

@@ -119,6 +119,7 @@ class CollisionWorld:
         self._keepalive: dict[int, Any] = {}  # geometries whose id() keys the functor cache
         self._centers = np.zeros((0, 3))
         self._halves = np.zeros((0, 3))
+        self._obbs: tuple[F64, F64, F64] | None = None  # oriented_boxes(), built on first use
 
     # -- building -------------------------------------------------------------------------------------
     def add(self, name: str, geometry: Any, T_world: ArrayLike | Any | None = None) -> None:
@@ -163,6 +164,7 @@ class CollisionWorld:
         self._refresh()
 
     def _refresh(self) -> None:
+        self._obbs = None
         self._centers = np.array([b.center for b in self._bodies]).reshape(-1, 3)
         self._halves = np.array([b.half for b in self._bodies]).reshape(-1, 3)
         if len(self._bodies):
@@ -175,6 +177,22 @@ class CollisionWorld:
         """The bodies' world AABBs as the broadphase sees them: centres (B, 3), half extents (B, 3) and the
         bounds of all of them, ``lo`` (3,) and ``hi`` (3,) (+inf / -inf for an empty world)."""
         return self._centers, self._halves, self._lo, self._hi
+
+    def oriented_boxes(self) -> tuple[F64, F64, F64]:
+        """The bodies' local AABBs posed in the world: rotations (B, 3, 3), centres (B, 3), half extents (B, 3)."""
+        if self._obbs is None:
+            self._obbs = self._oriented_boxes()
+        return self._obbs
+
+    def _oriented_boxes(self) -> tuple[F64, F64, F64]:
+        R, c, h = [], [], []
+        for b in self._bodies:
+            a = local_aabb(b.geometry)
+            R.append(b.T_world[:3, :3])
+            c.append(b.T_world[:3, :3] @ (0.5 * (a[0] + a[1])) + b.T_world[:3, 3])
+            h.append(0.5 * (a[1] - a[0]))
+        return (np.ascontiguousarray(np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)),
+                np.asarray(c, dtype=np.float64).reshape(-1, 3), np.asarray(h, dtype=np.float64).reshape(-1, 3))
 
     @property
     def names(self) -> tuple[str, ...]:
