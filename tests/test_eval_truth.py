@@ -107,3 +107,21 @@ def test_batch_results_do_not_depend_on_order(fetch, small_box):
     for ra, rb in zip(a, b):
         if ra.success:
             np.testing.assert_allclose(ra.q, rb.q)
+
+
+def test_a_world_re_posed_at_other_hand_dofs_checks_as_a_new_one(fetch, small_box):
+    To = T(0.75, 0.0, 0.75)
+    sc = Scene(fetch, small_box, To, [])
+    g = _pinch(fetch, sc, To)
+    (res,) = grasp_ik(sc, [g])
+    assert res.success
+    wide, shut = [0.05], [0.0]  # open: the fingers clear the box; shut: they pass through it
+    fresh = RobotWorld(fetch, [], object_pieces(sc), hand_dofs=shut, hand=sc.hand)
+    other = RobotWorld(fetch, [], object_pieces(sc), hand_dofs=wide, hand=sc.hand)
+    reused = RobotWorld(fetch, [], object_pieces(sc), hand_dofs=wide, hand=sc.hand)
+    reused.set_hand_dofs(shut)
+    rng = np.random.default_rng(0)
+    qs = res.q + rng.normal(0.0, 0.01, (40, len(res.q)))
+    verdicts = [[w.first_collision(q, ("hand_object",)) for q in qs] for w in (fresh, reused, other)]
+    assert verdicts[1] == verdicts[0]
+    assert verdicts[2] != verdicts[0]  # the re-posing matters: the open hand checks differently

@@ -70,7 +70,7 @@ def _ee_matrix(grasp: Any) -> NDArray[np.float64]:
 
 
 class GraspVerifier:
-    """Verifies grasps of one scene; keeps one collision world per distinct closed hand posture.
+    """Verifies grasps of one scene in one collision world whose hand is re-posed at each grasp's closed posture.
 
     Not thread-safe (the worlds hold scratch data); one per call of :func:`reachgrasp.plan`.
     """
@@ -81,7 +81,9 @@ class GraspVerifier:
         self.solver = IKSolver(scene.robot, self.settings)
         self.obj = object_pieces(scene)
         self.seed_home = seed_home
-        self._worlds: dict[tuple, RobotWorld] = {}
+        self._world: RobotWorld | None = None  # one collision world, its hand re-posed per closed posture
+        self._world_key: tuple | None = None
+        self._posed: dict[tuple, NDArray[np.float64]] = {}
 
     def verify(self, grasp: Any) -> GraspIK:
         """Collision-free IK of one grasp (``ee_pose`` and closed ``dofs``)."""
@@ -94,9 +96,13 @@ class GraspVerifier:
         t0 = time.perf_counter()
         dofs = np.asarray(dofs, dtype=np.float64).reshape(-1)
         key = tuple(np.round(dofs, 9))
-        world = self._worlds.get(key)
+        posed = self._posed.setdefault(key, dofs)  # a posture within 1e-9 of an earlier one reuses its pose
+        world = self._world
         if world is None:
-            world = self._worlds[key] = RobotWorld(robot, self.scene.obstacles, self.obj, hand_dofs=dofs, hand=self.scene.hand)
+            world = self._world = RobotWorld(robot, self.scene.obstacles, self.obj, hand_dofs=posed, hand=self.scene.hand)
+        elif key != self._world_key:
+            world.set_hand_dofs(posed)
+        self._world_key = key
         world.hits = {c: 0 for c in world.hits}
         self.solver.checker = world  # collision-aware restarts: every converged start is checked against the scene
         T = np.asarray(T_base_ee, dtype=np.float64).reshape(1, 4, 4)

@@ -114,15 +114,16 @@ class RobotWorld:
             if o.parentJoint != 0:
                 moving.append(k)
         hand_by_link: dict[str, list[int]] = {}
+        self._hand: Any = None
+        self._joint_T_palm = joint_T_palm
+        self._hand_geoms: list[int] = []  # geometry index in gm of each hand geometry (re-posed hand only)
         if repose:
             if hand is None:
                 from reachgrasp.grasping.hand import Hand
 
                 hand = Hand.load(robot, with_contacts=False)
-            d = hand.clamp(np.asarray(hand_dofs, dtype=np.float64).reshape(-1))
-            if d.shape != (hand.n_dof,):
-                raise ValueError(f"hand_dofs must have {hand.n_dof} values, got {np.size(hand_dofs)}")
-            T_pg = hand.geometry_transforms(d[None])[0]
+            self._hand = hand
+            T_pg = self._hand_transforms(hand_dofs)
             for gi, g in enumerate(hand.geometries):
                 link = hand.link_names[int(hand.geom_link[gi])]
                 fid = m.getFrameId(link) if m.existFrame(link) else robot.palm_frame_id
@@ -133,6 +134,7 @@ class RobotWorld:
                 is_hand[k] = True
                 moving.append(k)
                 hand_by_link.setdefault(link, []).append(k)
+                self._hand_geoms.append(k)
 
         def add_static(items: list[tuple[Any, NDArray[np.float64]]], prefix: str) -> list[int]:
             ids = []
@@ -161,6 +163,7 @@ class RobotWorld:
         # One geometry model per category (they share the coal geometries), so each check is one C++ call; plus
         # "always" = self + env + arm_object in one model, the fast path of motion validity checks.
         self._models: dict[str, tuple[Any, Any, Any]] = {}
+        self._local: dict[str, dict[int, int]] = {}  # category -> {gm index: index in the category's model}
         groups = dict(pairs)
         groups["always"] = pairs["self"] + pairs["env"] + pairs["arm_object"]
         for c, ps in groups.items():
@@ -171,6 +174,7 @@ class RobotWorld:
             local = {}
             for i in used:  # only the geometries of this category: cheaper placement and broadphase updates
                 local[i] = g.addGeometryObject(gm.geometryObjects[i])
+            self._local[c] = local
             for a, b in ps:
                 g.addCollisionPair(pin.CollisionPair(local[a], local[b]))
             gd = g.createData()
@@ -188,6 +192,29 @@ class RobotWorld:
         self.geometry_model = gm
         self.n_dof = robot.n_dof
         self.hits = {c: 0 for c in CATEGORIES}  # collisions found per category (diagnostics)
+
+    def _hand_transforms(self, hand_dofs: ArrayLike) -> NDArray[np.float64]:
+        hand = self._hand
+        d = hand.clamp(np.asarray(hand_dofs, dtype=np.float64).reshape(-1))
+        if d.shape != (hand.n_dof,):
+            raise ValueError(f"hand_dofs must have {hand.n_dof} values, got {np.size(hand_dofs)}")
+        return np.asarray(hand.geometry_transforms(d[None])[0])
+
+    def set_hand_dofs(self, hand_dofs: ArrayLike) -> None:
+        """Re-pose the hand links at other DOFs (a world built with ``hand_dofs``): the same checks as a new
+        ``RobotWorld(..., hand_dofs=hand_dofs)``, without rebuilding the models and broadphase trees."""
+        import pinocchio as pin
+
+        if self._hand is None:
+            raise ValueError("set_hand_dofs needs a world built with hand_dofs")
+        T_pg = self._hand_transforms(hand_dofs)
+        for gi, k in enumerate(self._hand_geoms):
+            M = self._joint_T_palm @ T_pg[gi]
+            se3 = pin.SE3(M[:3, :3].copy(), M[:3, 3].copy())
+            self.geometry_model.geometryObjects[k].placement = se3
+            for c, local in self._local.items():
+                if k in local:
+                    self._models[c][0].geometryObjects[local[k]].placement = se3
 
     # -- single configurations -------------------------------------------------------------------------------
     def _fk(self, theta: NDArray[np.float64]) -> None:
