@@ -122,6 +122,15 @@ def edge_wrenches(
     n = np.atleast_2d(np.asarray(normals, dtype=np.float64))
     K = len(p)
     mu = np.broadcast_to(np.asarray(mu, dtype=np.float64), (K,))
+    if isinstance(edges, np.ndarray) and edges.ndim == 2 and K and radius > 0 and n.shape == p.shape:
+        # one edge set for all contacts: the loop below, batched (the same operations, element by element)
+        tx, ty = contact_tangents(n)
+        r = p - np.asarray(center, dtype=np.float64)
+        e = np.asarray(edges, dtype=np.float64)[None]
+        m = mu[:, None, None]
+        f = n[:, None, :] + m * (e[:, :, 0:1] * tx[:, None, :] + e[:, :, 1:2] * ty[:, None, :])
+        tau = (np.cross(r[:, None, :], f) + m * e[:, :, 5:6] * n[:, None, :]) / radius
+        return np.concatenate([f, tau], axis=2).reshape(-1, 6)
     if isinstance(edges, np.ndarray) and edges.ndim == 2:
         edges = [edges] * K
     if len(edges) != K:
