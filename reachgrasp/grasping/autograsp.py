@@ -8,7 +8,7 @@ links touch the collision world, then reports the contacts with the target objec
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +21,14 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["AutograspResult", "autograsp"]
 
 F64 = NDArray[np.float64]
+
+BOX_SLACK = 1e-9
+"""Slack (m) of the contact search's shortcut: a link is skipped without posing its samples only if the corners of
+their box miss the object's box by this much more than the contact tolerance."""
+
+CLEAR_MARGIN = 1e-9
+"""Slack (m) of the broadphase shortcut: a moved link counts as clear only if its boxes, grown by this much, miss
+every body's, so rounding differences with the exact check never matter."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
         T = T_wp @ hand._geometry_transforms_q(qq)
         return world.colliding_geometries(G, T, aabb)
 
+    step_collides = _step_check(hand, T_wp, world, collides_q)
     if collides_q(q):
         return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
 
@@ -89,21 +98,21 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     joint_stopped = np.zeros(J, dtype=bool)
     dof_done = hand.close_velocity == 0
     steps = 0
-    while steps < max_steps and not np.all(dof_done):
+    while steps < max_steps and not dof_done.all():
         steps += 1
         new_dof = dof_val.copy()
-        for k in np.flatnonzero(~dof_done):
-            new_dof[k] = np.clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
+        for k in (~dof_done).nonzero()[0]:
+            new_dof[k] = _clip(dof_val[k] + step_dof[k], min(dof_val[k], target[k]), max(dof_val[k], target[k]))
         q_new = q.copy()
         moving = ~joint_stopped & ~dof_done[dof_of]
         q_new[moving] = ratio[moving] * new_dof[dof_of[moving]]
-        hit = collides_q(q_new)
+        hit = step_collides(q_new, q)
         if hit:
             lo_t, hi_t = 0.0, 1.0
             motion = float(np.sum(np.abs(q_new - q) * reach))
             while (hi_t - lo_t) * motion > resolution:
                 mid = 0.5 * (lo_t + hi_t)
-                h = collides_q(q + mid * (q_new - q))
+                h = step_collides(q + mid * (q_new - q), q)
                 if h:
                     hi_t, hit = mid, h
                 else:
@@ -122,7 +131,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
                     dof_done[k] = True
         q = q_new
         dof_val = new_dof
-        for k in np.flatnonzero(~dof_done):
+        for k in (~dof_done).nonzero()[0]:
             if dof_val[k] == target[k]:
                 dof_done[k] = True
     # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
@@ -131,6 +140,48 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     if obj is not None:
         pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
     return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one value, with the ufunc's own comparisons (so ties and NaN give the same bits), without
+    its per-call overhead."""
+    m = x if (x != x or x > lo) else lo
+    return m if (m != m or m < hi) else hi
+
+
+def _step_check(hand: "Hand", T_wp: F64, world: "CollisionWorld",
+                collides_q: Callable[[F64], set[int]]) -> Callable[[F64, F64], set[int]]:  # fmt: skip
+    """``check(q_new, q)``: the geometries colliding at joint values ``q_new``, knowing that the hand does not collide
+    at ``q``. Geometries whose joints did not move keep their (collision-free) pose; when every moved one is clear of
+    all bodies' AABBs (:func:`~reachgrasp.grasping.hand.moved_geometries_clear`) nothing collides and the exact check (``collides_q``) is skipped; else it
+    runs as before. A world without broadphase boxes always gets the exact check. The world's bodies are read once:
+    the world must not change while the hand closes."""
+    from reachgrasp.grasping.hand import moved_geometries_clear
+
+    boxes = getattr(world, "broadphase_boxes", None)
+    if boxes is None:
+        return lambda q_new, q: collides_q(q_new)
+    centers, halves, lo, hi = boxes()
+    obbs = world.oriented_boxes() if hasattr(world, "oriented_boxes") else (np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    if len(obbs[0]) != len(centers):
+        return lambda q_new, q: collides_q(q_new)
+    k = hand.kin
+    parent = np.asarray(k.parent, dtype=np.int64)
+    gj = np.asarray(hand._geom_joint, dtype=np.int64)
+    chain = np.zeros((len(gj), len(parent)), dtype=np.bool_)  # chain[g, j]: joint j moves geometry g
+    for g, j in enumerate(gj):
+        while j >= 0:
+            chain[g, j] = True
+            j = int(parent[j])
+    args = (np.ascontiguousarray(T_wp), parent, *hand._kin_args()[1:], gj, np.ascontiguousarray(hand._T_joint_geom), chain,
+            np.ascontiguousarray(hand.geom_aabb_local, dtype=np.float64), centers, halves, lo, hi, *obbs, CLEAR_MARGIN)  # fmt: skip
+
+    def check(q_new: F64, q: F64) -> set[int]:
+        if moved_geometries_clear(np.ascontiguousarray(q_new, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64), *args):
+            return set()
+        return collides_q(q_new)
+
+    return check
 
 
 def _joint_reach(hand: "Hand") -> F64:
@@ -184,9 +235,13 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     Tl = hand.link_transforms_from_joints(q[None])[0]
     lo_o, hi_o = obj.mesh.bounds
     pts, nrm, links = [], [], []
+    boxes = hand._link_sample_boxes
     for name, S in hand._link_samples.items():
         li = hand.kin.link_index(name)
         T_ol = T_ow @ T_world_palm @ Tl[li]
+        C = boxes[name] @ T_ol[:3, :3].T + T_ol[:3, 3]  # the corners of the samples' box contain the samples
+        if np.any(C.max(0) < lo_o - tol - BOX_SLACK) or np.any(C.min(0) > hi_o + tol + BOX_SLACK):
+            continue
         V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
         if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
@@ -209,10 +264,21 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
 
 
+def _first_rows(key: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index of the first occurrence of each distinct row of (M, 3) integer ``key``, as
+    ``np.unique(key, axis=0, return_index=True)[1]`` (same set), through one packed int64 per row when it fits."""
+    off = 1 << 20
+    if len(key) and np.all(np.abs(key) < off):
+        k = key + off
+        packed = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+        return np.asarray(np.unique(packed, return_index=True)[1], dtype=np.int64)
+    return np.asarray(np.unique(key, axis=0, return_index=True)[1], dtype=np.int64)
+
+
 def _reduce_patch(P: F64, N: F64, cell: float, max_points: int) -> tuple[F64, F64]:
     """Merge contact points closer than ``cell`` and keep at most ``max_points`` spread-out ones."""
     key = np.floor(P / cell).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
+    first = _first_rows(key)
     P, N = P[np.sort(first)], N[np.sort(first)]
     if len(P) <= max_points:
         return P, N

@@ -15,7 +15,9 @@ Conventions follow GraspIt! (``notes/graspit_spec.md`` §3.3, §6):
 ``potential_epsilon`` is the inner-loop quantity of the potential-quality energy: 3-D force space only, forces
 scaled per contact by the distance/alignment factor ``sf``. It runs in a numba incremental convex hull (no scipy
 call overhead) and agrees with ``scipy.spatial.ConvexHull`` to 1e-9 (tests). The 6-D Ferrari–Canny epsilon and
-volume of a closed grasp use scipy/qhull.
+volume of a closed grasp use scipy/qhull: the volume needs the whole hull (~10-20 thousand facets for 16-24
+contacts); the epsilon alone (:func:`gws_epsilon`) needs only the hull of a small subset of the wrenches whose
+nearest facet is certified to be a facet of the whole hull.
 """
 
 from __future__ import annotations
@@ -42,6 +44,11 @@ __all__ = [
     "GWSQuality",
     "gws_quality",
     "origin_in_hull",
+    "gws_prefilter",
+    "gws_epsilon",
+    "gws_quality_no_volume",
+    "EPS_CERT_TOL",
+    "grasp_wrenches",
     "grasp_quality",
     "SF_MAX_DISTANCE_MM",
     "SF_MIN_COS",
@@ -115,6 +122,15 @@ def edge_wrenches(
     n = np.atleast_2d(np.asarray(normals, dtype=np.float64))
     K = len(p)
     mu = np.broadcast_to(np.asarray(mu, dtype=np.float64), (K,))
+    if isinstance(edges, np.ndarray) and edges.ndim == 2 and K and radius > 0 and n.shape == p.shape:
+        # one edge set for all contacts: the loop below, batched (the same operations, element by element)
+        tx, ty = contact_tangents(n)
+        r = p - np.asarray(center, dtype=np.float64)
+        e = np.asarray(edges, dtype=np.float64)[None]
+        m = mu[:, None, None]
+        f = n[:, None, :] + m * (e[:, :, 0:1] * tx[:, None, :] + e[:, :, 1:2] * ty[:, None, :])
+        tau = (np.cross(r[:, None, :], f) + m * e[:, :, 5:6] * n[:, None, :]) / radius
+        return np.concatenate([f, tau], axis=2).reshape(-1, 6)
     if isinstance(edges, np.ndarray) and edges.ndim == 2:
         edges = [edges] * K
     if len(edges) != K:
@@ -559,22 +575,90 @@ def origin_in_hull(wrenches: ArrayLike) -> bool:
     return bool(res.status != 2)  # 2 = infeasible; anything else (solved, numerical trouble) goes to the hull
 
 
-def gws_quality(wrenches: ArrayLike, volume: bool = False) -> GWSQuality:
+def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False) -> GWSQuality | None:
+    """The quality of (M, d) wrenches when it needs no hull, else None (the hull decides).
+
+    No hull is needed for wrenches that cannot span the space (fewer than d + 1, not finite, all zero) and, unless
+    ``volume`` is asked for, for those whose hull cannot contain the origin (:func:`origin_in_hull` is False: no
+    force closure, volume NaN). :func:`gws_quality` is this test followed by the hull."""
+    w = wrenches
+    if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
+        return GWSQuality(-1.0, 0.0)
+    if float(np.linalg.norm(w, axis=1).max()) == 0.0:
+        return GWSQuality(-1.0, 0.0)
+    if not volume and not origin_in_hull(w):
+        return GWSQuality(-1.0, float("nan"))
+    return None
+
+
+EPS_CERT_TOL = 1e-10
+"""Certificate tolerance of :func:`gws_epsilon`, relative to the largest wrench norm: a wrench beyond a facet by
+less than this counts as on it (qhull's joggle moves points by ~1e-11 relative)."""
+
+_CERT_MAX_ROUNDS = 40
+
+
+def _cert_directions(d: int) -> NDArray[np.float64]:
+    """(4 d, d) fixed start directions of :func:`gws_epsilon`: the +-axes and 2 d seeded random unit directions."""
+    r = np.random.default_rng(0).normal(size=(2 * d, d))
+    return np.vstack([np.eye(d), -np.eye(d), r / np.linalg.norm(r, axis=1, keepdims=True)])
+
+
+def gws_epsilon(wrenches: NDArray[np.float64]) -> float | None:
+    """Epsilon (min facet offset, may be <= 0) of the hull of (M, d) wrenches without building the whole hull, or None
+    when the subset hull fails (the caller then builds the whole hull).
+
+    The hull of a subset S (the extreme wrenches along fixed directions, then the wrenches found beyond its facets)
+    lies inside the whole hull, so its epsilon is a lower bound; when no wrench lies beyond the subset hull's nearest
+    facet (by more than :data:`EPS_CERT_TOL`), that facet bounds the whole hull too and the two epsilons are equal.
+    Each round adds, for the nearest facets, the wrench farthest beyond each; a few rounds and ~50 of the wrenches
+    usually suffice, so this is several times cheaper than the whole hull (qhull, joggled as in :func:`gws_quality`;
+    the two agree to the joggle's size)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    w = wrenches
+    m, d = w.shape
+    scale = float(np.linalg.norm(w, axis=1).max())
+    tol = EPS_CERT_TOL * scale
+    in_s = np.zeros(m, dtype=bool)
+    in_s[np.argmax(w @ _cert_directions(d).T, axis=0)] = True
+    for _ in range(_CERT_MAX_ROUNDS):
+        idx = np.flatnonzero(in_s)
+        if len(idx) <= d or len(idx) == m:
+            return None
+        try:
+            eq = ConvexHull(w[idx], qhull_options="QJ").equations
+        except (QhullError, ValueError):
+            return None
+        off = -eq[:, -1]
+        near = np.argsort(off, kind="stable")[: max(8, len(off) // 20)]
+        s = w @ eq[near, :-1].T  # (M, k) support of every wrench along the nearest facets' normals
+        far = np.argmax(s, axis=0)
+        beyond = s[far, np.arange(len(near))] > off[near] + tol
+        if not beyond[0]:
+            return float(off[near[0]])  # certified: the nearest facet bounds every wrench
+        new = far[beyond & ~in_s[far]]
+        if len(new) == 0:
+            return None  # a wrench of S beyond its own hull: numerical trouble
+        in_s[new] = True
+    return None
+
+
+def gws_quality(wrenches: ArrayLike, volume: bool = False, prefiltered: bool = False) -> GWSQuality:
     """Epsilon and volume of the convex hull of (M, d) wrenches (qhull with joggle, as GraspIt).
 
     Unless ``volume`` is asked for, wrenches whose hull cannot contain the origin (:func:`origin_in_hull` is
     False: no force closure) skip the hull; their volume is then NaN (not computed). The epsilon verdict is the
-    same either way."""
+    same either way. ``prefiltered``: the caller already ran :func:`gws_prefilter` on these wrenches and it
+    returned None, so only the hull is left."""
     from scipy.spatial import ConvexHull, QhullError
 
     w = np.asarray(wrenches, dtype=np.float64)
-    if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
-        return GWSQuality(-1.0, 0.0)
+    if not prefiltered:
+        q = gws_prefilter(w, volume)
+        if q is not None:
+            return q
     scale = float(np.linalg.norm(w, axis=1).max())
-    if scale == 0.0:
-        return GWSQuality(-1.0, 0.0)
-    if not volume and not origin_in_hull(w):
-        return GWSQuality(-1.0, float("nan"))
     try:
         hull = ConvexHull(w, qhull_options="QJ")
     except (QhullError, ValueError):
@@ -584,6 +668,38 @@ def gws_quality(wrenches: ArrayLike, volume: bool = False) -> GWSQuality:
     if eps <= FC_TOL_6D * scale:
         eps = -1.0
     return GWSQuality(eps, float(hull.volume))
+
+
+def gws_quality_no_volume(wrenches: ArrayLike, prefiltered: bool = False) -> GWSQuality:
+    """:func:`gws_quality`'s epsilon and verdict by :func:`gws_epsilon` (the whole hull only when that fails);
+    volume NaN (not computed)."""
+    w = np.asarray(wrenches, dtype=np.float64)
+    if not prefiltered:
+        q = gws_prefilter(w)
+        if q is not None:
+            return q
+    eps = gws_epsilon(w)
+    if eps is None:
+        return GWSQuality(gws_quality(w, prefiltered=True).epsilon, float("nan"))
+    if eps <= FC_TOL_6D * float(np.linalg.norm(w, axis=1).max()):
+        eps = -1.0
+    return GWSQuality(eps, float("nan"))
+
+
+def grasp_wrenches(
+    positions: ArrayLike,
+    normals: ArrayLike,
+    center: ArrayLike,
+    radius: float,
+    mu: float | ArrayLike = 0.4,
+    edges: ArrayLike = FRICTION_EDGES_PCWF,
+) -> NDArray[np.float64]:
+    """(M, 3) real contacts of a closed grasp -> (M * E, 6) friction-cone edge wrenches (:func:`grasp_quality`'s
+    inputs and defaults); (0, 6) without contacts."""
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros((0, 6))
+    return edge_wrenches(p, normals, mu, np.asarray(edges, dtype=np.float64), center, radius)
 
 
 def grasp_quality(
@@ -603,8 +719,7 @@ def grasp_quality(
     ``volume``: always compute the hull volume (else it is NaN for grasps without force closure, see
     :func:`gws_quality`).
     """
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    if len(p) == 0:
+    w = grasp_wrenches(positions, normals, center, radius, mu, edges)
+    if len(w) == 0:
         return GWSQuality(-1.0, 0.0)
-    w = edge_wrenches(p, normals, mu, np.asarray(edges, dtype=np.float64), center, radius)
     return gws_quality(w, volume=volume)
