@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from reachgrasp.reachability.grid import GridSpec
+from reachgrasp.reachability.hand_sweep import HandPoints, hand_points_from_geometry, posed_hand_hits
 
 __all__ = ["embed_obstacles", "obstacle_cells"]
 
@@ -33,6 +34,15 @@ def _grid_positions(grid: GridSpec) -> NDArray[np.float64]:
     xs, ys, zs = grid.axes()[:3]
     X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
     return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+
+def _grid_rotations(grid: GridSpec) -> NDArray[np.float64]:
+    """(nr*np*nyaw, 3, 3) ``R_base_ee`` of the grid's orientations in C order of the last three axes."""
+    from reachgrasp.rotations import rpy_to_matrix
+
+    r, p, y = grid.axes()[3:]
+    R_, P_, Y_ = np.meshgrid(r, p, y, indexing="ij")
+    return np.asarray(rpy_to_matrix(np.stack([R_.ravel(), P_.ravel(), Y_.ravel()], axis=1)), dtype=np.float64)
 
 
 def obstacle_cells(grid: GridSpec, obstacles: Sequence[Any], inflate: float = 0.0) -> NDArray[np.bool_]:
@@ -92,6 +102,7 @@ def embed_obstacles(
     *,
     hand_geometry: Sequence[tuple[Any, NDArray[np.float64]]] | None = None,
     hand_collides: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
+    hand_points: HandPoints | None = None,
     arm_collides: Callable[[NDArray[np.int64]], NDArray[np.bool_]] | None = None,
     reach: float | None = None,
     chunk: int = 65536,
@@ -103,12 +114,13 @@ def embed_obstacles(
 
     * ``mode="paper"``: every cell whose POSITION lies inside an obstacle grown by ``hand_radius`` becomes
       unreachable, for all orientations (tested once per unique xyz, then broadcast).
-    * ``mode="hand"``: the hand's collision geometry is tested at each reachable cell's full 6-D pose. Give either
-      ``hand_geometry`` = list of ``(coal.CollisionGeometry, T_ee_geom 4x4)`` in the end-effector frame, or
-      ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``. Only cells whose position is within ``reach`` (m) of an
-      obstacle are tested; ``reach`` defaults to the enclosing radius of ``hand_geometry`` (required with a
-      callable). Cells whose position is inside an obstacle are blocked without a test. ``hand_radius`` is
-      ignored.
+    * ``mode="hand"``: the hand's collision geometry is tested at each reachable cell's full 6-D pose. Give
+      ``hand_points`` (:class:`~reachgrasp.reachability.hand_sweep.HandPoints`), ``hand_geometry`` = list of
+      ``(coal.CollisionGeometry, T_ee_geom 4x4)`` in the end-effector frame (sampled into points; coal is used
+      pose by pose only for shapes the point model lacks), or ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``.
+      Only cells whose position is within ``reach`` (m) of an obstacle are tested; ``reach`` defaults to the
+      enclosing radius of the hand (required with a callable). Cells whose position is inside an obstacle are
+      blocked without a test. ``hand_radius`` is ignored.
     * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
       solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
       reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``
@@ -131,18 +143,29 @@ def embed_obstacles(
         mask &= ~blocked[:, :, :, None, None, None]
         return mask
     if mode == "hand":
-        if hand_collides is None:
+        if hand_collides is None and hand_points is None:
             if hand_geometry is None:
-                raise ValueError("mode='hand' needs hand_geometry=[(coal geometry, T_ee_geom), ...] or hand_collides=callable")
-            hand_collides = _coal_hand_collides(hand_geometry, obstacles)
-            if reach is None:
-                reach = _hand_reach(hand_geometry)
+                raise ValueError("mode='hand' needs hand_points=, hand_geometry=[(coal geometry, T_ee_geom), ...] "
+                                 "or hand_collides=callable")  # fmt: skip
+            hand_points = hand_points_from_geometry(hand_geometry)
+            if hand_points is None:  # a shape the point model does not cover: coal, one pose at a time
+                hand_collides = _coal_hand_collides(hand_geometry, obstacles)
+                if reach is None:
+                    reach = _hand_reach(hand_geometry)
+        if hand_collides is None and hand_points is not None:
+            reach = hand_points.reach if reach is None else reach
         if reach is None:
             raise ValueError("mode='hand' with a hand_collides callable needs reach= (m), the hand's enclosing radius")
         # The end-effector origin lies on the hand: a position inside an obstacle always collides (this also
         # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
         mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
         cand = _candidates(mask, grid, obstacles, reach)
+        if hand_collides is None and hand_points is not None:
+            n_rot = int(np.prod(grid.shape[3:]))
+            hit = posed_hand_hits(hand_points, _grid_positions(grid), _grid_rotations(grid), cand // n_rot,
+                                  cand % n_rot, obstacles)  # fmt: skip
+            _apply(mask, cand, hit, "hand")
+            return mask
         from reachgrasp.rotations import pose6_to_matrix
 
         for s in range(0, len(cand), chunk):
