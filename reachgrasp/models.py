@@ -433,7 +433,10 @@ class PlanResult(BaseModel):
     shortfall_reason: str | None = Field(default=None, description="why fewer grasps than requested were returned")
     timings: dict[str, float] = Field(default_factory=dict, description="seconds: sdf, annealing, closing, total")
     sdf_cache_key: str | None = None
-    embedding: str = "none"
+    embedding: str = Field(default="none", description="the embedding the field was built with (after any fallback)")
+    embedding_fallback: str | None = Field(
+        default=None, description="why a milder embedding than the scene's was used (it would have left too few "
+                                  "reachable cells near the object); null when none was needed")  # fmt: skip
     dropped_in_collision: int = 0
     stats: list[dict[str, Any]] = Field(default_factory=list)
 

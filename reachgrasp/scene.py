@@ -140,6 +140,11 @@ class Scene:
     embed_seconds: float = 0.0
     """Time spent embedding the obstacles into the SDF when the scene was built (0 on a cache hit)."""
     lock: Any = field(default_factory=threading.RLock, repr=False, compare=False)
+    embedding_used: str | None = None
+    """The embedding the field was built with: ``spec.embedding`` unless it fell back to a milder one."""
+    embedding_fallback: str | None = None
+    """None, or why the scene plans with a milder embedding than asked
+    (:func:`reachgrasp.reachability.scene_field.choose_embedding`)."""
 
     def __post_init__(self) -> None:
         self.T_base_object = parse_pose(self.T_base_object, "object.pose")
@@ -158,6 +163,9 @@ class Scene:
 
     @property
     def embedding(self) -> str:
+        """The embedding the scene plans with (``spec.embedding``, or the milder one it fell back to)."""
+        if self.embedding_used is not None:
+            return self.embedding_used
         return "none" if self.spec is None else str(self.spec.embedding)
 
     # -- collision world ----------------------------------------------------------------------------------
@@ -193,7 +201,7 @@ class Scene:
         return Scene(
             self.robot, self.object, np.asarray(T_base_object), self.obstacles, self.sdf, self.hand, self.object_path,
             self.world_factory, self.object_collision, self.object_collision_path, spec, self.base_sdf,
-            self.sdf_cache_key, 0.0, self.lock,
+            self.sdf_cache_key, 0.0, self.lock, self.embedding_used, self.embedding_fallback,
         )
 
     # -- from a spec ---------------------------------------------------------------------------------------
@@ -251,20 +259,29 @@ class Scene:
         if base is not None:
             _check_robot_of_sdf(base, robot)
             _check_object_in_grid(spec, base)
-        field_, key, t_embed = base, None, 0.0
+        field_, key, t_embed, choice = base, None, 0.0, None
         if base is not None:
-            from reachgrasp.reachability.scene_field import embed_scene_obstacles, sdf_cache_key
+            from reachgrasp.reachability.scene_field import choose_embedding, embed_scene_obstacles, sdf_cache_key
 
             key = sdf_cache_key(spec, base, robot)
             if spec.embedding != "none" and obstacles:
                 space = res.space(robot) if spec.embedding == "arm" else None
                 t0 = time.perf_counter()
-                field_ = res.sdf(key, lambda: embed_scene_obstacles(base, robot, obstacles, spec.embedding, space))
+
+                def build() -> Any:
+                    c = choose_embedding(base, robot, obstacles, spec.embedding, spec.object.pose.position, space)
+                    f = embed_scene_obstacles(base, robot, obstacles, c.used, space)
+                    f.embedding_choice = c  # travels with the cached field: every scene of this key chose alike
+                    return f
+
+                field_ = res.sdf(key, build)
+                choice = getattr(field_, "embedding_choice", None)
                 t_embed = time.perf_counter() - t0
         return cls(
             robot, grasp_object, spec.object.pose.matrix(), obstacles, field_, res.hand(robot), spec.object.mesh,
             object_collision=pieces, object_collision_path=coll_ref, spec=spec, base_sdf=base, sdf_cache_key=key,
-            embed_seconds=t_embed,
+            embed_seconds=t_embed, embedding_used=None if choice is None else choice.used,
+            embedding_fallback=None if choice is None else choice.fallback,
         )
 
     @classmethod
