@@ -267,15 +267,10 @@ class Scene:
             if spec.embedding != "none" and obstacles:
                 space = res.space(robot) if spec.embedding == "arm" else None
                 t0 = time.perf_counter()
-
-                def build() -> Any:
-                    c = choose_embedding(base, robot, obstacles, spec.embedding, spec.object.pose.position, space)
-                    f = embed_scene_obstacles(base, robot, obstacles, c.used, space)
-                    f.embedding_choice = c  # travels with the cached field: every scene of this key chose alike
-                    return f
-
-                field_ = res.sdf(key, build)
-                choice = getattr(field_, "embedding_choice", None)
+                # Decided on the cells near the target only (cheap); the key names what decides it.
+                choice = choose_embedding(base, robot, obstacles, spec.embedding, spec.object.pose.position, space)
+                used = choice.used
+                field_ = res.sdf(key, lambda: embed_scene_obstacles(base, robot, obstacles, used, space))
                 t_embed = time.perf_counter() - t0
         return cls(
             robot, grasp_object, spec.object.pose.matrix(), obstacles, field_, res.hand(robot), spec.object.mesh,

@@ -94,13 +94,16 @@ def test_canonical_hash_invariances():
         assert validate(SceneSpec, change).canonical_hash() != h
 
 
-def test_sdf_cache_key_ignores_the_object_and_obstacle_order():
+def test_sdf_cache_key_ignores_the_object_inside_its_grid_cell_and_obstacle_order():
     res = rg.default_resources()
     robot = res.robot("fetch")
     base = res.base_sdf(robot)
     k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
-    other_object = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
+    other_object = _spec(object={"mesh": "x.obj", "pose": [0.78, 0.02, 0.81, 0, 0, 0.3, 0.9539392]}, obstacles=[TABLE],
+                         embedding="paper")  # fmt: skip
     assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) == k
+    other_cell = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
+    assert sdf_cache_key(validate(SceneSpec, other_cell), base, robot) != k  # the fallback is decided there
     assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k
     none1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE])), base, robot)
     assert none1 == sdf_cache_key(validate(SceneSpec, _spec()), base, robot)  # no embedding: obstacles do not matter
@@ -120,7 +123,7 @@ def test_plan_with_paper_embedding_equals_the_evaluation_planner():
     assert scene.sdf is not scene.base_sdf and int(scene.sdf.mask.sum()) == int(sdf_e.mask.sum())
     res = rg.plan(scene, steps=500, n_grasps=5, seed=7)
     assert [g.model_dump() for g in res.grasps] == [g.model_dump() for g in ev.grasps]
-    assert res.embedding == "paper" and res.sdf_cache_key == scene.sdf_cache_key
+    assert res.embedding == scene.embedding and res.sdf_cache_key == scene.sdf_cache_key
 
 
 # -- threads ------------------------------------------------------------------------------------------------------------

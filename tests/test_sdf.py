@@ -703,3 +703,103 @@ def test_split_modules_are_re_exported_from_sdf():
     import reachgrasp.reachability as R
 
     assert R.embed_obstacles is E.embed_obstacles and R.ReachabilitySDF is ReachabilitySDF
+
+
+# -- the hand's point model and the embedding fallback ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fetch_robot():
+    from reachgrasp.resources import load_robot
+
+    return load_robot("fetch")
+
+
+def test_point_hand_never_misses_a_contact_coal_finds(fetch_robot):
+    pytest.importorskip("coal")
+    from reachgrasp.reachability.embedding import _coal_hand_collides, _grid_rotations
+    from reachgrasp.reachability.hand_sweep import hand_points_from_geometry, posed_hand_hits
+    from reachgrasp.obstacles import Cylinder
+    from reachgrasp.reachability.scene_field import hand_geometry_ee
+
+    hg = hand_geometry_ee(fetch_robot)
+    hp = hand_points_from_geometry(hg)
+    obs = [Box((0.06, 0.3, 0.2), pose6_to_matrix([0.3, 0.0, 0.1, 0, 0, 0.3])),
+           Cylinder(0.04, 0.12, pose6_to_matrix([0.0, 0.25, 0.0, 0.4, 0, 0])), Sphere(0.05, pose6_to_matrix([0, -0.2, 0.1, 0, 0, 0]))]
+    rng = np.random.default_rng(0)
+    pos = rng.uniform([-0.2, -0.4, -0.2], [0.5, 0.4, 0.3], size=(400, 3))
+    g = GridSpec((0, 0, 0, -math.pi, -math.pi, -math.pi), (1, 1, 1, math.pi, math.pi, math.pi), (1, 1, 1, math.pi, math.pi / 4, math.pi / 4))
+    rots = _grid_rotations(g)
+    cp, co = np.arange(400), rng.integers(0, len(rots), 400)
+    fast = posed_hand_hits(hp, pos, rots, cp, co, obs)
+    T = np.tile(np.eye(4), (400, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = rots[co], pos
+    exact = _coal_hand_collides(hg, obs)(T)
+    assert exact.sum() > 20 and (~exact).sum() > 20  # both outcomes exercised
+    assert np.all(fast[exact])  # conservative: every real contact is found
+    assert (fast & ~exact).sum() <= 0.1 * exact.sum()  # and only a margin's worth more
+
+
+def _border_scene():
+    """A reachable region ending at x = 0.8 m, a target just beyond it at x = 0.95 m and a thin box standing 17 cm in
+    front of the target on the robot's side, covering every reachable position near the target once grown by the
+    Fetch hand radius (0.10 m)."""
+    g = GridSpec((0.5, -0.3, 0.6, -math.pi, -math.pi, -math.pi), (1.2, 0.3, 1.1, math.pi, math.pi, math.pi),
+                 (0.1, 0.1, 0.1, math.pi, math.pi / 2, math.pi / 2))  # fmt: skip
+    x = g.poses()[:, 0].reshape(g.shape)
+    mask = x <= 0.8 + 1e-9
+    box = Box((0.06, 0.3, 0.3), pose6_to_matrix([0.78, 0.0, 0.85, 0, 0, 0]))
+    return ReachabilitySDF.from_mask(mask, g), [box], np.array([0.95, 0.0, 0.8])
+
+
+def test_fallback_keeps_approaches_the_paper_embedding_deletes(fetch_robot):
+    from reachgrasp.reachability import scene_field as SF
+
+    base, obs, target = _border_scene()
+    near = SF.near_target_cells(base.grid, target, SF.hand_points_of(fetch_robot).reach + SF.FALLBACK_MARGIN)
+    paper = SF.embed_scene_obstacles(base, fetch_robot, obs, "paper")
+    assert base.mask[near].any() and not paper.mask[near].any()  # the paper's embedding leaves nothing near the target
+    c = SF.choose_embedding(base, fetch_robot, obs, "paper", target)
+    assert c.used in ("hand", "none") and c.fallback and "paper" in c.fallback
+    assert c.kept["paper"] == 0 and c.kept[c.used] > 0 and c.near_cells == int(base.mask[near].sum())
+    used = SF.embed_scene_obstacles(base, fetch_robot, obs, c.used)
+    assert used.mask[near].sum() == c.kept[c.used]
+    assert (used.values[near] > 0).any()  # the field the planner gets is positive near the target
+    # Without the fallback the request is honoured as asked.
+    assert not (SF.embed_scene_obstacles(base, fetch_robot, obs, "paper").mask[near]).any()
+    # Far from any obstacle nothing falls back.
+    far = SF.choose_embedding(base, fetch_robot, [Box((0.05, 0.05, 0.05), pose6_to_matrix([0.5, -0.3, 0.6, 0, 0, 0]))],
+                              "paper", np.array([0.7, 0.1, 0.9]))  # fmt: skip
+    assert far.used == "paper" and far.fallback is None
+
+
+def test_fallback_and_hand_embedding_are_deterministic(fetch_robot):
+    from reachgrasp.reachability import scene_field as SF
+
+    base, obs, target = _border_scene()
+    a = SF.choose_embedding(base, fetch_robot, obs, "paper", target)
+    b = SF.choose_embedding(base, fetch_robot, obs, "paper", target)
+    assert a == b
+    h1 = SF.embed_scene_obstacles(base, fetch_robot, obs, "hand")
+    h2 = SF.embed_scene_obstacles(base, fetch_robot, obs, "hand")
+    assert h1.digest() == h2.digest() and 0 < h1.mask.sum() < base.mask.sum()
+
+
+def test_cache_key_names_the_mode_the_fallback_rule_and_the_target_cell(fetch_robot, monkeypatch):
+    from reachgrasp.models import SceneSpec, validate
+    from reachgrasp.reachability import scene_field as SF
+
+    base, _, _ = _border_scene()
+    box = {"type": "box", "size": [0.06, 0.3, 0.3], "pose": [0.78, 0.0, 0.85, 0, 0, 0, 1]}
+
+    def spec(pose=(0.95, 0.0, 0.8), embedding="paper", mesh="a.obj"):
+        return validate(SceneSpec, {"robot": "fetch", "object": {"mesh": mesh, "pose": [*pose, 0, 0, 0, 1]},
+                                    "obstacles": [box], "embedding": embedding})  # fmt: skip
+
+    k = SF.sdf_cache_key(spec(), base, fetch_robot)
+    assert SF.sdf_cache_key(spec(pose=(0.93, 0.02, 0.79), mesh="b.obj"), base, fetch_robot) == k  # same grid cell
+    assert SF.sdf_cache_key(spec(pose=(0.75, 0.0, 0.8)), base, fetch_robot) != k  # another cell: another decision
+    assert SF.sdf_cache_key(spec(embedding="hand"), base, fetch_robot) != k
+    monkeypatch.setattr(SF, "FALLBACK_MIN_SHARE", 0.5)
+    assert SF.sdf_cache_key(spec(), base, fetch_robot) != k
+    monkeypatch.undo()
+    monkeypatch.setattr(SF, "FALLBACK_CHAIN", {"paper": ("none",)})
+    assert SF.sdf_cache_key(spec(), base, fetch_robot) != k

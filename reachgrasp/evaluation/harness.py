@@ -230,6 +230,10 @@ def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: Eva
     try:
         scene, sdf, embed_s = cache.sdf_for(spec, planner)
         rec["embed_seconds"] = embed_s
+        if planner in EMBED_MODES:  # the embedding after any fallback (the base field itself: none)
+            choice = getattr(sdf, "embedding_choice", None)
+            rec["embedding_used"] = choice.used if choice is not None else (
+                "none" if sdf is getattr(scene, "base_sdf", None) else EMBED_MODES[planner])
         # The cached Scene is reused by later runs: always set the SDF this run plans with (sa-cp keeps the
         # unembedded one, which only feeds the reported R of its grasps).
         scene.sdf = sdf

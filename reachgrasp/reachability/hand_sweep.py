@@ -15,9 +15,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
+
+try:
+    from numba import njit
+except ImportError:  # plain Python, slow but correct (as the SDF kernels without numba)
+
+    def njit(*args: Any, **kwargs: Any) -> Any:  # type: ignore[no-redef]
+        return args[0] if args and callable(args[0]) else (lambda f: f)
 
 __all__ = ["HandPoints", "hand_points_from_geometry", "posed_hand_hits", "DEFAULT_SPACING"]
 
@@ -59,7 +65,7 @@ def _piece_mesh(geom: Any) -> Any:
     import trimesh
 
     if isinstance(geom, coal.ConvexBase):
-        pts = np.asarray([geom.points(i) for i in range(geom.num_points)], dtype=np.float64)
+        pts = np.asarray(geom.points(), dtype=np.float64).reshape(-1, 3)
         return trimesh.convex.convex_hull(pts)
     if isinstance(geom, coal.Box):
         return trimesh.creation.box(extents=2.0 * np.asarray(geom.halfSide, dtype=np.float64))
@@ -110,22 +116,24 @@ def _obstacle_arrays(obstacles: Sequence[Any]) -> tuple[NDArray[np.int64], NDArr
     for ob in obstacles:
         T = np.asarray(ob.T_base_obstacle, dtype=np.float64)
         if isinstance(ob, Box):
-            kinds.append(_BOX), par.append(0.5 * np.asarray(ob.size, dtype=np.float64))
+            kind, p = _BOX, 0.5 * np.asarray(ob.size, dtype=np.float64)
         elif isinstance(ob, Sphere):
-            kinds.append(_SPHERE), par.append(np.array([ob.radius, 0.0, 0.0]))
+            kind, p = _SPHERE, np.array([ob.radius, 0.0, 0.0])
         elif isinstance(ob, Cylinder):
-            kinds.append(_CYLINDER), par.append(np.array([ob.radius, 0.5 * ob.length, 0.0]))
+            kind, p = _CYLINDER, np.array([ob.radius, 0.5 * ob.length, 0.0])
         else:  # a mesh (or any other shape): its bounding box in its own frame
             corners = np.asarray(ob._local_corners(), dtype=np.float64)
             lo, hi = corners.min(axis=0), corners.max(axis=0)
             T = T @ np.block([[np.eye(3), (0.5 * (lo + hi))[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
-            kinds.append(_BOX), par.append(0.5 * (hi - lo))
+            kind, p = _BOX, 0.5 * (hi - lo)
+        kinds.append(kind)
+        par.append(p)
         Ti.append(invert_transform(T)[:3, :4])
     return (np.asarray(kinds, dtype=np.int64), np.asarray(Ti, dtype=np.float64).reshape(-1, 3, 4),
             np.asarray(par, dtype=np.float64).reshape(-1, 3))  # fmt: skip
 
 
-@nb.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def _sd(kind: int, Ti: Any, par: Any, x: float, y: float, z: float) -> float:
     """Signed distance (m, negative inside) of a base-frame point to one obstacle."""
     lx = Ti[0, 0] * x + Ti[0, 1] * y + Ti[0, 2] * z + Ti[0, 3]
@@ -145,7 +153,7 @@ def _sd(kind: int, Ti: Any, par: Any, x: float, y: float, z: float) -> float:
     return out + min(max(qx, max(qy, qz)), 0.0)
 
 
-@nb.njit(cache=True)
+@njit(cache=True)
 def _hits_kernel(pos: Any, rot: Any, cand_p: Any, cand_o: Any, pts: Any, start: Any, centre: Any, radius: Any,
                  kinds: Any, Ti: Any, par: Any, margin: float) -> Any:  # fmt: skip
     M = cand_p.shape[0]

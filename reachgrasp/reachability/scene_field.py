@@ -285,7 +285,10 @@ def scene_field(scene: Any, embedding: str, resources: Any = None, fallback: boo
         choice = choose_embedding(base, scene.robot, scene.obstacles, embedding, scene.T_base_object[:3, 3], space)
     else:
         choice = EmbeddingChoice(embedding, embedding, 0, {})
-    return embed_scene_obstacles(base, scene.robot, scene.obstacles, choice.used, space), choice
+    field = embed_scene_obstacles(base, scene.robot, scene.obstacles, choice.used, space)
+    if field is not base:
+        field.embedding_choice = choice  # type: ignore[attr-defined]
+    return field, choice
 
 
 def scene_sdf(scene: Any, embedding: str, resources: Any = None, fallback: bool = True) -> "ReachabilitySDF":
