@@ -17,7 +17,10 @@ __all__ = ["Resources", "default_resources", "load_robot", "LRUCache"]
 
 T = TypeVar("T")
 DEFAULT_SPACE_NAME = "paper"
-"""File stem of a robot's shipped reachability space: ``robots/<name>/reachability/paper.npz``."""
+"""File stem of a robot's shipped reachability space when its config names no grid (``robot.toml``
+``[grids] default`` names it: ``robots/<name>/reachability/<default>.npz``)."""
+BASE_SDF_CACHE = "reach_sdf"
+"""Subdirectory of :func:`reachgrasp.data.cache_dir` holding base reachability SDFs built from shipped spaces."""
 
 
 class LRUCache:
@@ -109,7 +112,9 @@ class Resources:
         return self.hands.get_or_build((robot.name, id(robot)), lambda: Hand.load(robot))
 
     def space_path(self, robot: Any) -> Path:
-        return Path(robot.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
+        """``robots/<name>/reachability/<grid>.npz`` for the robot's default grid (``robot.toml`` ``[grids] default``)."""
+        name = getattr(robot.config, "default_grid", None) or DEFAULT_SPACE_NAME
+        return Path(robot.config.root) / "reachability" / f"{name}.npz"
 
     def space(self, robot: Any) -> Any:
         """The robot's shipped reachability space."""
@@ -122,12 +127,10 @@ class Resources:
         return self.spaces.get_or_build(str(path.resolve()), lambda: ReachabilitySpace.load(path))
 
     def base_sdf(self, robot: Any) -> Any:
-        """The SDF of the robot's shipped space (exact periodic EDT, the paper's metric), built once."""
-        from reachgrasp.reachability.sdf import ReachabilitySDF
-
+        """The SDF of the robot's shipped space (exact periodic EDT, the paper's metric), built once per process and
+        kept on disk (:func:`base_sdf_from_disk`)."""
         path = self.space_path(robot)
-        return self.sdfs.get_or_build(("base", str(path.resolve())), lambda: ReachabilitySDF.from_space(self.space(robot)))
-
+        return self.sdfs.get_or_build(("base", str(path.resolve())), lambda: base_sdf_from_disk(path, lambda: self.space(robot)))
     def sdf(self, key: str, build: Callable[[], Any]) -> Any:
         """Any SDF by cache key (e.g. :func:`reachgrasp.reachability.scene_field.sdf_cache_key`)."""
         return self.sdfs.get_or_build(("key", key), build)
@@ -135,6 +138,47 @@ class Resources:
     def object(self, key: str, build: Callable[[], Any]) -> Any:
         """A prepared :class:`~reachgrasp.grasping.objects.GraspObject` by mesh reference."""
         return self.objects.get_or_build(key, build)
+
+
+def base_sdf_from_disk(space_path: Path, load_space: Callable[[], Any]) -> Any:
+    """The default SDF of a space file, read from the on-disk cache or built and written there.
+
+    The cache file (``<cache_dir>/reach_sdf/<key>.npz``) is named by the space file's sha256, the SDF's default
+    parameters and the package version, so a rebuilt space, changed defaults or another release miss it. No cache directory (``REACHGRASP_CACHE=""``):
+    always built. A damaged cache file is rebuilt.
+    """
+    import hashlib
+    import json
+    import os
+    import tempfile
+
+    from reachgrasp.data import cache_dir
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.reachability.sdf import ReachabilitySDF, SDFParams
+
+    root = cache_dir()
+    if root is None:
+        return ReachabilitySDF.from_space(load_space())
+    from reachgrasp import __version__
+
+    h = hashlib.sha256(Path(space_path).read_bytes())
+    h.update(json.dumps([SDFParams().to_dict(), __version__], sort_keys=True).encode())
+    f = root / BASE_SDF_CACHE / f"{Path(space_path).stem}-{h.hexdigest()[:24]}.npz"
+    if f.is_file():
+        try:
+            return ReachabilitySDF.load(f)
+        except (ReachgraspError, OSError, ValueError, KeyError):
+            f.unlink(missing_ok=True)
+    sdf = ReachabilitySDF.from_space(load_space())
+    try:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=f.parent, prefix=f.stem, suffix=".tmp.npz")
+        os.close(fd)
+        sdf.save(tmp)
+        os.replace(tmp, f)
+    except OSError:
+        pass  # a read-only cache only costs the rebuild
+    return sdf
 
 
 _DEFAULT: Resources | None = None

@@ -46,7 +46,8 @@ COLLISION_MESH_NAME = "collision_vhacd.stl"
 """A file of this name next to the object mesh (as in ``objects/<name>/``) is used for collision checks (its convex
 pieces) unless ``object.collision_mesh`` says otherwise (a reference, or "none" for the exact mesh)."""
 DEFAULT_SPACE_NAME = "paper"
-"""File stem of a robot's shipped reachability space: ``robots/<name>/reachability/paper.npz``."""
+"""File stem of a robot's shipped reachability space when its config names no grid (``robot.toml`` ``[grids] default``
+names it; :meth:`reachgrasp.resources.Resources.space_path`)."""
 
 MeshSource = Union[str, Path, tuple[bytes, str], Any]
 """What a mesh resolver returns: a file path, ``(data, file_type)`` with file_type stl/obj/ply/glb, or a

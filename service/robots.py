@@ -38,7 +38,7 @@ def robot_info(name: str) -> RobotInfo:
     cfg = RobotConfig.load(name)
     hand = HandConfig.from_robot_config(cfg)
     reach = None
-    space = Path(cfg.root) / "reachability" / "paper.npz"
+    space = Path(cfg.root) / "reachability" / f"{cfg.default_grid}.npz"  # the space planning uses
     if space.is_file():
         with np.load(space, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))

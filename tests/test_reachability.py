@@ -296,3 +296,78 @@ def test_float32_storage_stays_within_limits(fetch):
     q32 = rmod.float32_within_limits(q, lo, hi)
     assert q32.dtype == np.float32 and fetch.within_limits(np.where(np.isfinite(lo), q32.astype(np.float64), 0.0), tol=0).all()
     assert np.abs(q32 - q).max() < 1e-6
+
+
+# -- labels-only files, the robot's grid choice, the on-disk base SDF ------------------------------------------------
+def test_labels_only_file_keeps_the_labels_and_drops_the_solutions(fetch, small_space, tmp_path):
+    space, _ = small_space
+    full, labels = space.save(tmp_path / "full.npz"), space.save(tmp_path / "labels.npz", labels_only=True)
+    assert labels.stat().st_size < full.stat().st_size
+    back = ReachabilitySpace.load(labels, robot=fetch, grid=SMALL)
+    np.testing.assert_array_equal(back.mask, space.mask)
+    assert space.has_solutions and not back.has_solutions and back.n_reachable == space.n_reachable > 0
+    assert back.reason is None and back.info()["has_solutions"] is False
+    flat = np.flatnonzero(space.mask.ravel())[:5]
+    assert np.isnan(back.solution_of_cells(flat)).all() and not np.isnan(space.solution_of_cells(flat)).any()
+    from reachgrasp.errors import ReachgraspError
+    from reachgrasp.obstacles import Box
+    from reachgrasp.reachability.scene_field import embed_scene_obstacles
+    from reachgrasp.reachability.sdf import ReachabilitySDF
+
+    base = ReachabilitySDF.from_space(back)
+    with pytest.raises(ReachgraspError, match="joint") as e:  # the arm embedding needs the stored solutions
+        embed_scene_obstacles(base, fetch, [Box((0.1, 0.1, 0.1))], "arm", back)
+    assert e.value.field == "embedding"
+
+
+def test_cli_build_labels_only(tmp_path, tiny_fetch):
+    out = tmp_path / "tiny.npz"
+    r = runner.invoke(app, ["reachability", "build", "--robot", str(tiny_fetch), "--grid", "tiny", "--out", str(out),
+                            "--cache-dir", str(tmp_path / "c"), "--quiet", "--labels-only", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    sp = ReachabilitySpace.load(out)
+    assert not sp.has_solutions and sp.grid.n_poses == 128
+
+
+def test_space_path_follows_the_robots_default_grid(tiny_fetch):
+    from reachgrasp.kinematics.robot import RobotConfig
+    from reachgrasp.resources import Resources
+
+    toml = tiny_fetch / "robot.toml"
+    toml.write_text(toml.read_text().replace('[grids]\ndefault = "paper"', '[grids]\ndefault = "tiny"'))
+    cfg = RobotConfig.load(str(toml))
+    assert cfg.default_grid == "tiny"
+    robot = type("R", (), {"config": cfg, "name": "fetch"})()
+    assert Resources().space_path(robot) == Path(cfg.root) / "reachability" / "tiny.npz"
+    shipped = RobotConfig.load("fetch")
+    assert Resources().space_path(type("R", (), {"config": shipped})()).name == f"{shipped.default_grid}.npz"
+
+
+def test_base_sdf_is_built_once_and_then_read_from_disk(fetch, small_space, tmp_path, monkeypatch):
+    from reachgrasp.reachability.sdf import ReachabilitySDF
+    from reachgrasp.resources import BASE_SDF_CACHE, base_sdf_from_disk
+
+    space, _ = small_space
+    path = space.save(tmp_path / "labels.npz", labels_only=True)
+    monkeypatch.setenv("REACHGRASP_CACHE", str(tmp_path / "cache"))
+    built = base_sdf_from_disk(path, lambda: ReachabilitySpace.load(path))
+    files = list((tmp_path / "cache" / BASE_SDF_CACHE).glob("*.npz"))
+    assert len(files) == 1
+
+    def no_build(*a, **k):
+        raise AssertionError("rebuilt although cached")
+
+    monkeypatch.setattr(ReachabilitySDF, "from_space", no_build)
+    again = base_sdf_from_disk(path, lambda: ReachabilitySpace.load(path))
+    assert again.digest() == built.digest() and np.array_equal(again.values, built.values)
+    assert again.robot_hash == fetch.hash
+    monkeypatch.undo()
+    monkeypatch.setenv("REACHGRASP_CACHE", str(tmp_path / "cache"))
+    # A changed space misses the cache; caching disabled writes nothing.
+    other = ReachabilitySpace(~space.mask, space.grid, space.solution_index[:0], space.solution_q[:0], space.robot_name,
+                              space.robot_hash, space.joint_names, space.ik_settings).save(tmp_path / "other.npz")  # fmt: skip
+    assert base_sdf_from_disk(other, lambda: ReachabilitySpace.load(other)).digest() != built.digest()
+    assert len(list((tmp_path / "cache" / BASE_SDF_CACHE).glob("*.npz"))) == 2
+    monkeypatch.setenv("REACHGRASP_CACHE", "")
+    base_sdf_from_disk(other, lambda: ReachabilitySpace.load(other))
+    assert len(list((tmp_path / "cache" / BASE_SDF_CACHE).glob("*.npz"))) == 2

@@ -144,6 +144,7 @@ def build(
     restarts: Optional[int] = typer.Option(None, "--restarts", help="Random IK restarts per pose (default from IKSettings)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help="Build a grid over the size cap ($REACHGRASP_MAX_POSES, default 50,000,000)."),
+    labels_only: bool = typer.Option(False, "--labels-only", help="Write the bit-packed labels only, without joint solutions (all the SDF needs; the 'arm' embedding needs the solutions)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Build (or resume) a reachability space: collision-free IK of every grid pose, cached per chunk.
@@ -181,7 +182,7 @@ def build(
                                    progress=not quiet, settings=settings, use_cache=not no_cache)  # fmt: skip
     except ValueError as e:
         _fail(str(e))
-    space.save(out)
+    space.save(out, labels_only=labels_only)
     summary = _build_summary(space, out, cache_dir, use_cache=not no_cache)
     if as_json:
         _emit(summary, True)

@@ -188,12 +188,13 @@ def _load_robot(name: str) -> Any:
 
 
 def _robot_space(rb: Any, path: Optional[Path]) -> Any:
-    """The given space file, or the robot's shipped one (``robots/<name>/reachability/paper.npz``); must match the robot."""
+    """The given space file, or the robot's shipped one (``robots/<name>/reachability/<default grid>.npz``); must match
+    the robot."""
     from reachgrasp.reachability.space import ReachabilityFileError, ReachabilitySpace
-    from reachgrasp.scene import DEFAULT_SPACE_NAME
+    from reachgrasp.resources import default_resources
 
     if path is None:
-        path = Path(rb.config.root) / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
+        path = default_resources().space_path(rb)
         if not path.is_file():
             _fail(f"robot {rb.name!r} ships no reachability space ({path}); pass --space")
     if not path.is_file():

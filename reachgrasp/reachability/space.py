@@ -8,7 +8,10 @@ Inside a chunk, unsolved cells are seeded from already-solved neighbouring cells
 
 File: one ``.npz`` (``FORMAT_VERSION``) with the mask bit-packed (``np.packbits``), the grid spec,
 robot name + hash + planning joints, IK settings, project version, build time, per-cell reason
-codes and the float32 joint solution of every reachable cell.
+codes and the float32 joint solution of every reachable cell. A *labels-only* file
+(``save(..., labels_only=True)``, meta ``labels_only``) keeps just the packed mask and the metadata: what the
+reachability SDF needs, at 1 bit per pose (the dense Fetch grid: 2.7 MB instead of ~90 MB); its space has no
+joint solutions (``has_solutions`` False) and no reason codes.
 """
 
 from __future__ import annotations
@@ -301,6 +304,17 @@ class ReachabilitySpace:
     def n_reachable(self) -> int:
         return int(self.mask.sum())
 
+    @property
+    def has_solutions(self) -> bool:
+        """Whether the joint solution of every reachable cell is stored (False for a labels-only file)."""
+        return len(self.solution_index) == self.n_reachable and (self.n_reachable == 0 or len(self.solution_q) > 0)
+
+    def labels_only(self) -> "ReachabilitySpace":
+        """This space without joint solutions and reason codes (what a labels-only file holds)."""
+        return ReachabilitySpace(self.mask, self.grid, np.zeros(0, np.int64), np.zeros((0, len(self.joint_names)), np.float32),
+                                 self.robot_name, self.robot_hash, self.joint_names, self.ik_settings, None, self.version,
+                                 self.build_seconds, self.group, dict(self.extra, labels_only=True), self.licence)  # fmt: skip
+
     # -- queries -----------------------------------------------------------------------------
     def cells(self, poses: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """(flat index of the nearest cell, inside grid) of N x 6 / N x 7 / N x 4 x 4 base-frame poses."""
@@ -344,11 +358,14 @@ class ReachabilitySpace:
             "format_version": FORMAT_VERSION,
             "ik_settings": self.ik_settings,
             "licence": self.licence,
+            "has_solutions": self.has_solutions,
         }
 
     # -- file -------------------------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
-        """Write one compressed ``.npz`` (atomic)."""
+    def save(self, path: str | Path, labels_only: bool = False) -> Path:
+        """Write one compressed ``.npz`` (atomic); ``labels_only``: the packed mask and metadata only."""
+        if labels_only:
+            return self.labels_only().save(path)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
@@ -363,6 +380,7 @@ class ReachabilitySpace:
             "build_seconds": self.build_seconds,
             "extra": self.extra,
             "licence": self.licence,
+            "labels_only": not self.has_solutions,
         }
         arrays = dict(
             format_version=np.int64(FORMAT_VERSION),
