@@ -133,6 +133,21 @@ def main() -> None:
     R["embed_plus_regen_paper_seconds"], _ = timed(lambda: sdf.with_obstacles(obs, hand_radius=0.05), args.repeats)
     say(f"  embed table + 2 boxes (hand radius 0.05 m): {R['embed_paper_seconds'] * 1e3:.1f} ms, "
         f"{R['embed_cells_removed']:,} cells removed; embed + EDT regen {R['embed_plus_regen_paper_seconds']:.3f} s")
+    # The hand-aware embedding (the Fetch's open hand as points) and the fallback decision near a target.
+    from reachgrasp.reachability.scene_field import choose_embedding, hand_points_of
+    from reachgrasp.resources import load_robot
+
+    fetch = load_robot("fetch")
+    hp = hand_points_of(fetch)
+    embed_obstacles(mask, g, obs, mode="hand", hand_points=hp)  # compile / load the kernel
+    R["embed_hand_seconds"], hnew = timed(lambda: embed_obstacles(mask, g, obs, mode="hand", hand_points=hp), args.repeats)
+    R["embed_hand_cells_removed"] = int(mask.sum() - hnew.sum())
+    R["embed_plus_regen_hand_seconds"], _ = timed(lambda: sdf.with_obstacles(obs, mode="hand", hand_points=hp), args.repeats)
+    target = np.array([0.7, 0.0, 0.8])
+    R["fallback_decision_paper_seconds"], _ = timed(lambda: choose_embedding(sdf, fetch, obs, "paper", target), args.repeats)
+    say(f"  hand-aware embedding ({len(hp.points)} hand points): {R['embed_hand_seconds'] * 1e3:.1f} ms, "
+        f"{R['embed_hand_cells_removed']:,} cells removed; embed + EDT regen {R['embed_plus_regen_hand_seconds']:.3f} s; "
+        f"fallback decision {R['fallback_decision_paper_seconds'] * 1e3:.1f} ms")
     R["to_bytes_paper_seconds"], blob = timed(sdf.to_bytes, args.repeats)
     R["from_bytes_paper_seconds"], _ = timed(lambda: ReachabilitySDF.from_bytes(blob), args.repeats)
     R["to_bytes_paper_bytes"] = len(blob)
@@ -172,6 +187,8 @@ def main() -> None:
         sd = ReachabilitySDF(edt_d, gd, md, S.SDFParams(0.05, math.pi / 8, 1.0, "edt", 1))
         R["embed_plus_regen_dense_seconds"], _ = timed(lambda: sd.with_obstacles(obs, hand_radius=0.05), 1)
         say(f"  embed + EDT regen {R['embed_plus_regen_dense_seconds']:.2f} s")
+        R["embed_hand_dense_seconds"], _ = timed(lambda: embed_obstacles(md, gd, obs, mode="hand", hand_points=hp), 1)
+        say(f"  hand-aware embedding (mask only) {R['embed_hand_dense_seconds']:.2f} s")
         if S.HAVE_NUMBA:
             R["lookup_dense_queries_per_s"] = lookup_rate(sd, n, "numba", False, args.repeats)
             sd64 = ReachabilitySDF(edt_d, gd, md, sd.params, dtype=np.float64)

@@ -262,16 +262,31 @@ class Scene:
             _check_object_in_grid(spec, base)
         field_, key, t_embed, choice = base, None, 0.0, None
         if base is not None:
-            from reachgrasp.reachability.scene_field import choose_embedding, embed_scene_obstacles, sdf_cache_key
+            from reachgrasp.reachability.scene_field import (
+                choose_embedding, embed_scene_obstacles, field_key, infer_choice, sdf_cache_key)  # fmt: skip
 
             key = sdf_cache_key(spec, base, robot)
             if spec.embedding != "none" and obstacles:
                 space = res.space(robot) if spec.embedding == "arm" else None
                 t0 = time.perf_counter()
-                # Decided on the cells near the target only (cheap); the key names what decides it.
-                choice = choose_embedding(base, robot, obstacles, spec.embedding, spec.object.pose.position, space)
-                used = choice.used
-                field_ = res.sdf(key, lambda: embed_scene_obstacles(base, robot, obstacles, used, space))
+
+                def field_of(mode: str) -> Any:  # one field per embedding, shared by scenes of any object
+                    if mode == "none":
+                        return base
+                    return res.sdf(field_key(spec, base, robot, mode),
+                                   lambda: embed_scene_obstacles(base, robot, obstacles, mode, space))  # fmt: skip
+
+                made: dict[str, Any] = {}
+
+                def build() -> Any:
+                    T = spec.object.pose.matrix()
+                    centre = T[:3, :3] @ np.asarray(grasp_object.center_of_mass) + T[:3, 3]
+                    made["choice"] = choose_embedding(base, robot, obstacles, spec.embedding, centre, space, field_of)
+                    return field_of(made["choice"].used)
+
+                field_ = res.sdf(key, build)
+                # A cache hit (here or a worker's shared cache) carries no choice: read it off the field.
+                choice = made.get("choice") or infer_choice(field_, base, robot, obstacles, spec.embedding, space)
                 t_embed = time.perf_counter() - t0
         return cls(
             robot, grasp_object, spec.object.pose.matrix(), obstacles, field_, res.hand(robot), spec.object.mesh,

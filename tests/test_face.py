@@ -94,17 +94,17 @@ def test_canonical_hash_invariances():
         assert validate(SceneSpec, change).canonical_hash() != h
 
 
-def test_sdf_cache_key_ignores_the_object_inside_its_grid_cell_and_obstacle_order():
+def test_sdf_cache_key_names_the_target_with_an_embedding_and_ignores_obstacle_order():
     res = rg.default_resources()
     robot = res.robot("fetch")
     base = res.base_sdf(robot)
-    k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
-    other_object = _spec(object={"mesh": "x.obj", "pose": [0.78, 0.02, 0.81, 0, 0, 0.3, 0.9539392]}, obstacles=[TABLE],
-                         embedding="paper")  # fmt: skip
-    assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) == k
-    other_cell = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
-    assert sdf_cache_key(validate(SceneSpec, other_cell), base, robot) != k  # the fallback is decided there
-    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k
+    ball = {"type": "sphere", "radius": 0.05, "pose": [0.7, 0.3, 0.8, 0, 0, 0, 1]}
+    k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE, ball], embedding="paper")), base, robot)
+    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[ball, TABLE], embedding="paper")), base, robot) == k
+    other_object = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
+    k1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
+    assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) != k1  # the fallback is decided at the target
+    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k1
     none1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE])), base, robot)
     assert none1 == sdf_cache_key(validate(SceneSpec, _spec()), base, robot)  # no embedding: obstacles do not matter
 

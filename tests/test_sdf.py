@@ -741,9 +741,9 @@ def test_point_hand_never_misses_a_contact_coal_finds(fetch_robot):
 def _border_scene():
     """A reachable region ending at x = 0.8 m, a target just beyond it at x = 0.95 m and a thin box standing 17 cm in
     front of the target on the robot's side, covering every reachable position near the target once grown by the
-    Fetch hand radius (0.10 m)."""
-    g = GridSpec((0.5, -0.3, 0.6, -math.pi, -math.pi, -math.pi), (1.2, 0.3, 1.1, math.pi, math.pi, math.pi),
-                 (0.1, 0.1, 0.1, math.pi, math.pi / 2, math.pi / 2))  # fmt: skip
+    Fetch hand radius (0.10 m); above the box the hand still reaches over it."""
+    g = GridSpec((0.5, -0.3, 0.6, -math.pi, -math.pi, -math.pi), (1.2, 0.3, 1.3, math.pi, math.pi, math.pi),
+                 (0.1, 0.1, 0.1, math.pi, math.pi / 4, math.pi / 4))  # fmt: skip
     x = g.poses()[:, 0].reshape(g.shape)
     mask = x <= 0.8 + 1e-9
     box = Box((0.06, 0.3, 0.3), pose6_to_matrix([0.78, 0.0, 0.85, 0, 0, 0]))
@@ -754,21 +754,22 @@ def test_fallback_keeps_approaches_the_paper_embedding_deletes(fetch_robot):
     from reachgrasp.reachability import scene_field as SF
 
     base, obs, target = _border_scene()
-    near = SF.near_target_cells(base.grid, target, SF.hand_points_of(fetch_robot).reach + SF.FALLBACK_MARGIN)
+    poses = SF.approach_poses(fetch_robot, target)
+    ok0 = base.query(poses) > 0
     paper = SF.embed_scene_obstacles(base, fetch_robot, obs, "paper")
-    assert base.mask[near].any() and not paper.mask[near].any()  # the paper's embedding leaves nothing near the target
+    assert ok0.any() and not (paper.query(poses) > 0).any()  # the paper's embedding leaves no approach
     c = SF.choose_embedding(base, fetch_robot, obs, "paper", target)
-    assert c.used in ("hand", "none") and c.fallback and "paper" in c.fallback
-    assert c.kept["paper"] == 0 and c.kept[c.used] > 0 and c.near_cells == int(base.mask[near].sum())
-    used = SF.embed_scene_obstacles(base, fetch_robot, obs, c.used)
-    assert used.mask[near].sum() == c.kept[c.used]
-    assert (used.values[near] > 0).any()  # the field the planner gets is positive near the target
-    # Without the fallback the request is honoured as asked.
-    assert not (SF.embed_scene_obstacles(base, fetch_robot, obs, "paper").mask[near]).any()
+    assert c.used in ("hand", "none") and c.fallback and "paper" in c.fallback and c.used in c.fallback
+    assert c.kept["paper"] == 0 and c.kept[c.used] > 0 and c.approaches == int(ok0.sum())
+    used = base if c.used == "none" else SF.embed_scene_obstacles(base, fetch_robot, obs, c.used)
+    assert int((used.query(poses[ok0]) > 0).sum()) == c.kept[c.used]  # the planner's field keeps those approaches
+    # A cached field tells which embedding made it.
+    assert SF.infer_choice(used, base, fetch_robot, obs, "paper").used == c.used
+    assert SF.infer_choice(paper, base, fetch_robot, obs, "paper").used == "paper"
     # Far from any obstacle nothing falls back.
-    far = SF.choose_embedding(base, fetch_robot, [Box((0.05, 0.05, 0.05), pose6_to_matrix([0.5, -0.3, 0.6, 0, 0, 0]))],
-                              "paper", np.array([0.7, 0.1, 0.9]))  # fmt: skip
-    assert far.used == "paper" and far.fallback is None
+    small = [Box((0.05, 0.05, 0.05), pose6_to_matrix([0.5, -0.3, 0.6, 0, 0, 0]))]
+    far = SF.choose_embedding(base, fetch_robot, small, "paper", np.array([0.6, 0.0, 1.0]))
+    assert far.approaches > 0 and far.used == "paper" and far.fallback is None
 
 
 def test_fallback_and_hand_embedding_are_deterministic(fetch_robot):
@@ -783,23 +784,30 @@ def test_fallback_and_hand_embedding_are_deterministic(fetch_robot):
     assert h1.digest() == h2.digest() and 0 < h1.mask.sum() < base.mask.sum()
 
 
-def test_cache_key_names_the_mode_the_fallback_rule_and_the_target_cell(fetch_robot, monkeypatch):
+def test_cache_key_names_the_mode_the_fallback_rule_and_the_target(fetch_robot, monkeypatch):
     from reachgrasp.models import SceneSpec, validate
     from reachgrasp.reachability import scene_field as SF
 
     base, _, _ = _border_scene()
     box = {"type": "box", "size": [0.06, 0.3, 0.3], "pose": [0.78, 0.0, 0.85, 0, 0, 0, 1]}
 
-    def spec(pose=(0.95, 0.0, 0.8), embedding="paper", mesh="a.obj"):
+    def spec(pose=(0.95, 0.0, 0.8), embedding="paper", mesh="a.obj", obstacles=(box,)):
         return validate(SceneSpec, {"robot": "fetch", "object": {"mesh": mesh, "pose": [*pose, 0, 0, 0, 1]},
-                                    "obstacles": [box], "embedding": embedding})  # fmt: skip
+                                    "obstacles": list(obstacles), "embedding": embedding})  # fmt: skip
 
     k = SF.sdf_cache_key(spec(), base, fetch_robot)
-    assert SF.sdf_cache_key(spec(pose=(0.93, 0.02, 0.79), mesh="b.obj"), base, fetch_robot) == k  # same grid cell
-    assert SF.sdf_cache_key(spec(pose=(0.75, 0.0, 0.8)), base, fetch_robot) != k  # another cell: another decision
+    assert SF.sdf_cache_key(spec(pose=(0.95, 1e-5, 0.8)), base, fetch_robot) == k  # below the rounding
+    assert SF.sdf_cache_key(spec(pose=(0.93, 0.0, 0.8)), base, fetch_robot) != k  # the target decides the fallback
+    assert SF.sdf_cache_key(spec(mesh="b.obj"), base, fetch_robot) != k
     assert SF.sdf_cache_key(spec(embedding="hand"), base, fetch_robot) != k
+    # One embedding's own field does not depend on the object.
+    assert SF.field_key(spec(), base, fetch_robot, "paper") == SF.field_key(spec(pose=(0.6, 0.1, 0.9), mesh="b.obj"), base, fetch_robot, "paper")
+    assert SF.field_key(spec(), base, fetch_robot, "paper") != SF.field_key(spec(), base, fetch_robot, "hand")
     monkeypatch.setattr(SF, "FALLBACK_MIN_SHARE", 0.5)
     assert SF.sdf_cache_key(spec(), base, fetch_robot) != k
     monkeypatch.undo()
     monkeypatch.setattr(SF, "FALLBACK_CHAIN", {"paper": ("none",)})
+    assert SF.sdf_cache_key(spec(), base, fetch_robot) != k
+    monkeypatch.undo()
+    monkeypatch.setattr(SF, "APPROACH_DIRECTIONS", 32)
     assert SF.sdf_cache_key(spec(), base, fetch_robot) != k

@@ -10,17 +10,17 @@ Embedding modes (:data:`reachgrasp.models.EMBEDDINGS`):
   field to come from the robot's shipped space).
 
 Fallback (:func:`choose_embedding`): an embedding may delete every approach that exists, e.g. the paper's growth of
-a box standing just in front of an object at the border of the workspace. Before embedding, the reachable cells
-near the target (positions within the hand's reach plus :data:`FALLBACK_MARGIN` of the target's nearest grid
-position) are counted with and without the embedding; when fewer than :data:`FALLBACK_MIN_SHARE` of them survive,
-the next milder embedding of :data:`FALLBACK_CHAIN` is tried (``paper`` -> ``hand`` -> ``none``), and the scene
-says which it used and why (``Scene.embedding_fallback``).
+a box standing just in front of an object at the border of the workspace. The scene's field is therefore checked
+at poses of the hand approaching the target from all directions (:func:`approach_poses`): when the embedded field is
+positive at fewer than :data:`FALLBACK_MIN_SHARE` of the approaches at which the base field is positive, the next
+milder embedding of :data:`FALLBACK_CHAIN` is tried (``paper`` -> ``hand`` -> ``none``), and the scene says which
+it used and why (``Scene.embedding_fallback``).
 
 :func:`sdf_cache_key` names a scene field by what decides it: the format version, the base field's digest (mask
 bits, grid, SDF parameters), the robot, the embedding and its parameters, the canonical obstacles, and, when an
-embedding is applied, the fallback rule and the target's nearest grid position (where the fallback is decided).
-Otherwise the target object is not part of it: scenes that differ only in the object's pose inside one grid cell,
-or in its mesh, share one field.
+embedding is applied, the fallback rule and the target (mesh reference and pose to 1 mm / 1e-3: the fallback is
+decided at its centre of mass). :func:`field_key` names one embedding's field without any fallback (no object at
+all): scenes that differ only in the object share it.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,20 +41,26 @@ if TYPE_CHECKING:
     from reachgrasp.models import SceneSpec
     from reachgrasp.reachability.sdf import ReachabilitySDF
 
-__all__ = ["scene_sdf", "embed_scene_obstacles", "sdf_cache_key", "field_digest", "hand_geometry_ee", "SDF_KEY_VERSION",
-           "choose_embedding", "EmbeddingChoice", "FALLBACK_CHAIN", "FALLBACK_MIN_SHARE", "FALLBACK_MARGIN",
-           "near_target_cells", "hand_points_of", "scene_field", "target_cell"]  # fmt: skip
+__all__ = ["scene_sdf", "scene_field", "embed_scene_obstacles", "sdf_cache_key", "field_key", "field_digest",
+           "hand_geometry_ee", "hand_points_of", "SDF_KEY_VERSION", "choose_embedding", "EmbeddingChoice",
+           "approach_poses", "infer_choice", "target_centre", "FALLBACK_CHAIN", "FALLBACK_MIN_SHARE"]  # fmt: skip
 
 SDF_KEY_VERSION = 2
 """Bumped whenever the embedding or the field generation changes what a key's field holds."""
 
 FALLBACK_CHAIN: dict[str, tuple[str, ...]] = {"paper": ("hand", "none"), "hand": ("none",), "arm": ("none",)}
-"""Embedding -> the milder ones tried, in order, when it leaves too few reachable cells near the target."""
-FALLBACK_MIN_SHARE = 0.25
-"""An embedding is kept when at least this share of the base field's reachable cells near the target survive it
-(chosen on the tuning scenes, where the paper's embedding keeps none at the border behind a distractor)."""
-FALLBACK_MARGIN = 0.05
-"""Metres added to the hand's reach for the neighbourhood of the target the fallback counts cells in."""
+"""Embedding -> the milder ones tried, in order, when it leaves too few approaches to the target."""
+FALLBACK_MIN_SHARE = 0.05
+"""An embedding is kept when its field is positive at no fewer than this share of the approach poses at which the
+base field is positive. Chosen on the Fetch tuning scenes: behind a box at the border (``border_clutter``) the hand
+embedding keeps none of them; at far poses without it, keeping 5 % or more went with as many or more reachable
+grasps than no embedding."""
+APPROACH_DIRECTIONS = 96
+"""Approach directions (a Fibonacci sphere) of the approach poses the fallback counts."""
+APPROACH_ROLLS = 4
+"""Hand rolls about the approach axis per direction (evenly over pi: a half turn maps a parallel jaw onto itself)."""
+APPROACH_STANDOFFS = (0.0, 0.025, 0.05)
+"""Metres between the target's position and the hand's approach point, along the approach (object radii)."""
 
 
 @dataclass(frozen=True)
@@ -64,14 +70,14 @@ class EmbeddingChoice:
     Attributes:
         requested: the scene's ``embedding``.
         used: the embedding applied (``requested`` unless it fell back).
-        near_cells: reachable cells near the target in the base field.
-        kept: {embedding tried: reachable cells near the target it keeps}.
+        approaches: approach poses to the target at which the base field is positive.
+        kept: {embedding tried: those of them at which its field is positive}.
         fallback: None, or a sentence saying what was replaced by what and why.
     """
 
     requested: str
     used: str
-    near_cells: int
+    approaches: int
     kept: dict[str, int]
     fallback: str | None = None
 
@@ -95,19 +101,12 @@ def _embedding_params(robot: "Robot", embedding: str) -> dict[str, Any]:
 
 
 def _fallback_params(emb: str) -> dict[str, Any]:
-    return {"chain": list(FALLBACK_CHAIN.get(emb, ())), "min_share": FALLBACK_MIN_SHARE, "margin": FALLBACK_MARGIN}
+    return {"chain": list(FALLBACK_CHAIN.get(emb, ())), "min_share": FALLBACK_MIN_SHARE,
+            "approaches": [APPROACH_DIRECTIONS, APPROACH_ROLLS, list(APPROACH_STANDOFFS)]}  # fmt: skip
 
 
-def target_cell(grid: Any, position: Any) -> tuple[int, int, int]:
-    """Index of the grid position nearest to ``position`` (base frame, m), clipped into the grid."""
-    u = np.rint((np.asarray(position, dtype=np.float64)[:3] - np.asarray(grid.mins[:3])) / np.asarray(grid.steps[:3]))
-    return tuple(int(np.clip(u[i], 0, grid.shape[i] - 1)) for i in range(3))  # type: ignore[return-value]
-
-
-def sdf_cache_key(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot") -> str:
-    """Cache key (sha256 hex) of the field a scene plans with (module docstring)."""
-    emb = spec.embedding if spec.obstacles else "none"
-    doc = {
+def _field_doc(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot", emb: str) -> dict[str, Any]:
+    return {
         "v": SDF_KEY_VERSION,
         "base": field_digest(base_sdf),
         "robot": robot.name,
@@ -115,12 +114,29 @@ def sdf_cache_key(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot"
         "params": _embedding_params(robot, emb),
         "obstacles": spec.canonical_obstacles() if emb != "none" else [],
     }
-    if emb != "none":
+
+
+def _key(doc: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def field_key(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot", embedding: str) -> str:
+    """Cache key of the field of ``spec``'s obstacles embedded by ``embedding`` (no fallback; the object is no part
+    of it). The key of the base field itself for ``none``."""
+    return _key(_field_doc(spec, base_sdf, robot, embedding if spec.obstacles else "none"))
+
+
+def sdf_cache_key(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot") -> str:
+    """Cache key (sha256 hex) of the field a scene plans with (module docstring)."""
+    emb = spec.embedding if spec.obstacles else "none"
+    doc = _field_doc(spec, base_sdf, robot, emb)
+    if emb != "none":  # the fallback is decided at the target
         doc["fallback"] = _fallback_params(emb)
-        doc["target_cell"] = list(target_cell(base_sdf.grid, spec.object.pose.position))
+        doc["target"] = {"mesh": spec.object.mesh, "position": [round(float(v), 3) for v in spec.object.pose.position],
+                         "quaternion": [round(float(v), 3) for v in spec.object.pose.quaternion_xyzw]}
         for m in FALLBACK_CHAIN.get(emb, ()):
             doc["params_" + m] = _embedding_params(robot, m)
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    return _key(doc)
 
 
 def hand_geometry_ee(robot: "Robot") -> list[tuple[Any, NDArray[np.float64]]]:
@@ -157,13 +173,62 @@ def hand_points_of(robot: "Robot") -> Any:
     return _hand_points_cached(p["robot_hash"], p["hand"], robot)
 
 
-def near_target_cells(grid: Any, position: Any, radius: float) -> NDArray[np.bool_]:
-    """(nx, ny, nz) True at grid positions within ``radius`` (m) of the target's nearest grid position."""
-    from reachgrasp.reachability.embedding import _grid_positions
+def _rotation_between(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 3, 3) rotations taking the unit vector ``u`` (3,) onto each unit row of ``v`` (N, 3) (Rodrigues)."""
+    c = v @ u
+    k = np.cross(np.broadcast_to(u, v.shape), v)
+    K = np.zeros((len(v), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    anti = c < -1.0 + 1e-9  # opposite: a half turn about any axis normal to u
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R = np.eye(3) + K + (K @ K) / np.where(anti, 1.0, 1.0 + c)[:, None, None]
+    if anti.any():
+        n = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        n /= np.linalg.norm(n)
+        R[anti] = 2.0 * np.outer(n, n) - np.eye(3)
+    return R
 
-    c = np.asarray(grid.mins[:3]) + np.asarray(grid.steps[:3]) * np.asarray(target_cell(grid, position))
-    d = np.linalg.norm(_grid_positions(grid) - c, axis=1)
-    return (d <= radius + 1e-9).reshape(grid.shape[:3])
+
+def approach_poses(robot: "Robot", target_position: Any) -> NDArray[np.float64]:
+    """(N, 4, 4) ``T_base_ee`` of the hand approaching the target position (base frame, m) from every direction.
+
+    :data:`APPROACH_DIRECTIONS` directions x :data:`APPROACH_ROLLS` rolls x :data:`APPROACH_STANDOFFS`: the palm's
+    approach direction (``[hand] approach_direction``) points at the target, its approach point (``approach_point``)
+    sits the standoff short of it. Deterministic.
+    """
+    cfg = robot.config
+    hand = cfg.raw.get("hand") or {}
+    q = np.asarray(hand.get("approach_point", [0.0, 0.0, 0.0]), dtype=np.float64)
+    d = np.asarray(hand.get("approach_direction", [0.0, 0.0, 1.0]), dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    n = APPROACH_DIRECTIONS
+    i = np.arange(n) + 0.5
+    zc = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5.0**0.5) * i
+    a = np.stack([np.sqrt(1.0 - zc**2) * np.cos(phi), np.sqrt(1.0 - zc**2) * np.sin(phi), zc], axis=1)  # (n, 3)
+    R0 = _rotation_between(d, a)  # palm approach direction -> a
+    out = []
+    for roll in np.arange(APPROACH_ROLLS) * (np.pi / APPROACH_ROLLS):
+        Rr = _rotation_between(np.array([0.0, 0.0, 1.0]), a)
+        # rotation by `roll` about a: Rr Rz(roll) Rr^T
+        cz, sz = np.cos(roll), np.sin(roll)
+        Rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+        R = Rr @ Rz @ np.transpose(Rr, (0, 2, 1)) @ R0
+        for s in APPROACH_STANDOFFS:
+            T = np.tile(np.eye(4), (n, 1, 1))
+            T[:, :3, :3] = R
+            T[:, :3, 3] = np.asarray(target_position, dtype=np.float64)[:3] - a * s - R @ q
+            out.append(T)
+    T_base_palm = np.concatenate(out)
+    return np.asarray(T_base_palm @ np.linalg.inv(_T_ee_palm(robot)), dtype=np.float64)
+
+
+def _T_ee_palm(robot: "Robot") -> NDArray[np.float64]:
+    if robot.config.palm_frame == robot.config.ee_frame:
+        return np.eye(4)
+    q0 = np.clip(np.zeros((1, robot.n_dof)), robot.lower, robot.upper)
+    return np.asarray(np.linalg.inv(robot.fk(q0)[0]) @ robot.fk(q0, frame=robot.config.palm_frame)[0], dtype=np.float64)
 
 
 def _embed_mask(mask: Any, grid: Any, robot: "Robot", obstacles: Sequence[Any], embedding: str, space: Any) -> Any:
@@ -202,47 +267,77 @@ def _arm_collides(robot: "Robot", obstacles: Sequence[Any], space: Any, grid: An
 
 def choose_embedding(
     base: "ReachabilitySDF", robot: "Robot", obstacles: Sequence[Any], embedding: str, target_position: Any,
-    space: Any = None,
+    space: Any = None, field_of: Callable[[str], "ReachabilitySDF"] | None = None,
 ) -> EmbeddingChoice:
-    """The embedding to plan with: ``embedding`` unless it keeps too few reachable cells near the target.
+    """The embedding to plan with: ``embedding`` unless its field is positive at too few approaches to the target.
 
-    Only the cells near the target are embedded here (module docstring, "Fallback"), so this costs a small part of
-    a full embedding. Deterministic.
+    The approach poses (:func:`approach_poses`) at which the base field is positive are counted; an embedding is
+    kept when its field is positive at no fewer than :data:`FALLBACK_MIN_SHARE` of them, else the milder ones of
+    :data:`FALLBACK_CHAIN` are tried in order (``none`` always keeps all). Deterministic.
 
     Args:
         base: the robot's field without the scene's obstacles.
         robot: its robot.
         obstacles: base-frame shapes.
         embedding: the requested embedding.
-        target_position: (3,) the target object's position, base frame, metres.
+        target_position: (3,) the target object's centre (of mass), base frame, metres.
         space: the robot's reachability space (``arm`` only).
+        field_of: embedding -> its field (e.g. from a cache); default :func:`embed_scene_obstacles`.
     """
     if embedding == "none" or not obstacles:
         return EmbeddingChoice(embedding, embedding, 0, {})
-    hp = hand_points_of(robot)
-    reach = hp.reach if hp is not None else float(robot.config.hand_radius)
-    near = near_target_cells(base.grid, target_position, reach + FALLBACK_MARGIN)
-    local = base.mask & near[:, :, :, None, None, None]
-    n0 = int(local.sum())
+    if field_of is None:
+        field_of = lambda m: embed_scene_obstacles(base, robot, obstacles, m, space)  # noqa: E731
+    poses = approach_poses(robot, target_position)
+    ok0 = np.asarray(base.query(poses)) > 0
+    n0 = int(ok0.sum())
     kept: dict[str, int] = {}
     if n0 == 0:
         return EmbeddingChoice(embedding, embedding, 0, kept)
+    mode = embedding
     for mode in (embedding, *FALLBACK_CHAIN.get(embedding, ())):
+        if mode == "none":
+            kept[mode] = n0
+            break
         try:
-            kept[mode] = int(_embed_mask(local, base.grid, robot, obstacles, mode, space).sum())
+            f = field_of(mode)
         except ReachgraspError:
             if mode == embedding:
                 raise
             continue  # e.g. no joint solutions for 'arm': try the next one
+        kept[mode] = int((np.asarray(f.query(poses[ok0])) > 0).sum())
         if kept[mode] >= FALLBACK_MIN_SHARE * n0:
             break
-    else:
-        mode = "none"
     why = None
     if mode != embedding:
-        why = (f"{embedding} embedding kept {kept[embedding]} of the {n0} reachable cells near the target "
-               f"(< {FALLBACK_MIN_SHARE:g}); planned with {mode} ({kept.get(mode, n0)} kept)")  # fmt: skip
+        why = (f"the {embedding} embedding kept {kept[embedding]} of the {n0} reachable approaches to the target "
+               f"(< {FALLBACK_MIN_SHARE:g}); planned with {mode} ({kept[mode]} kept)")  # fmt: skip
     return EmbeddingChoice(embedding, mode, n0, kept, why)
+
+
+def infer_choice(
+    field: "ReachabilitySDF", base: "ReachabilitySDF", robot: "Robot", obstacles: Sequence[Any], embedding: str,
+    space: Any = None,
+) -> EmbeddingChoice:
+    """The :class:`EmbeddingChoice` a cached scene field was built by, from the field itself (a cache hit carries
+    no choice): the base field's bits mean ``none``; for ``paper``, bits other than the paper embedding's mean
+    ``hand``. The approach counts are not known (0, empty)."""
+    if embedding == "none" or not obstacles:
+        return EmbeddingChoice(embedding, embedding, 0, {})
+    chain = (embedding, *FALLBACK_CHAIN.get(embedding, ()))
+    if field.digest() == base.digest():
+        same = bool(np.array_equal(_embed_mask(base.mask, base.grid, robot, obstacles, embedding, space), base.mask))
+        used = embedding if same else "none"
+    elif embedding == "paper" and "hand" in chain:
+        paper = _embed_mask(base.mask, base.grid, robot, obstacles, "paper", space)
+        used = "paper" if np.array_equal(paper, field.mask) else "hand"
+    else:
+        used = embedding
+    why = None
+    if used != embedding:
+        why = (f"the {embedding} embedding kept fewer than {FALLBACK_MIN_SHARE:g} of the reachable approaches to the "
+               f"target; planned with {used}")  # fmt: skip
+    return EmbeddingChoice(embedding, used, 0, {}, why)
 
 
 def embed_scene_obstacles(
@@ -269,6 +364,13 @@ def embed_scene_obstacles(
     raise ReachgraspError("embedding", f"unknown embedding {embedding!r}; choose one of none, paper, hand, arm")
 
 
+def target_centre(scene: Any) -> NDArray[np.float64]:
+    """(3,) the scene's target object's centre of mass in the base frame (m); its frame origin if it has none."""
+    T = np.asarray(scene.T_base_object, dtype=np.float64)
+    c = getattr(scene.object, "center_of_mass", None)
+    return T[:3, 3] if c is None else np.asarray(T[:3, :3] @ np.asarray(c, dtype=np.float64) + T[:3, 3])
+
+
 def scene_field(scene: Any, embedding: str, resources: Any = None, fallback: bool = True) -> tuple["ReachabilitySDF", EmbeddingChoice]:
     """The scene's field with its obstacles embedded (``scene.base_sdf`` or ``scene.sdf``, ``scene.obstacles``) by
     ``embedding``, or by the milder one :func:`choose_embedding` picks (``fallback=False``: always ``embedding``);
@@ -281,11 +383,18 @@ def scene_field(scene: Any, embedding: str, resources: Any = None, fallback: boo
         from reachgrasp.resources import default_resources
 
         space = (resources or default_resources()).space(scene.robot)
+    fields: dict[str, "ReachabilitySDF"] = {}
+
+    def field_of(mode: str) -> "ReachabilitySDF":
+        if mode not in fields:
+            fields[mode] = embed_scene_obstacles(base, scene.robot, scene.obstacles, mode, space)
+        return fields[mode]
+
     if fallback:
-        choice = choose_embedding(base, scene.robot, scene.obstacles, embedding, scene.T_base_object[:3, 3], space)
+        choice = choose_embedding(base, scene.robot, scene.obstacles, embedding, target_centre(scene), space, field_of)
     else:
         choice = EmbeddingChoice(embedding, embedding, 0, {})
-    field = embed_scene_obstacles(base, scene.robot, scene.obstacles, choice.used, space)
+    field = field_of(choice.used)
     if field is not base:
         field.embedding_choice = choice  # type: ignore[attr-defined]
     return field, choice
