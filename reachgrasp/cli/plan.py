@@ -135,7 +135,7 @@ def plan_command(
     mesh: Path = typer.Option(..., "--mesh", help="Object mesh (STL, OBJ, PLY or GLB), metres."),
     object_pose: str = typer.Option(..., "--object-pose", help='Object pose in the base frame: "x y z qx qy qz qw" (or 6 values x y z roll pitch yaw).'),
     obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml with an 'obstacles' list), base frame."),
-    embedding: str = typer.Option("none", "--embedding", help="How obstacles enter the reachability SDF: none, paper (the paper's: grown by the hand radius), hand, arm."),
+    embedding: str = typer.Option("paper", "--embedding", help="How --obstacles enter the reachability SDF: paper (the paper's: grown by the hand radius; the default, best on the tuning scenes), hand, arm or none; one that leaves too few approaches to the object falls back to a milder one (paper -> hand -> none) and the result says so."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped reachability space)."),
     planner: str = typer.Option("sa-ours", "--planner", help="reachgrasp (sa-ours + every grasp closed and its arm verified by collision-free IK), sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt contacts + potential)."),
     steps: int = typer.Option(10000, "--steps", help="Annealing iterations (the paper: 10000 or 40000)."),
@@ -174,6 +174,8 @@ def plan_command(
         fail_for(e)
     finally:
         close()
+    if res.embedding_fallback is None and getattr(scene, "embedding_fallback", None):
+        res = res.model_copy(update={"embedding_fallback": scene.embedding_fallback})
     lines = [f"{res.n_returned} of {res.n_requested} grasps ({planner}, {steps} steps, seed {seed}, embedding {res.embedding}, "
              f"{res.seconds:.2f} s); poses in {res.base_frame}, metres",  # fmt: skip
              "rank  energy      R        fc  epsilon   volume     position_base"]
@@ -183,6 +185,8 @@ def plan_command(
                      f"{_fmt(g.epsilon, '8.4f', '    -   ')}  {_fmt(g.volume, '9.3e', '    -    ')}  {p}")  # fmt: skip
     if res.shortfall_reason:
         lines.append(f"note: {res.shortfall_reason}")
+    if res.embedding_fallback:
+        lines.append(f"note: {res.embedding_fallback}")
     if glb is not None:
         _write_glb(glb, scene, res)
     _emit(res.model_dump(mode="json"), as_json, lines)
@@ -206,7 +210,7 @@ def rank_command(
     object_pose: str = typer.Option(..., "--object-pose", help='Object pose in the base frame: "x y z qx qy qz qw".'),
     grasps: Path = typer.Option(..., "--grasps", help="JSON list of grasps (pose_in_object + dofs), or a `plan --json` output."),
     obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml)."),
-    embedding: str = typer.Option("none", "--embedding", help="none, paper, hand or arm (as for plan)."),
+    embedding: str = typer.Option("paper", "--embedding", help="paper, hand, arm or none (as for plan)."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped space)."),
     energy: str = typer.Option("sa-ours", "--energy", help="sa-ours or sa-cp."),
     reachable_only: bool = typer.Option(False, "--reachable-only", help="Drop grasps with R <= 0."),
