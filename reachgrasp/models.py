@@ -272,7 +272,9 @@ class SceneSpec(BaseModel):
 
     ``embedding``: ``none`` (the robot's reachability SDF as built), ``paper`` (grid positions inside an obstacle
     grown by the hand radius are unreachable, the SDF regenerated), ``hand`` / ``arm`` (orientation-aware: cells
-    where the hand / the arm's stored IK solution collide). ``sdf``: ``"default"`` (the robot's shipped space),
+    where the hand / the arm's stored IK solution collide). An embedding that leaves too few approaches to the
+    object falls back to a milder one (``paper`` -> ``hand`` -> ``none``; the result's ``embedding`` and
+    ``embedding_fallback`` say so). ``sdf``: ``"default"`` (the robot's shipped space),
     ``null`` (no reachability term; SA-C&P only), or a local SDF file path (CLI and scene files only).
     """
 

@@ -17,7 +17,8 @@ One **run** = one scene, planner, number of annealing steps and seed:
 Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF), ``sa-ours-embedded`` (the
 scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle grown by
 ``robot.config.hand_radius``), ``sa-ours-hand`` / ``sa-ours-arm`` (hand-aware / arm-aware embeddings of
-:func:`reachgrasp.reachability.sdf.embed_obstacles`). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
+:func:`reachgrasp.reachability.sdf.embed_obstacles`), each with the core's fallback to a milder embedding where it
+would leave too few approaches to the target (the record's ``embedding_used``). Embedded obstacles = the scene's obstacles (for the Staubli-Barrett the
 table and walls are the robot's static environment, already in its shipped space); ``reachgrasp`` (the project's planner:
 SA-Ours on the shipped SDF, every returned grasp closed and its arm verified by collision-free IK in the scene).
 
