@@ -195,3 +195,19 @@ def test_reachgrasp_planner_returns_only_ik_verified_grasps():
     assert all(t.success for t in truth)
     again = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
     assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in res.grasps]
+
+
+def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_so():
+    from reachgrasp.evaluation.scenes import load_scene_file
+
+    entry = next(e for e in load_scene_file(REPO / "scenes" / "fetch_tuning.toml")
+                 if e.name == "012_strawberry_border_clutter7")  # fmt: skip
+    spec = entry.spec.model_copy(update={"embedding": "paper"})
+    res = rg.Resources()
+    scene = rg.Scene.from_spec(spec, base_dir=entry.base_dir, resources=res)
+    assert scene.embedding == "none" and scene.sdf is scene.base_sdf
+    assert scene.embedding_fallback and "paper" in scene.embedding_fallback
+    again = rg.Scene.from_spec(spec, base_dir=entry.base_dir, resources=res)  # field from the cache: choice read off it
+    assert again.embedding == "none" and again.embedding_fallback and again.sdf_cache_key == scene.sdf_cache_key
+    out = rg.plan(scene, steps=200, n_grasps=2, seed=0)
+    assert out.embedding == "none"
