@@ -796,7 +796,7 @@ def test_cache_key_names_the_mode_the_fallback_rule_and_the_target(fetch_robot, 
                                     "obstacles": list(obstacles), "embedding": embedding})  # fmt: skip
 
     k = SF.sdf_cache_key(spec(), base, fetch_robot)
-    assert SF.sdf_cache_key(spec(pose=(0.95, 1e-5, 0.8)), base, fetch_robot) == k  # below the rounding
+    assert SF.sdf_cache_key(spec(pose=(0.95, 1e-8, 0.8)), base, fetch_robot) == k  # below the rounding
     assert SF.sdf_cache_key(spec(pose=(0.93, 0.0, 0.8)), base, fetch_robot) != k  # the target decides the fallback
     assert SF.sdf_cache_key(spec(mesh="b.obj"), base, fetch_robot) != k
     assert SF.sdf_cache_key(spec(embedding="hand"), base, fetch_robot) != k

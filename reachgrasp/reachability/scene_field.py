@@ -18,8 +18,8 @@ it used and why (``Scene.embedding_fallback``).
 
 :func:`sdf_cache_key` names a scene field by what decides it: the format version, the base field's digest (mask
 bits, grid, SDF parameters), the robot, the embedding and its parameters, the canonical obstacles, and, when an
-embedding is applied, the fallback rule and the target (mesh reference and pose to 1 mm / 1e-3: the fallback is
-decided at its centre of mass). :func:`field_key` names one embedding's field without any fallback (no object at
+embedding is applied, the fallback rule and the target (mesh reference and canonical pose: the fallback is decided
+at its centre of mass). :func:`field_key` names one embedding's field without any fallback (no object at
 all): scenes that differ only in the object share it.
 """
 
@@ -132,8 +132,9 @@ def sdf_cache_key(spec: "SceneSpec", base_sdf: "ReachabilitySDF", robot: "Robot"
     doc = _field_doc(spec, base_sdf, robot, emb)
     if emb != "none":  # the fallback is decided at the target
         doc["fallback"] = _fallback_params(emb)
-        doc["target"] = {"mesh": spec.object.mesh, "position": [round(float(v), 3) for v in spec.object.pose.position],
-                         "quaternion": [round(float(v), 3) for v in spec.object.pose.quaternion_xyzw]}
+        from reachgrasp.models import canonical_pose
+
+        doc["target"] = {"mesh": spec.object.mesh, "pose": canonical_pose(spec.object.pose)}
         for m in FALLBACK_CHAIN.get(emb, ()):
             doc["params_" + m] = _embedding_params(robot, m)
     return _key(doc)
