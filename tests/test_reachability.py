@@ -170,6 +170,25 @@ def test_shipped_space_matches_rebuilt_chunks(robot_name):
         np.testing.assert_allclose(r.q, space.solution_q[sel], atol=1e-5)
 
 
+def _shipped_labels_only() -> list[tuple[str, Path]]:
+    return [(d.name, f) for d in sorted((ROOT / "robots").iterdir()) for f in sorted((d / "reachability").glob("*.npz"))
+            if f.stem != "paper"]  # fmt: skip
+
+
+@pytest.mark.parametrize("robot_name,path", _shipped_labels_only() or [pytest.param("", None, marks=pytest.mark.skip(reason="no space other than paper.npz is shipped"))])
+def test_shipped_labels_only_space_matches_rebuilt_chunks(robot_name, path):
+    robot = load_robot(robot_name)
+    space = ReachabilitySpace.load(path, robot=robot, grid=robot.config.grid(path.stem))
+    assert not space.has_solutions and path.stat().st_size < space.grid.n_poses / 8 * 1.1  # about 1 bit per pose
+    cs = int(space.extra["chunk_size"])
+    settings = IKSettings(**space.ik_settings)
+    flat_mask = space.mask.reshape(-1)
+    counts = np.add.reduceat(flat_mask, np.arange(0, space.grid.n_poses, cs))
+    for c in sorted({int(np.argmax(counts)), int(np.argsort(counts)[-len(counts) // 3])}):
+        r = build_chunk(robot, space.grid, c, settings, chunk_size=cs)
+        np.testing.assert_array_equal(r.reachable, flat_mask[r.start : r.stop])
+
+
 def test_shipped_fetch_count():
     space = ReachabilitySpace.load(ROOT / "robots" / "fetch" / "reachability" / "paper.npz")
     assert space.grid.n_poses == 675_840
