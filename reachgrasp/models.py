@@ -272,7 +272,9 @@ class SceneSpec(BaseModel):
 
     ``embedding``: ``none`` (the robot's reachability SDF as built), ``paper`` (grid positions inside an obstacle
     grown by the hand radius are unreachable, the SDF regenerated), ``hand`` / ``arm`` (orientation-aware: cells
-    where the hand / the arm's stored IK solution collide). ``sdf``: ``"default"`` (the robot's shipped space),
+    where the hand / the arm's stored IK solution collide). An embedding that leaves too few approaches to the
+    object falls back to a milder one (``paper`` -> ``hand`` -> ``none``; the result's ``embedding`` and
+    ``embedding_fallback`` say so). ``sdf``: ``"default"`` (the robot's shipped space),
     ``null`` (no reachability term; SA-C&P only), or a local SDF file path (CLI and scene files only).
     """
 
@@ -435,7 +437,10 @@ class PlanResult(BaseModel):
     shortfall_reason: str | None = Field(default=None, description="why fewer grasps than requested were returned")
     timings: dict[str, float] = Field(default_factory=dict, description="seconds: sdf, annealing, closing, total")
     sdf_cache_key: str | None = None
-    embedding: str = "none"
+    embedding: str = Field(default="none", description="the embedding the field was built with (after any fallback)")
+    embedding_fallback: str | None = Field(
+        default=None, description="why a milder embedding than the scene's was used (it would have left too few "
+                                  "reachable cells near the object); null when none was needed")  # fmt: skip
     dropped_in_collision: int = 0
     stats: list[dict[str, Any]] = Field(default_factory=list)
 

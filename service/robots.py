@@ -51,7 +51,7 @@ def _robot_info(name: str, space_mtime_ns: int) -> RobotInfo:
     cfg = RobotConfig.load(name)
     hand = HandConfig.from_robot_config(cfg) if cfg.has_hand else None
     reach = None
-    space = Path(cfg.root) / "reachability" / "paper.npz"
+    space = Path(cfg.root) / "reachability" / f"{cfg.default_grid}.npz"  # the space planning uses
     if space.is_file():
         with np.load(space, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))

@@ -94,14 +94,17 @@ def test_canonical_hash_invariances():
         assert validate(SceneSpec, change).canonical_hash() != h
 
 
-def test_sdf_cache_key_ignores_the_object_and_obstacle_order():
+def test_sdf_cache_key_names_the_target_with_an_embedding_and_ignores_obstacle_order():
     res = rg.default_resources()
     robot = res.robot("fetch")
     base = res.base_sdf(robot)
-    k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
+    ball = {"type": "sphere", "radius": 0.05, "pose": [0.7, 0.3, 0.8, 0, 0, 0, 1]}
+    k = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE, ball], embedding="paper")), base, robot)
+    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[ball, TABLE], embedding="paper")), base, robot) == k
     other_object = _spec(object={"mesh": "x.obj", "pose": [0.6, 0.1, 0.8, 0, 0, 0, 1]}, obstacles=[TABLE], embedding="paper")
-    assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) == k
-    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k
+    k1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="paper")), base, robot)
+    assert sdf_cache_key(validate(SceneSpec, other_object), base, robot) != k1  # the fallback is decided at the target
+    assert sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE], embedding="hand")), base, robot) != k1
     none1 = sdf_cache_key(validate(SceneSpec, _spec(obstacles=[TABLE])), base, robot)
     assert none1 == sdf_cache_key(validate(SceneSpec, _spec()), base, robot)  # no embedding: obstacles do not matter
 
@@ -120,7 +123,7 @@ def test_plan_with_paper_embedding_equals_the_evaluation_planner():
     assert scene.sdf is not scene.base_sdf and int(scene.sdf.mask.sum()) == int(sdf_e.mask.sum())
     res = rg.plan(scene, steps=500, n_grasps=5, seed=7)
     assert [g.model_dump() for g in res.grasps] == [g.model_dump() for g in ev.grasps]
-    assert res.embedding == "paper" and res.sdf_cache_key == scene.sdf_cache_key
+    assert res.embedding == scene.embedding and res.sdf_cache_key == scene.sdf_cache_key
 
 
 # -- threads ------------------------------------------------------------------------------------------------------------
@@ -192,3 +195,19 @@ def test_reachgrasp_planner_returns_only_ik_verified_grasps():
     assert all(t.success for t in truth)
     again = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
     assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in res.grasps]
+
+
+def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_so():
+    from reachgrasp.evaluation.scenes import load_scene_file
+
+    entry = next(e for e in load_scene_file(REPO / "scenes" / "fetch_tuning.toml")
+                 if e.name == "012_strawberry_border_clutter7")  # fmt: skip
+    spec = entry.spec.model_copy(update={"embedding": "paper"})
+    res = rg.Resources()
+    scene = rg.Scene.from_spec(spec, base_dir=entry.base_dir, resources=res)
+    assert scene.embedding == "none" and scene.sdf is scene.base_sdf
+    assert scene.embedding_fallback and "paper" in scene.embedding_fallback
+    again = rg.Scene.from_spec(spec, base_dir=entry.base_dir, resources=res)  # field from the cache: choice read off it
+    assert again.embedding == "none" and again.embedding_fallback and again.sdf_cache_key == scene.sdf_cache_key
+    out = rg.plan(scene, steps=200, n_grasps=2, seed=0)
+    assert out.embedding == "none"
