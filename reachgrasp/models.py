@@ -370,6 +370,9 @@ class PlanRequest(BaseModel):
     pregrasp_distance: float = Field(default=0.10, ge=0, le=1.0, allow_inf_nan=False, description="palm backed off along the approach (m)")
     timeout_s: float | None = Field(default=None, gt=0, le=86400, allow_inf_nan=False, description="time limit enforced by the job runner (s)")
     extra_rounds: int = Field(default=2, ge=0, le=20, description="reachgrasp: further annealing chains when too few verified grasps hold")
+    require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
+                                        "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
+                                        "false: fill the list with IK-verified grasps without it")
     gws_volume: bool = Field(default=False, description="also compute each closed grasp's 6-D wrench-space volume (the whole "
                              "6-D hull, several times the cost of epsilon and the force-closure verdict, which do not need it)")
 

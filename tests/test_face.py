@@ -184,7 +184,7 @@ def test_reachgrasp_planner_returns_only_ik_verified_grasps():
     from reachgrasp.evaluation.ground_truth import grasp_ik
 
     scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
-    res = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
+    res = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1, require_force_closure=False)
     assert res.n_returned >= 1
     for g in res.grasps:
         assert g.reachability_test == "ik" and g.reachable is True
@@ -193,8 +193,15 @@ def test_reachgrasp_planner_returns_only_ik_verified_grasps():
     assert fc == sorted(fc, reverse=True)  # holding grasps lead
     truth = grasp_ik(scene, res.grasps)  # the evaluation's ground truth agrees grasp by grasp
     assert all(t.success for t in truth)
-    again = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
+    again = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1, require_force_closure=False)
     assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in res.grasps]
+
+    # by default only the holding ones are returned: the same search, the grasps without force closure left out
+    held = rg.plan(scene, "reachgrasp", steps=600, n_grasps=4, seed=2, extra_rounds=1)
+    assert all(g.force_closure for g in held.grasps)
+    strip = lambda gs: [g.model_dump(exclude={"rank"}) for g in gs]  # noqa: E731
+    assert strip(held.grasps) == strip([g for g in res.grasps if g.force_closure])
+    assert (held.shortfall_reason is not None) == (held.n_returned < 4)
 
 
 def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_so():

@@ -139,7 +139,8 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     collision-free IK in the scene (:mod:`reachgrasp.grasping.verify`); only verified grasps are returned.
 
     Candidates are taken in SA-Ours order (SDF-reachable first, then energy). Verified grasps with force closure
-    are collected until ``n_grasps``; verified ones without force closure fill the list only when too few hold.
+    are collected until ``n_grasps``; with ``request.require_force_closure`` off, verified ones without force
+    closure fill the list when too few hold.
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
     derived from ``request.seed``) supply more candidates; deterministic for a given seed."""
     from reachgrasp.grasping.verify import GraspVerifier
@@ -151,6 +152,11 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     joint_names = list(getattr(scene.robot, "joint_names", []))
     good: list[Grasp] = []
     fill: list[Grasp] = []
+    fill_cap = 0 if request.require_force_closure else n
+
+    def fill_full() -> bool:
+        return len(fill) >= min(fill_cap, n - len(good))
+
     st = _VerifiedStats()
     stats: list[dict[str, Any]] = []
     rounds = 1 + int(request.extra_rounds)
@@ -171,7 +177,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if closed.in_collision:
                 st.dropped += 1
                 continue
-            if not closed.may_hold and len(fill) >= n - len(good):
+            if not closed.may_hold and fill_full():
                 continue  # could not be returned: no need to verify it
             ik = verifier.verify_pose(ee_matrix(c, int(i)), closed.dofs)  # before the hull: IK is cheaper
             st.ik_checked += 1
@@ -180,7 +186,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                 continue
             closed = finish_quality(closed, volume=request.gws_volume)
             fc = closed.epsilon > 0.0
-            if not fc and len(fill) >= n - len(good):
+            if not fc and fill_full():
                 continue
             g = make_grasp(scene, c, int(i), T_bp, closed, request)
             g.reachable, g.reachability_test = True, "ik"
@@ -192,7 +198,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             break
     if on_progress is not None:
         on_progress("closing", 1.0)
-    return good + fill[: n - len(good)], st, stats
+    return good + fill[: min(fill_cap, n - len(good))], st, stats
 
 
 def _request(request: PlanRequest | dict | str | None, overrides: dict[str, Any]) -> PlanRequest:
