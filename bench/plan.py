@@ -86,7 +86,7 @@ def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, flo
     acc = dict.fromkeys(PLAN_STAGES, 0.0)
     patches = [(planner_mod, "run_chain", "annealing"), (Hand, "autograsp", "closing")]
     patches += [(verify.GraspVerifier, name, "ik") for name in ("verify", "verify_pose") if hasattr(verify.GraspVerifier, name)]
-    patches += [(closing, name, "quality") for name in ("grasp_quality", "grasp_wrenches", "gws_prefilter", "gws_quality", "gws_quality_no_volume")
+    patches += [(closing, name, "quality") for name in ("grasp_quality", "grasp_wrenches", "gws_prefilter", "gws_quality", "gws_quality_no_volume", "origin_in_hull")
                 if hasattr(closing, name)]  # fmt: skip
     saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
     depth = dict.fromkeys(PLAN_STAGES, 0)  # nested calls of one stage count once

@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.energy import EnergyTerms, GraspEnergy, grasp_energy_terms
-from reachgrasp.grasping.quality import GWSQuality, grasp_wrenches, gws_prefilter, gws_quality, gws_quality_no_volume
+from reachgrasp.grasping.quality import (GWSQuality, grasp_wrenches, gws_prefilter, gws_quality, gws_quality_no_volume,
+                                        origin_in_hull)
 from reachgrasp.grasping.search_space import states_to_poses
 from reachgrasp.models import Grasp, Pose, PlanRequest
 from reachgrasp.rotations import invert_transform
@@ -26,7 +27,7 @@ from reachgrasp.rotations import invert_transform
 if TYPE_CHECKING:
     from reachgrasp.scene import Scene
 
-__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "finish_quality", "ee_matrix", "score_candidates", "make_grasp"]
+__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "screen", "finish_quality", "ee_matrix", "score_candidates", "make_grasp"]
 
 
 class GridClosest:
@@ -70,6 +71,8 @@ class Closed:
     volume: float
     n_contacts: int
     wrenches: NDArray[np.float64] | None = None
+    screened: bool = False
+    """A pending grasp passed the LP test (:func:`screen`)."""
 
     @property
     def pending(self) -> bool:
@@ -95,10 +98,10 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     ``volume``: also compute the wrench space's volume (the whole 6-D hull, several times the cost of the epsilon
     alone, :func:`~reachgrasp.grasping.quality.gws_epsilon`); else ``volume`` is NaN.
 
-    ``defer_hull``: decide force closure only where that needs no hull (no contacts, or the origin outside the
-    wrenches' hull: one small LP); otherwise leave the 6-D hull for :func:`finish_quality`, so a caller that
-    rejects the grasp on other grounds (e.g. its arm has no IK) never pays for it. The finished quality is the
-    same as without deferring."""
+    ``defer_hull``: decide force closure only where that needs neither a hull nor the LP (no contacts, degenerate
+    wrenches); otherwise leave the quality to :func:`screen` (the LP that can prove "no force closure") and
+    :func:`finish_quality`, so a caller that rejects the grasp on other grounds (e.g. its arm has no IK) never pays
+    for them. The finished quality is the same as without deferring."""
     hand, obj = scene.hand, scene.object
     res = hand.autograsp(T_base_palm, pre_dofs, scene.world, grasp_obj)
     closed = np.asarray(res.dofs, dtype=np.float64).ravel()
@@ -115,12 +118,23 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
     cn_o = cn @ T_ob[:3, :3].T
     w = grasp_wrenches(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
-    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume)
+    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume, lp=not defer_hull)
     if q is None:
         if defer_hull:
             return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w)
         q = _hull_quality(w, volume)
     return Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp))
+
+
+def screen(closed: Closed, volume: bool = False) -> Closed:
+    """A deferred grasp after the LP that can prove "no force closure" (then epsilon -1, volume NaN, as
+    :func:`close_one` would have returned); unchanged when decided, screened already, or ``volume`` is asked for
+    (the whole hull then decides, as without deferring)."""
+    if closed.wrenches is None or closed.screened or volume:
+        return closed
+    if origin_in_hull(closed.wrenches):
+        return dataclasses.replace(closed, screened=True)
+    return dataclasses.replace(closed, epsilon=-1.0, volume=float("nan"), wrenches=None)
 
 
 def finish_quality(closed: Closed, volume: bool = False) -> Closed:

@@ -30,7 +30,8 @@ from numpy.typing import ArrayLike, NDArray
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
-from reachgrasp.grasping.closing import GridClosest, close_one, ee_matrix, finish_quality, make_grasp, score_candidates
+from reachgrasp.grasping.closing import (GridClosest, close_one, ee_matrix, finish_quality, make_grasp, score_candidates,
+                                        screen)
 from reachgrasp.grasping.search_space import SearchSpace
 from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
 
@@ -171,8 +172,10 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if closed.in_collision:
                 st.dropped += 1
                 continue
-            if not closed.may_hold and len(fill) >= n - len(good):
-                continue  # could not be returned: no need to verify it
+            if len(fill) >= n - len(good):  # only a grasp with force closure could still be returned
+                closed = screen(closed, volume=request.gws_volume)
+                if not closed.may_hold:
+                    continue  # no need to verify it
             ik = verifier.verify_pose(ee_matrix(c, int(i)), closed.dofs)  # before the hull: IK is cheaper
             st.ik_checked += 1
             if not ik.success:

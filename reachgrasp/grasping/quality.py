@@ -575,18 +575,19 @@ def origin_in_hull(wrenches: ArrayLike) -> bool:
     return bool(res.status != 2)  # 2 = infeasible; anything else (solved, numerical trouble) goes to the hull
 
 
-def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False) -> GWSQuality | None:
+def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False, lp: bool = True) -> GWSQuality | None:
     """The quality of (M, d) wrenches when it needs no hull, else None (the hull decides).
 
     No hull is needed for wrenches that cannot span the space (fewer than d + 1, not finite, all zero) and, unless
-    ``volume`` is asked for, for those whose hull cannot contain the origin (:func:`origin_in_hull` is False: no
-    force closure, volume NaN). :func:`gws_quality` is this test followed by the hull."""
+    ``volume`` is asked for (or ``lp`` is False), for those whose hull cannot contain the origin
+    (:func:`origin_in_hull` is False: no force closure, volume NaN). :func:`gws_quality` is this test followed by
+    the hull."""
     w = wrenches
     if w.ndim != 2 or len(w) <= w.shape[1] or not np.all(np.isfinite(w)):
         return GWSQuality(-1.0, 0.0)
     if float(np.linalg.norm(w, axis=1).max()) == 0.0:
         return GWSQuality(-1.0, 0.0)
-    if not volume and not origin_in_hull(w):
+    if lp and not volume and not origin_in_hull(w):
         return GWSQuality(-1.0, float("nan"))
     return None
 
