@@ -600,8 +600,9 @@ _CERT_MAX_ROUNDS = 40
 
 
 def _cert_directions(d: int) -> NDArray[np.float64]:
-    """(4 d, d) fixed start directions of :func:`gws_epsilon`: the +-axes and 2 d seeded random unit directions."""
-    r = np.random.default_rng(0).normal(size=(2 * d, d))
+    """(2 d + 4, d) fixed start directions of :func:`gws_epsilon`: the +-axes and 4 seeded random unit directions
+    (a small start set: the rounds add what the nearest facets need)."""
+    r = np.random.default_rng(0).normal(size=(4, d))
     return np.vstack([np.eye(d), -np.eye(d), r / np.linalg.norm(r, axis=1, keepdims=True)])
 
 
