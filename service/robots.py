@@ -28,11 +28,19 @@ def _grid(g: object) -> Grid:
 
 
 def space_path(name: str) -> Path:
-    """Where the robot's planning reads its reachability space (``<package>/reachability/paper.npz``)."""
+    """Where the robot's planning reads its reachability space: ``<package>/reachability/<grid>.npz`` for the
+    default grid of its ``robot.toml`` (``[grids] default``; ``paper`` for the bundled robots)."""
     from reachgrasp.kinematics.robot import find_robot_config
-    from reachgrasp.resources import DEFAULT_SPACE_NAME
 
-    return find_robot_config(name, allow_path=False).parent / "reachability" / f"{DEFAULT_SPACE_NAME}.npz"
+    cfg = find_robot_config(name, allow_path=False)
+    return cfg.parent / "reachability" / f"{_default_grid(str(cfg), cfg.stat().st_mtime_ns)}.npz"
+
+
+@lru_cache(maxsize=64)
+def _default_grid(config_path: str, mtime_ns: int) -> str:
+    from reachgrasp.kinematics.robot import RobotConfig
+
+    return str(RobotConfig.load(config_path).default_grid)
 
 
 def robot_info(name: str) -> RobotInfo:
@@ -51,7 +59,7 @@ def _robot_info(name: str, space_mtime_ns: int) -> RobotInfo:
     cfg = RobotConfig.load(name)
     hand = HandConfig.from_robot_config(cfg) if cfg.has_hand else None
     reach = None
-    space = Path(cfg.root) / "reachability" / f"{cfg.default_grid}.npz"  # the space planning uses
+    space = space_path(name)  # the space planning uses
     if space.is_file():
         with np.load(space, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
