@@ -321,8 +321,6 @@ def run_plan(job_id: str, spec_json: dict[str, Any], request_json: dict[str, Any
             raise reachgrasp.PlanCancelled()
         t0 = time.perf_counter()
         result = reachgrasp.plan(scene, request, on_progress=progress, should_stop=should_stop)
-        if result.embedding_fallback is None and getattr(scene, "embedding_fallback", None):
-            result = result.model_copy(update={"embedding_fallback": scene.embedding_fallback})
         timings["plan"] = time.perf_counter() - t0
         for k in ("annealing", "closing"):
             if k in result.timings:

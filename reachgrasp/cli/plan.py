@@ -174,8 +174,6 @@ def plan_command(
         fail_for(e)
     finally:
         close()
-    if res.embedding_fallback is None and getattr(scene, "embedding_fallback", None):
-        res = res.model_copy(update={"embedding_fallback": scene.embedding_fallback})
     lines = [f"{res.n_returned} of {res.n_requested} grasps ({planner}, {steps} steps, seed {seed}, embedding {res.embedding}, "
              f"{res.seconds:.2f} s); poses in {res.base_frame}, metres",  # fmt: skip
              "rank  energy      R        fc  epsilon   volume     position_base"]

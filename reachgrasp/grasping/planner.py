@@ -312,6 +312,7 @@ def plan(
         timings=_timings(scene, t0, t1, t2, req.planner == "reachgrasp"),
         sdf_cache_key=getattr(scene, "sdf_cache_key", None),
         embedding=str(getattr(scene, "embedding", "none")),
+        embedding_fallback=getattr(scene, "embedding_fallback", None),
         dropped_in_collision=dropped,
         stats=stats,
     )

@@ -50,6 +50,8 @@ def make_base(dst: Path) -> Path:
 def variant(base: Path, parent: Path, name: str) -> Path:
     """A copy of the base package renamed ``name``."""
     d = parent / name
+    if d.exists():  # the same variant for another backend: start from the base again
+        shutil.rmtree(d)
     shutil.copytree(base, d)
     cfg = d / "robot.toml"
     cfg.write_text(cfg.read_text().replace(f'name = "{base.name}"', f'name = "{name}"', 1))
