@@ -422,6 +422,31 @@ def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path
     assert read_labels(tmp_path / "out", changed) == {"s1": False}  # a changed scene's label is stale
 
 
+def test_feasibility_labels_take_witnesses_from_recorded_runs(tmp_path):
+    """A recorded run of the same scene that returned an IK-verified grasp with force closure labels it feasible
+    without a search; a run with none, or of a changed scene, does not."""
+    from reachgrasp.evaluation.feasibility import LabelSettings, label_scenes, read_labels
+
+    specs = _specs(tmp_path, 3)
+    out = tmp_path / "out"
+    out.mkdir()
+    recs = [{"scene": "s0", "scene_hash": specs[0].hash, "planner": "reachgrasp", "seed": 0, "steps": 400, "error": None,
+             "ik_verdicts": [False, True], "fc_verdicts": [True, True]},
+            {"scene": "s1", "scene_hash": specs[1].hash, "planner": "sa-ours", "seed": 0, "steps": 400, "error": None,
+             "ik_verdicts": [True, False], "fc_verdicts": [False, True]},
+            {"scene": "s2", "scene_hash": "stale", "planner": "sa-ours", "seed": 0, "steps": 400, "error": None,
+             "ik_verdicts": [True], "fc_verdicts": [True]}]
+    (out / "runs.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
+    ls = LabelSettings(steps=400, seeds=(0,), planners=("sa-ours",), quick_steps=None)
+    CALLS.clear()
+    label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
+    assert {c[0] for c in CALLS} == {"s1", "s2"}  # s0 needed no plan
+    doc = json.loads((out / "feasibility.json").read_text())
+    assert doc["scenes"]["s0"]["witness"] == {"planner": "reachgrasp", "seed": 0, "steps": 400, "rank": 1, "from": "runs.jsonl"}
+    assert read_labels(out, specs)["s0"] is True
+
+
 def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():
     from reachgrasp.evaluation.report import compare_sets
 

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from reachgrasp.evaluation.harness import PLANNERS, Backends, SceneCache, base_planner, _clean, _json_default
+from reachgrasp.evaluation.harness import PLANNERS, Backends, SceneCache, base_planner, read_records, _clean, _json_default
 from reachgrasp.evaluation.scenes import SceneEntry
 
 __all__ = ["LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "label_scene", "label_scenes", "read_labels"]
@@ -137,6 +137,25 @@ def _work(spec: SceneEntry, settings: LabelSettings) -> dict[str, Any]:
     return label_scene(spec, settings, _WORKER["cache"])
 
 
+def witness_from_runs(spec: SceneEntry, records: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """A label from the evaluation's own runs of this scene (same scene hash): any recorded run whose returned grasps
+    include one the evaluation's IK verified and whose closed hand has force closure (``n_feasible`` > 0) is a
+    witness, so no search is needed. None when no run has one (the search then decides)."""
+    for rec in sorted(records.values(), key=lambda r: (str(r.get("planner")), int(r.get("seed") or 0))):
+        if rec.get("scene") != spec.name or rec.get("scene_hash") != spec.hash or rec.get("error"):
+            continue
+        verdicts = list(zip(rec.get("ik_verdicts") or [], rec.get("fc_verdicts") or []))
+        k = next((i for i, (ik, fc) in enumerate(verdicts) if ik and fc), None)
+        if k is None:
+            continue
+        witness = {"planner": rec.get("planner"), "seed": rec.get("seed"), "steps": rec.get("steps"), "rank": k,
+                   "from": "runs.jsonl"}  # fmt: skip
+        return {"scene": spec.name, "scene_hash": spec.hash, "kind": spec.kind, "object": spec.object_id,
+                "feasible": True, "complete": True, "witness": witness, "plans": 0, "errors": 0, "tried": [],
+                "seconds": 0.0}  # fmt: skip
+    return None
+
+
 def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, settings: LabelSettings = LabelSettings(),
                  workers: int = 1, backends: Backends = Backends(), command: str | None = None,
                  progress: bool = True, start_method: str = "spawn") -> dict[str, Any]:  # fmt: skip
@@ -155,6 +174,9 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     labels: dict[str, Any] = dict(data.get("scenes") or {})
     done = read_labels(out, specs) or {}
     todo = [s for s in specs if s.name not in done]
+    records = read_records(out)  # runs that already returned a feasible grasp label their scene for free
+    from_runs = [lab for lab in (witness_from_runs(s, records) for s in todo) if lab is not None]
+    todo = [s for s in todo if s.name not in {lab["scene"] for lab in from_runs}]
     commands = list(data.get("commands") or [])
     if command and todo:
         commands.append(command)
@@ -163,7 +185,8 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
 
     def save(lab: dict[str, Any]) -> None:
         labels[lab["scene"]] = lab
-        secs.append(float(lab.get("seconds") or 0.0))
+        if lab.get("plans"):
+            secs.append(float(lab.get("seconds") or 0.0))
         doc = {"commands": commands, "robot": robot, "settings": {**asdict(settings), "seeds": list(settings.seeds),
                "planners": list(settings.planners)}, "scenes": labels}  # fmt: skip
         if any(lab.get("settings") not in (None, doc["settings"]) for lab in labels.values()):
@@ -172,6 +195,8 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
         tmp.write_text(json.dumps(doc, indent=1, default=_json_default, allow_nan=False) + "\n")
         os.replace(tmp, path)
 
+    for lab in from_runs:
+        save(lab)
     bar = None
     if progress and todo:
         from tqdm import tqdm
