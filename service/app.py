@@ -141,6 +141,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 resp = op.get("responses", {})
                 if "422" in resp:  # FastAPI's default HTTPValidationError: ours is a problem object
                     resp["422"] = problem
+                if "requestBody" in op:  # any body may fail to parse (bad JSON, broken multipart): a 400 problem
+                    resp.setdefault("400", {**problem, "description": "Bad request (the body does not parse)"})
                 for code, r in resp.items():  # problem bodies only as problem+json
                     if code != "200" and code.startswith(("4", "5")):
                         r.get("content", {}).pop("application/json", None)
