@@ -30,7 +30,7 @@ from reachgrasp.evaluation.scenes import SceneEntry
 __all__ = ["LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "label_scene", "label_scenes", "read_labels"]
 
 LABELS_FILE = "feasibility.json"
-LABEL_PLANNERS = ("sa-ours", "reachgrasp", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp")
+LABEL_PLANNERS = ("sa-ours", "reachgrasp", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp", "reachgrasp-embedded")
 """Search order: the fastest planner first, then the one that verifies and returns force-closure grasps first."""
 assert set(LABEL_PLANNERS) == set(PLANNERS)
 

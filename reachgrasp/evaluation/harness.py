@@ -63,9 +63,9 @@ __all__ = [
     "RUNS_FILE",
 ]
 
-PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp")
+PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp", "reachgrasp-embedded")
 DEFAULT_PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded")
-EMBED_MODES = {"sa-ours-embedded": "paper", "sa-ours-hand": "hand", "sa-ours-arm": "arm"}
+EMBED_MODES = {"sa-ours-embedded": "paper", "sa-ours-hand": "hand", "sa-ours-arm": "arm", "reachgrasp-embedded": "paper"}
 """Planner name -> :func:`reachgrasp.reachability.sdf.embed_obstacles` mode."""
 RUNS_FILE = "runs.jsonl"
 RECORD_VERSION = 1
@@ -73,8 +73,11 @@ RECORD_VERSION = 1
 
 def base_planner(planner: str) -> str:
     """The core planner a matrix planner runs: ``sa-cp``, ``sa-ours`` (also the embedded variants) or
-    ``reachgrasp`` (SA-Ours + closing and IK verification of every returned grasp, the shipped SDF)."""
-    return planner if planner in ("sa-cp", "reachgrasp") else "sa-ours"
+    ``reachgrasp`` (SA-Ours + closing and IK verification of every returned grasp; ``reachgrasp`` on the shipped
+    SDF, ``reachgrasp-embedded`` on the paper's embedding with its fallback)."""
+    if planner.startswith("reachgrasp"):
+        return "reachgrasp"
+    return planner if planner == "sa-cp" else "sa-ours"
 
 
 @dataclass(frozen=True)

@@ -84,10 +84,11 @@ PLANNER_LABELS = {
     "sa-ours-hand": "SA-Ours embedded (hand-aware)",
     "sa-ours-arm": "SA-Ours embedded (arm-aware)",
     "reachgrasp": "reachgrasp (IK-verified)",
+    "reachgrasp-embedded": "reachgrasp embedded (IK-verified, paper + fallback)",
 }
 PLANNER_COLOURS = {"sa-cp": "tab:red", "sa-ours": "tab:blue", "sa-ours-embedded": "tab:green",
-                   "sa-ours-hand": "tab:purple", "sa-ours-arm": "tab:orange", "reachgrasp": "black"}  # fmt: skip
-PLANNER_ORDER = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp")
+                   "sa-ours-hand": "tab:purple", "sa-ours-arm": "tab:orange", "reachgrasp": "black", "reachgrasp-embedded": "tab:gray"}  # fmt: skip
+PLANNER_ORDER = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp", "reachgrasp-embedded")
 CROWDED = (("sa-ours", 10000), ("sa-ours-embedded", 10000), ("sa-cp", 10000), ("sa-cp", 40000))
 """Rows of the crowded-scene table; an SA-Ours row is shown beside the paper's SA-Ours figure."""
 CSV_FIELDS = (
