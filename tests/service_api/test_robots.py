@@ -200,7 +200,7 @@ class Stack:
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
     if "redis" not in BACKENDS:
-        pytest.skip("no Redis backend")
+        pytest.skip("the Redis backend needs the redis-server executable (apt-get install redis-server; .ci/run installs it) and the test extra's dramatiq and redis")
     s = Stack(tmp_path_factory.mktemp("robot-stack"))
     yield s
     s.stop()
