@@ -120,3 +120,26 @@ def test_large_concave_target_without_collision_mesh_gets_convex_pieces():
     assert len(obj.mesh.faces) > AUTO_DECOMPOSE_FACES and obj.collision_mesh is None
     geoms = obj.collision_geometries
     assert 1 < len(geoms) <= 16 and all(isinstance(g, coal.ConvexBase) for g in geoms)
+
+
+def test_convex_decomposition_is_cached_on_disk(tmp_path, monkeypatch):
+    """The pieces are computed once and read back identical by another process's object (here: a new object);
+    a damaged cache file is recomputed, not trusted."""
+    from reachgrasp.grasping import objects as O
+
+    monkeypatch.setenv("REACHGRASP_CACHE", str(tmp_path))
+    mesh = O.GraspObject.from_file(Path(__file__).resolve().parents[1] / "objects" / "025_mug" / "mesh.obj").mesh
+    first = O.cached_decomposition_pieces(mesh)
+    files = list((tmp_path / "vhacd").glob("*.npz"))
+    assert first and len(files) == 1
+
+    def boom(*a, **k):
+        raise AssertionError("recomputed although cached")
+
+    monkeypatch.setattr(O, "_decomposition_pieces", boom)
+    again = O.cached_decomposition_pieces(mesh)
+    assert len(again) == len(first)
+    assert all(np.array_equal(v0, v1) and np.array_equal(f0, f1) for (v0, f0), (v1, f1) in zip(first, again))
+    files[0].write_bytes(b"not an npz")
+    monkeypatch.setattr(O, "_decomposition_pieces", lambda m: first)
+    assert len(O.cached_decomposition_pieces(mesh)) == len(first)

@@ -42,7 +42,7 @@ TIME_LIMIT_GRACE_S = 30.0
 CALL_TIME_LIMIT_S = 300.0
 ASSEMBLY_TIME_LIMIT_S = 3600.0
 
-IDLE_POLL_MS = 50
+IDLE_POLL_MS = 20
 """Longest sleep of an idle consumer between fetches (Dramatiq's ``worker_timeout``, default 1 s, would add up to
 a second of queue wait to every job); ``dramatiq_worker_timeout`` overrides it."""
 

@@ -10,6 +10,7 @@ PREFIX = "rg:"
 JOBS = PREFIX + "jobs"  # sorted set of job ids (all scores 0: ordered by id = by creation time)
 EVENTS = PREFIX + "events"  # stream of finished jobs (status, timings), read by every API for its metrics
 STATS = PREFIX + "stats"  # hash of counters: sdf_builds, sdf_hits, sdf_misses, sdf_corrupt, sdf_takeovers
+RECENT_MESHES = PREFIX + "meshes:recent"  # sorted set mesh id -> time prepared: every idle worker loads the newest
 
 
 def job(job_id: str) -> str:

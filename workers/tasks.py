@@ -14,8 +14,9 @@ import logging
 import os
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import redis as redis_lib
 
@@ -80,7 +81,9 @@ def _job_resources() -> Any:
 
         def sdf(self, key: str, build: Callable[[], Any]) -> Any:
             f = self.job_fields.get(key)
-            return f if f is not None else build()
+            if f is None:  # kept for this job only (a fallback decision and the scene share one field)
+                f = self.job_fields[key] = build()
+            return f
 
     return JobResources()
 
@@ -100,6 +103,7 @@ def boot(settings: WorkerSettings, broker: Any) -> None:
     _STATE["info"].update(warm=True, robots=list(settings.warmup_robots), warmup_s=time.perf_counter() - t)
     log.info("worker %s warm in %.1f s", settings.worker_id, time.perf_counter() - t)
     _report()
+    threading.Thread(target=_warm_meshes_forever, name="mesh-warmer", daemon=True).start()
 
 
 def _report() -> None:
@@ -118,6 +122,16 @@ def _beat_forever(broker: Any) -> None:
         except Exception as e:  # noqa: BLE001 - Redis away: keep trying; the broker requeues if we stay silent
             log.debug("heartbeat failed: %r", e)
         time.sleep(every)
+
+
+@contextmanager
+def _busy(what: str) -> Iterator[None]:
+    """Mark the process busy (``info["job"]``: the heartbeat reports it; the mesh warmer waits) while it runs."""
+    _STATE["info"].update(job=what)
+    try:
+        yield
+    finally:
+        _STATE["info"].update(job=None)
 
 
 # -- problems -----------------------------------------------------------------------------------------------------
@@ -160,9 +174,14 @@ def _mesh_source(mesh_id: str) -> Any:
     return load_mesh(raw, meta["format"], float(meta["scale"]))
 
 
+def _object_key(mesh_id: str) -> tuple[str, str]:
+    return ("service-object", mesh_id)
+
+
 def _prepared_object(mesh_id: str) -> Any:
-    """The GraspObject of a stored mesh with its distance field (process memory; the field itself is in the
-    core's disk cache on the data volume, built once per mesh id); marks the mesh prepared."""
+    """The GraspObject of a stored mesh with its distance field and collision geometry (process memory; both are
+    in the core's disk cache on the data volume, built once per mesh id); marks the mesh prepared and announces it
+    (:data:`keys.RECENT_MESHES`) so that every idle worker loads it before a plan needs it."""
     import trimesh
 
     from reachgrasp.grasping.objects import GraspObject
@@ -173,10 +192,51 @@ def _prepared_object(mesh_id: str) -> Any:
                else GraspObject.from_bytes(src[0], src[1], name=mesh_id[:12]))
         t = time.perf_counter()
         obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the field
+        obj.collision_geometries  # noqa: B018 - a scan's convex decomposition (disk-cached too)
         _STATE["data"].mark_prepared(mesh_id, time.perf_counter() - t)
+        try:
+            with _STATE["redis"].pipeline(transaction=True) as p:
+                p.zadd(keys.RECENT_MESHES, {mesh_id: time.time()})
+                p.zremrangebyrank(keys.RECENT_MESHES, 0, -(WARM_MESHES + 1))
+                p.execute()
+        except redis_lib.RedisError as e:  # advisory: the other workers then load it on first use
+            log.debug("mesh %s not announced: %r", mesh_id, e)
         return obj
 
-    return _resources().object(("service-object", mesh_id), build)
+    return _resources().object(_object_key(mesh_id), build)
+
+
+WARM_MESHES = 16
+"""The most recently prepared meshes every worker keeps loaded (within the process's object cache)."""
+WARM_POLL_S = 0.25
+
+
+def warm_meshes(limit: int = WARM_MESHES) -> list[str]:
+    """Load the most recently prepared meshes this process does not hold yet, while it runs no job (a job that
+    needs one meanwhile waits for that load instead of repeating it); returns the mesh ids loaded."""
+    res, data = _resources(), _STATE["data"]
+    loaded = []
+    for raw in _STATE["redis"].zrevrange(keys.RECENT_MESHES, 0, limit - 1):
+        mesh_id = raw.decode() if isinstance(raw, bytes) else str(raw)
+        if _STATE["info"].get("job") is not None:
+            break
+        if _object_key(mesh_id) in res.objects or data.mesh_meta(mesh_id) is None:
+            continue
+        _prepared_object(mesh_id)
+        loaded.append(mesh_id)
+    return loaded
+
+
+def _warm_meshes_forever() -> None:
+    while True:
+        time.sleep(WARM_POLL_S)
+        if _STATE["info"].get("job") is not None:
+            continue
+        try:
+            for mesh_id in warm_meshes():
+                log.info("worker %s loaded mesh %s", _STATE["settings"].worker_id, mesh_id[:12])
+        except Exception as e:  # noqa: BLE001 - Redis away or a mesh that fails to load: a job reports it
+            log.debug("mesh warming: %r", e)
 
 
 def prepare_mesh(mesh_id: str) -> dict[str, Any]:
@@ -184,7 +244,8 @@ def prepare_mesh(mesh_id: str) -> dict[str, Any]:
     st = state()
     t = time.perf_counter()
     try:
-        _prepared_object(mesh_id)
+        with _busy(f"mesh:{mesh_id}"):
+            _prepared_object(mesh_id)
         return {"seconds": time.perf_counter() - t, "error": None}
     except Exception as e:  # noqa: BLE001
         return {"seconds": time.perf_counter() - t, "error": _internal(e)}
@@ -209,7 +270,18 @@ def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
     """The Scene of a spec with its field from the Redis cache (built once across workers on a miss); timings."""
     import reachgrasp
 
-    res, cache = _resources(), _STATE["cache"]
+    res = _resources()
+    res.job_fields.clear()
+    try:
+        return _scene_of(spec, res)
+    finally:
+        res.job_fields.clear()  # the scene holds its field; nothing of this job stays in the process
+
+
+def _scene_of(spec: Any, res: Any) -> tuple[Any, dict[str, Any]]:
+    import reachgrasp
+
+    cache = _STATE["cache"]
     timings: dict[str, Any] = {}
     t = time.perf_counter()
     resolve = _resolver(spec)
@@ -230,10 +302,7 @@ def _scene(spec: Any) -> tuple[Any, dict[str, Any]]:
         scene = built.get("scene")
         if scene is None:
             res.job_fields[key] = field
-            try:
-                scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
-            finally:
-                res.job_fields.pop(key, None)
+            scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
     else:
         hit = True if spec.sdf is not None else None  # the robot's base field, loaded at warm-up
         scene = reachgrasp.Scene.from_spec(spec, meshes=resolve, resources=res)
@@ -248,7 +317,8 @@ def build_scene_sdf(spec_json: dict[str, Any]) -> dict[str, Any]:
     state()
     t = time.perf_counter()
     try:
-        _, timings = _scene(SceneSpec.model_validate(spec_json))
+        with _busy("scene-sdf"):
+            _, timings = _scene(SceneSpec.model_validate(spec_json))
         return {"hit": timings["sdf_cache_hit"], "seconds": time.perf_counter() - t, "error": None}
     except Exception as e:  # noqa: BLE001
         return {"hit": None, "seconds": time.perf_counter() - t, "error": _internal(e)}
@@ -434,7 +504,8 @@ def run_call(call_id: str, fn: str, args: list[Any]) -> None:
 
     st = state()
     try:
-        out = CALLS[fn](*args)
+        with _busy(f"call:{fn}"):
+            out = CALLS[fn](*args)
     except reachgrasp.ReachgraspError as e:
         out = {"error": _core_problem(e)}
     except Exception as e:  # noqa: BLE001

@@ -827,20 +827,73 @@ def _split_components(mesh: Any) -> list[Any]:
     return out
 
 
-def _decomposition_hulls(mesh: Any) -> tuple[Any, ...]:
-    """Convex pieces of a mesh by V-HACD (``vhacdx``) as coal convex hulls; () when vhacdx is missing or fails."""
+_VHACD_VERSION = "1"
+
+
+def _decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
+    """V-HACD (``vhacdx``) pieces of a mesh as [(vertices (n, 3) float, faces (m, 3) int)]; [] when vhacdx is
+    missing or fails."""
     import trimesh
 
     try:
         parts = trimesh.decomposition.convex_decomposition(mesh, maxConvexHulls=AUTO_DECOMPOSE_HULLS)
     except Exception:  # noqa: BLE001 - the exact BVH stays the (slower) fallback
-        return ()
+        return []
     out = []
     for part in parts if isinstance(parts, list) else [parts]:
         piece = trimesh.Trimesh(part["vertices"], part["faces"]) if isinstance(part, dict) else part
-        if len(piece.vertices) < 4 or np.linalg.matrix_rank(piece.vertices - piece.vertices.mean(0), tol=1e-9) < 3:
+        out.append((np.asarray(piece.vertices, dtype=np.float64), np.asarray(piece.faces, dtype=np.int64)))
+    return out
+
+
+def cached_decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
+    """:func:`_decomposition_pieces` with an on-disk cache (npz) under :func:`reachgrasp.data.cache_dir`
+    ``/vhacd``, keyed by the mesh and the decomposition's parameters: V-HACD takes seconds for a scan, and every
+    process (every worker of a service) then uses the same pieces. Set REACHGRASP_CACHE="" to disable."""
+    import hashlib
+    import os
+
+    from reachgrasp.data import cache_dir
+
+    root = cache_dir()
+    if root is None:
+        return _decomposition_pieces(mesh)
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(f"{AUTO_DECOMPOSE_HULLS}/{_VHACD_VERSION}".encode())
+    path = Path(root) / "vhacd" / f"{h.hexdigest()[:24]}.npz"
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                n = int(z["n"])
+                return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int64)) for i in range(n)]
+        except (OSError, KeyError, ValueError):
+            pass  # corrupt cache entry: recompute
+    pieces = _decomposition_pieces(mesh)
+    if not pieces:
+        return pieces  # a failure is not cached (vhacdx may be installed later)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        arrays = {f"v{i}": v for i, (v, _) in enumerate(pieces)} | {f"f{i}": f for i, (_, f) in enumerate(pieces)}
+        np.savez(tmp, n=len(pieces), **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # read-only cache: recomputed next time
+    return pieces
+
+
+def _decomposition_hulls(mesh: Any) -> tuple[Any, ...]:
+    """Convex pieces of a mesh by V-HACD (:func:`cached_decomposition_pieces`) as coal convex hulls; () when
+    vhacdx is missing or fails."""
+    import trimesh
+
+    out = []
+    for v, f in cached_decomposition_pieces(mesh):
+        if len(v) < 4 or np.linalg.matrix_rank(v - v.mean(0), tol=1e-9) < 3:
             continue
-        b = _coal_bvh(piece)
+        b = _coal_bvh(trimesh.Trimesh(v, f, process=False))
         b.buildConvexHull(True, "Qt")
         out.append(b.convex)
     return tuple(out)

@@ -46,8 +46,8 @@ class JobBackend(Protocol):
         """Queue the build of a stored robot's reachability space in ``n_chunks`` chunks of ``chunk_size`` poses
         (finished chunks in the data directory's chunk cache are reused); returns the ``robot`` job."""
 
-    def get(self, job_id: str) -> Job | None:
-        """The job's record with its current progress (and its result once succeeded), or None."""
+    def get(self, job_id: str, with_result: bool = True) -> Job | None:
+        """The job's record with its current progress (and, ``with_result``, its result once succeeded), or None."""
 
     def list(self, cursor: str | None, limit: int, status: str | None = None) -> tuple[list[Job], str | None]:
         """Jobs newest first, after ``cursor`` (a job id); returns the page and the next cursor."""

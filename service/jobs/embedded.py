@@ -247,13 +247,13 @@ class EmbeddedBackend:
                     pass
         return j
 
-    def get(self, job_id: str) -> Job | None:
+    def get(self, job_id: str, with_result: bool = True) -> Job | None:
         with self._lock:
             job = self._jobs.get(job_id)
             if job is None:
                 return None
             j = self._live(job)
-        if j.status == "succeeded":
+        if with_result and j.status == "succeeded":
             r = self.storage.result(j.id)
             j.result = PlanResult.model_validate(r) if r is not None else None
         return j

@@ -151,12 +151,12 @@ class RedisJobBackend:
         rec = self._guard(lambda: self.client.build_robot(new_job_id(), robot, chunk_size, n_chunks, time.time()))
         return self._job(rec)
 
-    def get(self, job_id: str) -> Job | None:
+    def get(self, job_id: str, with_result: bool = True) -> Job | None:
         rec = self._guard(lambda: self.client.get(job_id))
         if rec is None:
             return None
         job = self._job(rec)
-        if job.status == "succeeded":
+        if with_result and job.status == "succeeded":
             r = self.storage.result(job.id)
             job.result = PlanResult.model_validate(r) if r is not None else None
         return job

@@ -97,6 +97,7 @@ def _prepared_object(mesh_id: str) -> Any:
                else GraspObject.from_bytes(src[0], src[1], name=mesh_id[:12]))
         t = time.perf_counter()
         obj.distance_field  # noqa: B018 - builds (or loads from the core's disk cache) the ~5 s field
+        obj.collision_geometries  # noqa: B018 - a scan's convex decomposition (disk-cached too)
         marker = st.object_field_path(mesh_id)
         if not marker.is_file():
             atomic_write(marker, json.dumps({"seconds": time.perf_counter() - t}).encode())

@@ -21,7 +21,7 @@ router = APIRouter(prefix="/v1", tags=["plans"])
 
 _LINKS = {name: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
           for name, op in (("GetJob", "getJob"), ("CancelJob", "cancelJob"), ("StreamJobEvents", "streamJobEvents"))}
-EVENT_POLL_S = 0.05
+EVENT_POLL_S = 0.02
 HEARTBEAT_S = 15.0
 
 
@@ -149,7 +149,7 @@ async def job_events(job_id: str, request: Request, state: AppState = Depends(ge
         last: tuple[Any, ...] | None = None
         quiet = 0.0
         while True:
-            job = await run_in_threadpool(state.backend.get, job_id)
+            job = await run_in_threadpool(state.backend.get, job_id, False)  # events carry no result
             if job is None:
                 return
             key = (job.status, job.progress.phase, round(job.progress.fraction, 3))

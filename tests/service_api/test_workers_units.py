@@ -203,3 +203,37 @@ def test_import_edges():
     bad = [str(p) for p in core
            if any(m.startswith(("reachgrasp.cli", "reachgrasp.evaluation")) for m in imported(p))]
     assert not bad
+
+
+def test_idle_workers_load_recently_prepared_meshes(rds, tmp_path, monkeypatch):
+    """A mesh prepared by one worker is announced; another worker's warmer loads it while idle (not while it
+    runs a job), once."""
+    import hashlib
+    import json
+
+    import trimesh
+
+    from workers import keys, tasks
+    from workers.settings import WorkerSettings
+
+    monkeypatch.setenv("REACHGRASP_CACHE", str(tmp_path / "core"))
+    data = tmp_path / "data"
+    (data / "meshes").mkdir(parents=True)
+    raw = trimesh.creation.box((0.05, 0.06, 0.1)).export(file_type="obj").encode()
+    mesh_id = hashlib.sha256(raw).hexdigest()
+    (data / "meshes" / f"{mesh_id}.obj").write_bytes(raw)
+    (data / "meshes" / f"{mesh_id}.json").write_text(json.dumps({"mesh_id": mesh_id, "format": "obj"}))
+    url = f"redis://127.0.0.1:{rds.connection_pool.connection_kwargs['port']}/0"
+    monkeypatch.setattr(tasks, "_STATE", {})
+    tasks._open(WorkerSettings(redis_url=url, data_dir=data))
+    assert tasks.prepare_mesh(mesh_id)["error"] is None  # the first worker
+    assert rds.zscore(keys.RECENT_MESHES, mesh_id) is not None
+    assert (data / "cache" / "objects" / f"{mesh_id}.json").is_file()
+
+    tasks._STATE["resources"] = None  # another worker process: nothing loaded
+    tasks._STATE["info"]["job"] = "busy"
+    assert tasks.warm_meshes() == []  # a job is running: no loading beside it
+    tasks._STATE["info"]["job"] = None
+    assert tasks.warm_meshes() == [mesh_id]
+    assert ("service-object", mesh_id) in tasks._resources().objects
+    assert tasks.warm_meshes() == []  # held already
