@@ -370,6 +370,12 @@ class PlanRequest(BaseModel):
     pregrasp_distance: float = Field(default=0.10, ge=0, le=1.0, allow_inf_nan=False, description="palm backed off along the approach (m)")
     timeout_s: float | None = Field(default=None, gt=0, le=86400, allow_inf_nan=False, description="time limit enforced by the job runner (s)")
     extra_rounds: int = Field(default=2, ge=0, le=20, description="reachgrasp: further annealing chains when too few verified grasps hold")
+    order: Literal["contacts", "search"] = Field(
+        default="contacts", description="reachgrasp: order of the returned grasps: 'contacts' (most real contacts of the "
+        "closed hand first, ties in search order; chosen on the tuning scenes for lift success) or 'search' (the "
+        "SA-Ours order: SDF-reachable first, then energy)")
+    rescue_rounds: int = Field(default=8, ge=0, le=50, description="reachgrasp: after those, further chains only while no "
+                               "verified grasp holds (bounded by timeout_s where the service runs it)")
     require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
                                         "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
                                         "false: fill the list with IK-verified grasps without it")

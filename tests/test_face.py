@@ -204,6 +204,24 @@ def test_reachgrasp_planner_returns_only_ik_verified_grasps():
     assert (held.shortfall_reason is not None) == (held.n_returned < 4)
 
 
+def test_reachgrasp_searches_on_only_while_no_grasp_holds(monkeypatch):
+    """Rescue rounds run only when the normal rounds gave no verified grasp that holds, and stop at the first."""
+    from reachgrasp.grasping import verify
+
+    scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
+    found = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=6)
+    k = len(found.stats)
+    assert found.n_returned == 1 and k < 7  # the rounds stop at the first round that found one
+    more = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=9)
+    assert len(more.stats) == k and [g.model_dump() for g in more.grasps] == [g.model_dump() for g in found.grasps]
+    if k > 1:  # the first round alone found none
+        assert rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=0).n_returned == 0
+
+    monkeypatch.setattr(verify.GraspVerifier, "verify_pose", lambda self, T, dofs: verify.GraspIK(False, None, "no_ik"))
+    none = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3)
+    assert none.n_returned == 0 and len(none.stats) == 1 + 1 + 3 and none.shortfall_reason
+
+
 def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_so():
     from reachgrasp.evaluation.scenes import load_scene_file
 

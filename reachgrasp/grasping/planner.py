@@ -140,10 +140,12 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     collision-free IK in the scene (:mod:`reachgrasp.grasping.verify`); only verified grasps are returned.
 
     Candidates are taken in SA-Ours order (SDF-reachable first, then energy). Verified grasps with force closure
-    are collected until ``n_grasps``; with ``request.require_force_closure`` off, verified ones without force
+    are collected until ``n_grasps`` and returned with the most real contacts first (``request.order``); with ``request.require_force_closure`` off, verified ones without force
     closure fill the list when too few hold.
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
-    derived from ``request.seed``) supply more candidates; deterministic for a given seed."""
+    derived from ``request.seed``) supply more candidates; when none of them gave a verified grasp that holds, up
+    to ``request.rescue_rounds`` more run until one does (a hard scene gets more search, a found grasp stops it).
+    Deterministic for a given seed."""
     from reachgrasp.grasping.verify import GraspVerifier
 
     n = int(request.n_grasps)
@@ -161,8 +163,12 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     st = _VerifiedStats()
     stats: list[dict[str, Any]] = []
     rounds = 1 + int(request.extra_rounds)
-    seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds)
-    for r in range(rounds):
+    rescue = int(request.rescue_rounds)
+    # spawn(k)[:m] == spawn(m): the first rounds' seeds do not depend on how many rescue rounds may follow
+    seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds + rescue)
+    for r in range(rounds + rescue):
+        if r >= rounds and good:
+            break
         res, _ = run_chain(scene, energy, int(request.steps), seeds[r], request.n_candidates, params, progress=progress)
         stats.append(res.stats.to_dict())
         st.rounds += 1
@@ -201,6 +207,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             break
     if on_progress is not None:
         on_progress("closing", 1.0)
+    if request.order == "contacts":  # stable: ties keep the search order
+        good.sort(key=lambda g: -g.n_contacts)
+        fill.sort(key=lambda g: -g.n_contacts)
     return good + fill[: min(fill_cap, n - len(good))], st, stats
 
 

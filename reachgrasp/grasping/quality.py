@@ -562,12 +562,32 @@ class GWSQuality:
         return self.epsilon > 0.0
 
 
+def separated_from_origin(wrenches: ArrayLike, rel_tol: float = 1e-9) -> bool:
+    """Whether a cheap direction separates the origin from (M, d) wrenches: every wrench has a positive component
+    (beyond ``rel_tol`` x the largest norm) along one of the +-axes or the wrenches' mean direction. True proves
+    the origin outside their hull (no convex combination can cancel a component that is positive for all)."""
+    w = np.asarray(wrenches, dtype=np.float64)
+    scale = float(np.abs(w).max()) if w.size else 0.0
+    if scale == 0.0:
+        return False
+    tol = rel_tol * scale
+    lo, hi = w.min(axis=0), w.max(axis=0)
+    if bool(np.any(lo > tol)) or bool(np.any(hi < -tol)):
+        return True
+    u = (w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-300)).mean(axis=0)
+    n = float(np.linalg.norm(u))
+    return n > 0.0 and float((w @ (u / n)).min()) > tol
+
+
 def origin_in_hull(wrenches: ArrayLike) -> bool:
-    """Whether the origin lies in the closed convex hull of (M, d) wrenches: one small LP (HiGHS, ~2 ms for
-    M = 128, d = 6) instead of the hull (~15-40 ms). False proves "no force closure"; True leaves it open."""
+    """Whether the origin lies in the closed convex hull of (M, d) wrenches: a separating direction when a cheap
+    one exists (:func:`separated_from_origin`), else one small LP (HiGHS, ~2 ms for M = 128, d = 6) instead of the
+    hull (~15-40 ms). False proves "no force closure"; True leaves it open."""
     from scipy.optimize import linprog
 
     w = np.asarray(wrenches, dtype=np.float64)
+    if separated_from_origin(w):
+        return False
     m = len(w)
     A = np.vstack([w.T, np.ones((1, m))])
     b = np.r_[np.zeros(w.shape[1]), 1.0]
