@@ -143,3 +143,14 @@ def test_convex_decomposition_is_cached_on_disk(tmp_path, monkeypatch):
     files[0].write_bytes(b"not an npz")
     monkeypatch.setattr(O, "_decomposition_pieces", lambda m: first)
     assert len(O.cached_decomposition_pieces(mesh)) == len(first)
+
+
+def test_convex_decomposition_runs_in_a_child_that_may_fail(monkeypatch):
+    """V-HACD runs in a child interpreter (it holds the GIL for seconds); a child that crashes or fails leaves the
+    caller with no pieces (the exact BVH then stands in), not a crash."""
+    import trimesh
+
+    from reachgrasp.grasping import objects as O
+
+    monkeypatch.setattr(O, "_VHACD_CHILD", "import os; os._exit(11)")
+    assert O._decomposition_pieces(trimesh.creation.annulus(0.02, 0.04, 0.05)) == []

@@ -11,11 +11,15 @@
 3. Others wait for the value (a hit for them) or for the lock to vanish; a lock whose holder died expires after
    ``lock_s`` and the next waiter takes over.
 
+With ``write_behind`` the builder returns its field at once and encodes and writes it from a thread (holding and
+extending the lock until written, so waiters still get this build): a plan starts without waiting for the write.
+
 Counters in ``rg:stats``: ``sdf_builds``, ``sdf_hits``, ``sdf_misses``, ``sdf_corrupt``, ``sdf_waits``.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Any, Callable
@@ -47,6 +51,7 @@ return 0
 """
 
 POLL_S = 0.05
+log = logging.getLogger("workers")
 
 
 class SDFCache:
@@ -58,8 +63,10 @@ class SDFCache:
         lock_s: build lock timeout (s).
     """
 
-    def __init__(self, redis: Any, ttl_s: float = 7 * 86400.0, lock_s: float = 60.0) -> None:
+    def __init__(self, redis: Any, ttl_s: float = 7 * 86400.0, lock_s: float = 60.0, write_behind: bool = False) -> None:
         self.r = redis
+        self.write_behind = write_behind
+        self._writers: list[threading.Thread] = []
         self.ttl_ms = int(ttl_s * 1000)
         self.lock_ms = max(100, int(lock_s * 1000))
         self._put = redis.register_script(_PUT)
@@ -138,10 +145,33 @@ class SDFCache:
             stop.set()
             self._release(keys=[keys.sdf_lock(key)], args=[token])
             raise
-        finally:
-            stop.set()
-        self._put(keys=[keys.sdf_lock(key), keys.sdf(key)], args=[token, encode(sdf), self.ttl_ms])
+        if not self.write_behind:
+            try:
+                self._write(key, token, sdf)
+            finally:
+                stop.set()
+            return sdf, False
+
+        def write() -> None:
+            try:
+                self._write(key, token, sdf)
+            except Exception as e:  # noqa: BLE001 - the lock then expires and the next miss builds it again
+                log.warning("writing the field %s to the cache failed: %r", key[:12], e)
+            finally:
+                stop.set()
+
+        t = threading.Thread(target=write, daemon=True, name="sdf-write")
+        t.start()
+        self._writers = [w for w in self._writers if w.is_alive()] + [t]
         return sdf, False
+
+    def _write(self, key: str, token: str, sdf: Any) -> None:
+        self._put(keys=[keys.sdf_lock(key), keys.sdf(key)], args=[token, encode(sdf), self.ttl_ms])
+
+    def flush(self, timeout_s: float = 30.0) -> None:
+        """Wait for the fields being written behind (tests; a worker's jobs never need to)."""
+        for w in list(self._writers):
+            w.join(timeout_s)
 
     def _keep(self, key: str, token: str, stop: threading.Event) -> None:
         """Extend the lock every third of its timeout while the build runs (until it is no longer ours)."""

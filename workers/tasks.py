@@ -57,7 +57,7 @@ def _open(settings: WorkerSettings) -> None:
     # object distance fields: the core's disk cache, by default on the data volume so every host shares them
     os.environ.setdefault("REACHGRASP_CACHE", str(data.core_cache))
     _STATE.update(settings=settings, redis=r, data=data, store=JobStore(r, data),
-                  cache=SDFCache(r, settings.sdf_ttl_s, settings.sdf_lock_s),
+                  cache=SDFCache(r, settings.sdf_ttl_s, settings.sdf_lock_s, write_behind=True),
                   info={"id": settings.worker_id, "pid": os.getpid(), "host": settings.worker_id.rsplit(":", 1)[0],
                         "warm": False, "robots": [], "started_at": time.time(), "jobs": 0, "job": None})
 

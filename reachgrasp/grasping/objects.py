@@ -830,20 +830,50 @@ def _split_components(mesh: Any) -> list[Any]:
 _VHACD_VERSION = "1"
 
 
+VHACD_TIMEOUT_S = 600.0
+"""Longest a convex decomposition may run (its child process is then killed and the exact BVH is used)."""
+
+_VHACD_CHILD = """
+import sys
+import numpy as np
+import trimesh
+d = sys.argv[1]
+z = np.load(d + "/mesh.npz")
+mesh = trimesh.Trimesh(z["v"], z["f"], process=False)
+parts = trimesh.decomposition.convex_decomposition(mesh, maxConvexHulls=int(z["n"]))
+out = {}
+for i, part in enumerate(parts if isinstance(parts, list) else [parts]):
+    piece = trimesh.Trimesh(part["vertices"], part["faces"]) if isinstance(part, dict) else part
+    out[f"v{i}"] = np.asarray(piece.vertices, dtype=np.float64)
+    out[f"f{i}"] = np.asarray(piece.faces, dtype=np.int64)
+np.savez(d + "/pieces.npz", n=len(out) // 2, **out)
+"""
+
+
 def _decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
     """V-HACD (``vhacdx``) pieces of a mesh as [(vertices (n, 3) float, faces (m, 3) int)]; [] when vhacdx is
-    missing or fails."""
-    import trimesh
+    missing, fails or times out.
 
-    try:
-        parts = trimesh.decomposition.convex_decomposition(mesh, maxConvexHulls=AUTO_DECOMPOSE_HULLS)
-    except Exception:  # noqa: BLE001 - the exact BVH stays the (slower) fallback
-        return []
-    out = []
-    for part in parts if isinstance(parts, list) else [parts]:
-        piece = trimesh.Trimesh(part["vertices"], part["faces"]) if isinstance(part, dict) else part
-        out.append((np.asarray(piece.vertices, dtype=np.float64), np.asarray(piece.faces, dtype=np.int64)))
-    return out
+    Runs in a child interpreter: V-HACD holds the GIL for seconds (a worker's heartbeat thread would stall and its
+    job be given away as dead), and a hostile mesh that crashes it then costs that child, not the process."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="reachgrasp-vhacd-") as d:
+        np.savez(Path(d) / "mesh.npz", v=np.asarray(mesh.vertices, dtype=np.float64),
+                 f=np.asarray(mesh.faces, dtype=np.int64), n=AUTO_DECOMPOSE_HULLS)  # fmt: skip
+        try:
+            r = subprocess.run([sys.executable, "-c", _VHACD_CHILD, d], capture_output=True, timeout=VHACD_TIMEOUT_S)
+        except (OSError, subprocess.TimeoutExpired):
+            return []
+        if r.returncode != 0:
+            return []  # the exact BVH stays the (slower) fallback
+        try:
+            with np.load(Path(d) / "pieces.npz") as z:
+                return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int64)) for i in range(int(z["n"]))]
+        except (OSError, KeyError, ValueError):
+            return []
 
 
 def cached_decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:

@@ -237,3 +237,32 @@ def test_idle_workers_load_recently_prepared_meshes(rds, tmp_path, monkeypatch):
     assert tasks.warm_meshes() == [mesh_id]
     assert ("service-object", mesh_id) in tasks._resources().objects
     assert tasks.warm_meshes() == []  # held already
+
+
+def test_write_behind_returns_before_the_write_and_waiters_get_that_build(rds, field):
+    """With write_behind the builder has its field before it is in Redis; a concurrent request still waits for
+    this build (one build) and a later one hits."""
+    from workers import sdf_cache
+    from workers.sdf_cache import SDFCache
+
+    key, builds = _key(), []
+    gate = threading.Event()
+    real = sdf_cache.SDFCache._write
+
+    def slow_write(self, k, token, sdf):
+        gate.wait(10)
+        real(self, k, token, sdf)
+
+    writer = SDFCache(rds, ttl_s=60, lock_s=5, write_behind=True)
+    writer._write = slow_write.__get__(writer)  # type: ignore[method-assign]
+    sdf, hit = writer.get_or_build(key, lambda: builds.append(1) or field)
+    assert hit is False and sdf is field and not rds.exists(f"rg:sdf:{key}")  # returned before the write
+    out = []
+    waiter = threading.Thread(target=lambda: out.append(SDFCache(rds, ttl_s=60, lock_s=5).get_or_build(key, lambda: builds.append(2) or field)))
+    waiter.start()
+    time.sleep(0.3)
+    gate.set()
+    writer.flush()
+    waiter.join(10)
+    assert builds == [1] and out and out[0][1] is True
+    assert not rds.exists(f"rg:sdf-lock:{key}") and SDFCache(rds).get(key) is not None
