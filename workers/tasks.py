@@ -178,15 +178,42 @@ def _object_key(mesh_id: str) -> tuple[str, str]:
     return ("service-object", mesh_id)
 
 
-def _prepared_object(mesh_id: str) -> Any:
+PREPARATION_WAIT_S = 300.0
+"""Longest a job waits for another live worker's running preparation of its mesh before preparing it itself."""
+
+
+def _wait_for_preparation(mesh_id: str, limit_s: float = PREPARATION_WAIT_S) -> float:
+    """Wait while another live worker prepares ``mesh_id`` (its ``prepare_mesh`` marks ``rg:preparing:<id>``
+    ``running:<worker id>``), so that this process then loads the result from the shared cache instead of
+    computing it a second time; returns the seconds waited."""
+    r, data = _STATE["redis"], _STATE["data"]
+    t0 = time.monotonic()
+    marker = data.root / "cache" / "objects" / f"{mesh_id}.json"
+    while time.monotonic() - t0 < limit_s and not marker.is_file():
+        try:
+            v = r.get(keys.preparing(mesh_id))
+            holder = v.decode() if isinstance(v, bytes) else v
+            if not (holder and holder.startswith("running:")) or holder[8:] == _STATE["settings"].worker_id \
+                    or not r.exists(keys.worker(holder[8:])):
+                break
+        except redis_lib.RedisError:
+            break
+        time.sleep(0.1)
+    return time.monotonic() - t0
+
+
+def _prepared_object(mesh_id: str, wait: bool = True) -> Any:
     """The GraspObject of a stored mesh with its distance field and collision geometry (process memory; both are
     in the core's disk cache on the data volume, built once per mesh id); marks the mesh prepared and announces it
-    (:data:`keys.RECENT_MESHES`) so that every idle worker loads it before a plan needs it."""
+    (:data:`keys.RECENT_MESHES`) so that every idle worker loads it before a plan needs it. ``wait``: first wait
+    for another worker's running preparation of it (:func:`_wait_for_preparation`)."""
     import trimesh
 
     from reachgrasp.grasping.objects import GraspObject
 
     def build() -> Any:
+        if wait:
+            _wait_for_preparation(mesh_id)
         src = _mesh_source(mesh_id)
         obj = (GraspObject.from_trimesh(src, name=mesh_id[:12]) if isinstance(src, trimesh.Trimesh)
                else GraspObject.from_bytes(src[0], src[1], name=mesh_id[:12]))
@@ -245,7 +272,11 @@ def prepare_mesh(mesh_id: str) -> dict[str, Any]:
     t = time.perf_counter()
     try:
         with _busy(f"mesh:{mesh_id}"):
-            _prepared_object(mesh_id)
+            try:  # jobs that need this mesh meanwhile wait for it instead of preparing it a second time
+                st["redis"].set(keys.preparing(mesh_id), f"running:{st['settings'].worker_id}", ex=600)
+            except redis_lib.RedisError:
+                pass
+            _prepared_object(mesh_id, wait=False)
         return {"seconds": time.perf_counter() - t, "error": None}
     except Exception as e:  # noqa: BLE001
         return {"seconds": time.perf_counter() - t, "error": _internal(e)}

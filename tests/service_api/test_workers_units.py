@@ -266,3 +266,32 @@ def test_write_behind_returns_before_the_write_and_waiters_get_that_build(rds, f
     waiter.join(10)
     assert builds == [1] and out and out[0][1] is True
     assert not rds.exists(f"rg:sdf-lock:{key}") and SDFCache(rds).get(key) is not None
+
+
+def test_a_job_waits_for_another_workers_running_preparation(rds, tmp_path, monkeypatch):
+    """While a live worker prepares a mesh, a job needing it waits and then loads it instead of computing it too;
+    a preparation whose worker has no heartbeat is not waited for."""
+    from workers import keys, tasks
+    from workers.settings import WorkerSettings
+
+    data = tmp_path / "data"
+    monkeypatch.setattr(tasks, "_STATE", {})
+    url = f"redis://127.0.0.1:{rds.connection_pool.connection_kwargs['port']}/0"
+    tasks._open(WorkerSettings(redis_url=url, data_dir=data))
+    mesh_id = "ab" * 32
+    rds.set(keys.preparing(mesh_id), "running:otherhost:1", ex=60)
+    assert tasks._wait_for_preparation(mesh_id, limit_s=2) < 0.5  # that worker is not alive: no wait
+    rds.set(keys.worker("otherhost:1"), "{}", px=60_000)
+
+    def finish():
+        time.sleep(0.6)
+        m = data / "cache" / "objects" / f"{mesh_id}.json"
+        m.parent.mkdir(parents=True, exist_ok=True)
+        m.write_text("{}")
+        rds.delete(keys.preparing(mesh_id))
+
+    t = threading.Thread(target=finish)
+    t.start()
+    waited = tasks._wait_for_preparation(mesh_id, limit_s=10)
+    t.join()
+    assert 0.5 <= waited < 5
