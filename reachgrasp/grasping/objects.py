@@ -295,10 +295,20 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
 _SDF_VERSION = "5"
 
 
+def _mesh_cache_file(root: Any, sub: str, mesh: Any, params: str) -> Path:
+    """``<root>/<sub>/<key>.npz``, the key a sha256 of the mesh's vertices and faces and ``params``."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h.update(params.encode())
+    return Path(root) / sub / f"{h.hexdigest()[:24]}.npz"
+
+
 def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceField:
     """:func:`build_distance_field` with an on-disk cache (float32 npz) under :func:`reachgrasp.data.cache_dir`
     ``/sdf``; set REACHGRASP_CACHE="" to disable."""
-    import hashlib
     import os
 
     from reachgrasp.data import cache_dir
@@ -306,11 +316,7 @@ def cached_distance_field(mesh: Any, spacing: float, margin: float) -> DistanceF
     root = cache_dir()
     if root is None:
         return build_distance_field(mesh, spacing, margin)
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    h.update(f"{spacing:.9g}/{margin:.9g}/{_SDF_VERSION}".encode())
-    path = Path(root) / "sdf" / f"{h.hexdigest()[:24]}.npz"
+    path = _mesh_cache_file(root, "sdf", mesh, f"{spacing:.9g}/{margin:.9g}/{_SDF_VERSION}")
     if path.is_file():
         try:
             z = np.load(path)
@@ -880,7 +886,6 @@ def cached_decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
     """:func:`_decomposition_pieces` with an on-disk cache (npz) under :func:`reachgrasp.data.cache_dir`
     ``/vhacd``, keyed by the mesh and the decomposition's parameters: V-HACD takes seconds for a scan, and every
     process (every worker of a service) then uses the same pieces. Set REACHGRASP_CACHE="" to disable."""
-    import hashlib
     import os
 
     from reachgrasp.data import cache_dir
@@ -888,11 +893,7 @@ def cached_decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
     root = cache_dir()
     if root is None:
         return _decomposition_pieces(mesh)
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    h.update(f"{AUTO_DECOMPOSE_HULLS}/{_VHACD_VERSION}".encode())
-    path = Path(root) / "vhacd" / f"{h.hexdigest()[:24]}.npz"
+    path = _mesh_cache_file(root, "vhacd", mesh, f"{AUTO_DECOMPOSE_HULLS}/{_VHACD_VERSION}")
     if path.is_file():
         try:
             with np.load(path) as z:
