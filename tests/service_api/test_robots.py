@@ -77,7 +77,7 @@ def _oversized(d: Path) -> bytes:
     # unpacked limit (16 MiB in the tests)
     big = np.random.default_rng(0).integers(0, 2, 17 << 20, dtype=np.uint8).tobytes()
     buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as t:
+    with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=1) as t:  # level 9 takes a minute on this data
         t.add(d, arcname=d.name)
         info = tarfile.TarInfo(f"{d.name}/meshes/huge.bin")
         info.size = len(big)
