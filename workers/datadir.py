@@ -65,10 +65,16 @@ class DataDir:
             return None
         return (self.root / "meshes" / f"{mesh_id}.{meta['format']}").read_bytes()
 
+    def _prepared_marker(self, mesh_id: str) -> Path:
+        assert HEX64.match(mesh_id)
+        return self.root / "cache" / "objects" / f"{mesh_id}.json"
+
+    def is_prepared(self, mesh_id: str) -> bool:
+        return self._prepared_marker(mesh_id).is_file()
+
     def mark_prepared(self, mesh_id: str, seconds: float) -> None:
         """The API reports a mesh ``prepared`` once ``cache/objects/<id>.json`` exists."""
-        assert HEX64.match(mesh_id)
-        p = self.root / "cache" / "objects" / f"{mesh_id}.json"
+        p = self._prepared_marker(mesh_id)
         if not p.is_file():
             atomic_write(p, json.dumps({"seconds": seconds}).encode())
 

@@ -188,8 +188,7 @@ def _wait_for_preparation(mesh_id: str, limit_s: float = PREPARATION_WAIT_S) -> 
     computing it a second time; returns the seconds waited."""
     r, data = _STATE["redis"], _STATE["data"]
     t0 = time.monotonic()
-    marker = data.root / "cache" / "objects" / f"{mesh_id}.json"
-    while time.monotonic() - t0 < limit_s and not marker.is_file():
+    while time.monotonic() - t0 < limit_s and not data.is_prepared(mesh_id):
         try:
             v = r.get(keys.preparing(mesh_id))
             holder = v.decode() if isinstance(v, bytes) else v

@@ -856,6 +856,12 @@ np.savez(d + "/pieces.npz", n=len(out) // 2, **out)
 """
 
 
+def _load_pieces(path: Path) -> list[tuple[F64, Any]]:
+    """Pieces from an npz of ``n`` and ``v<i>`` / ``f<i>`` arrays (the child's output and the cache's format)."""
+    with np.load(path) as z:
+        return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int64)) for i in range(int(z["n"]))]
+
+
 def _decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
     """V-HACD (``vhacdx``) pieces of a mesh as [(vertices (n, 3) float, faces (m, 3) int)]; [] when vhacdx is
     missing, fails or times out.
@@ -876,8 +882,7 @@ def _decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
         if r.returncode != 0:
             return []  # the exact BVH stays the (slower) fallback
         try:
-            with np.load(Path(d) / "pieces.npz") as z:
-                return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int64)) for i in range(int(z["n"]))]
+            return _load_pieces(Path(d) / "pieces.npz")
         except (OSError, KeyError, ValueError):
             return []
 
@@ -896,9 +901,7 @@ def cached_decomposition_pieces(mesh: Any) -> list[tuple[F64, Any]]:
     path = _mesh_cache_file(root, "vhacd", mesh, f"{AUTO_DECOMPOSE_HULLS}/{_VHACD_VERSION}")
     if path.is_file():
         try:
-            with np.load(path) as z:
-                n = int(z["n"])
-                return [(z[f"v{i}"].astype(np.float64), z[f"f{i}"].astype(np.int64)) for i in range(n)]
+            return _load_pieces(path)
         except (OSError, KeyError, ValueError):
             pass  # corrupt cache entry: recompute
     pieces = _decomposition_pieces(mesh)
