@@ -61,3 +61,34 @@ def test_obstacles_module() -> None:
     probe = coal.Sphere(0.02)
     assert w.collides_named([(probe, _T(0.5, 0.0, 0.25))]) == {"table"}
     assert not w.collides([(probe, _T(0.5, 0.0, 0.4))])
+
+
+def test_oriented_box_filter_drops_no_colliding_pair() -> None:
+    """The candidate pairs are filtered by oriented boxes before coal: the pairs found equal coal on every pair."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    w = CollisionWorld()
+    bodies = [coal.Box(0.3, 0.02, 0.1), coal.Cylinder(0.03, 0.2), coal.Sphere(0.04)]
+    for i, g in enumerate(bodies):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.random(random_state=10 + i).as_matrix()
+        T[:3, 3] = rng.uniform(-0.1, 0.1, 3)
+        w.add(f"b{i}", g, T)
+    probes = [coal.Box(0.08, 0.01, 0.03), coal.Capsule(0.01, 0.06)]
+    found = 0
+    for _ in range(300):
+        Ts = np.repeat(np.eye(4)[None], len(probes), axis=0)
+        Ts[:, :3, :3] = Rotation.random(len(probes), random_state=int(rng.integers(1 << 30))).as_matrix()
+        Ts[:, :3, 3] = rng.uniform(-0.25, 0.25, (len(probes), 3))
+        pairs = set(w.colliding_pairs(probes, Ts))
+        truth = set()
+        for gi, g in enumerate(probes):
+            for bi, b in enumerate(bodies):
+                req, res = coal.CollisionRequest(), coal.CollisionResult()
+                tf = coal.Transform3s(Ts[gi, :3, :3], Ts[gi, :3, 3])
+                if coal.collide(g, tf, b, w._bodies[bi].tf, req, res):
+                    truth.add((gi, bi))
+        assert pairs == truth
+        found += len(pairs)
+    assert found > 20  # the poses do hit the bodies

@@ -221,3 +221,27 @@ def test_epsilon_without_the_whole_hull_equals_the_hulls():
         if eps is not None:  # the certified subset epsilon is the whole hull's (up to qhull's joggle)
             assert eps == pytest.approx(float((-h.equations[:, -1]).min()), rel=1e-6, abs=1e-9)
     assert 5 < held < 40
+
+
+def test_descent_proves_the_origin_outside_where_the_cheap_test_cannot():
+    from reachgrasp.grasping.quality import _descent_separates, gws_quality, origin_in_hull, separated_from_origin
+
+    rng = np.random.default_rng(3)
+    hard = screened = 0
+    for k in range(40):
+        # a cloud just beside the origin along a random direction, wide enough that no axis and not the mean
+        # direction separates it
+        u = rng.normal(size=6)
+        u /= np.linalg.norm(u)
+        w = rng.normal(size=(120, 6)) * 1.5
+        w -= np.outer(w @ u, u)
+        w = np.ascontiguousarray(w + np.outer(rng.uniform(0.02, 0.3, len(w)), u))
+        assert not gws_quality(w, volume=True).force_closure
+        if separated_from_origin(w):
+            continue
+        hard += 1
+        assert _descent_separates(w, 10_000, 1e-9)  # enough steps always find the separating direction
+        screened += not origin_in_hull(w)  # the screen's short descent
+    assert hard >= 20 and screened >= hard // 2
+    inside = np.ascontiguousarray(rng.normal(size=(120, 6)))
+    assert origin_in_hull(inside) and not _descent_separates(inside, 10_000, 1e-9)

@@ -72,7 +72,7 @@ class Closed:
     n_contacts: int
     wrenches: NDArray[np.float64] | None = None
     screened: bool = False
-    """A pending grasp passed the LP test (:func:`screen`)."""
+    """A pending grasp passed the separation test (:func:`screen`)."""
 
     @property
     def pending(self) -> bool:
@@ -98,8 +98,8 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     ``volume``: also compute the wrench space's volume (the whole 6-D hull, several times the cost of the epsilon
     alone, :func:`~reachgrasp.grasping.quality.gws_epsilon`); else ``volume`` is NaN.
 
-    ``defer_hull``: decide force closure only where that needs neither a hull nor the LP (no contacts, degenerate
-    wrenches); otherwise leave the quality to :func:`screen` (the LP that can prove "no force closure") and
+    ``defer_hull``: decide force closure only where that needs neither a hull nor the separation test (no contacts, degenerate
+    wrenches); otherwise leave the quality to :func:`screen` (the separation test that can prove "no force closure") and
     :func:`finish_quality`, so a caller that rejects the grasp on other grounds (e.g. its arm has no IK) never pays
     for them. The finished quality is the same as without deferring."""
     hand, obj = scene.hand, scene.object
@@ -118,7 +118,7 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     cp_o = cp @ T_ob[:3, :3].T + T_ob[:3, 3]
     cn_o = cn @ T_ob[:3, :3].T
     w = grasp_wrenches(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
-    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume, lp=not defer_hull)
+    q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume, separate=not defer_hull)
     if q is None:
         if defer_hull:
             return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w)
@@ -127,7 +127,7 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
 
 
 def screen(closed: Closed, volume: bool = False) -> Closed:
-    """A deferred grasp after the LP that can prove "no force closure" (then epsilon -1, volume NaN, as
+    """A deferred grasp after the separation test that can prove "no force closure" (then epsilon -1, volume NaN, as
     :func:`close_one` would have returned); unchanged when decided, screened already, or ``volume`` is asked for
     (the whole hull then decides, as without deferring)."""
     if closed.wrenches is None or closed.screened or volume:

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.autograsp import AutograspResult, _joint_reach, autograsp
-from reachgrasp.grasping.hand_collider import _obb_overlap
+from reachgrasp.kinematics.obb import obb_overlap as _obb_overlap
 from reachgrasp.grasping.hand_config import (
     DofSpec,
     HandConfig,

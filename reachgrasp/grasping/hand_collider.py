@@ -15,6 +15,9 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from reachgrasp.grasping.hand import _frames
+from reachgrasp.kinematics.obb import obb_filter as _narrow_candidates
+
 __all__ = ["HandCollider", "scene_bodies"]
 
 
@@ -74,64 +77,15 @@ def _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs):
 
 
 @nb.njit(cache=True)
-def _obb_overlap(Ra, ca, ha, Rb, cb, hb) -> bool:
-    """Separating-axis test of two oriented boxes (rotation columns = box axes, centre, half extents)."""
-    R = np.empty((3, 3))
-    AR = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += Ra[k, i] * Rb[k, j]
-            R[i, j] = s
-            AR[i, j] = abs(s) + 1e-9
-    d0 = cb[0] - ca[0]
-    d1 = cb[1] - ca[1]
-    d2 = cb[2] - ca[2]
-    t = np.empty(3)
-    for i in range(3):
-        t[i] = d0 * Ra[0, i] + d1 * Ra[1, i] + d2 * Ra[2, i]
-    for i in range(3):  # axes of A
-        if abs(t[i]) > ha[i] + hb[0] * AR[i, 0] + hb[1] * AR[i, 1] + hb[2] * AR[i, 2]:
-            return False
-    for j in range(3):  # axes of B
-        tb = t[0] * R[0, j] + t[1] * R[1, j] + t[2] * R[2, j]
-        if abs(tb) > ha[0] * AR[0, j] + ha[1] * AR[1, j] + ha[2] * AR[2, j] + hb[j]:
-            return False
-    for i in range(3):  # cross products A_i x B_j
-        i1 = (i + 1) % 3
-        i2 = (i + 2) % 3
-        for j in range(3):
-            j1 = (j + 1) % 3
-            j2 = (j + 2) % 3
-            ra = ha[i1] * AR[i2, j] + ha[i2] * AR[i1, j]
-            rb = hb[j1] * AR[i, j2] + hb[j2] * AR[i, j1]
-            if abs(t[i2] * R[i1, j] - t[i1] * R[i2, j]) > ra + rb:
-                return False
-    return True
-
-
-@nb.njit(cache=True)
-def _narrow_candidates(T_wg, aabb, bR, bc, bh, pairs, n):
-    """Keep the AABB-overlap pairs whose oriented boxes overlap too; returns the new count."""
-    m = 0
-    ca = np.empty(3)
-    ha = np.empty(3)
-    for k in range(n):
-        g = pairs[k, 0]
-        b = pairs[k, 1]
-        for i in range(3):
-            lc = 0.5 * (aabb[g, 0, i] + aabb[g, 1, i])
-            ha[i] = 0.5 * (aabb[g, 1, i] - aabb[g, 0, i])
-            ca[i] = lc
-        cw = np.empty(3)
-        for i in range(3):
-            cw[i] = T_wg[g, i, 0] * ca[0] + T_wg[g, i, 1] * ca[1] + T_wg[g, i, 2] * ca[2] + T_wg[g, i, 3]
-        if _obb_overlap(T_wg[g, :3, :3], cw, ha, bR[b], bc[b], bh[b]):
-            pairs[m, 0] = g
-            pairs[m, 1] = b
-            m += 1
-    return m
+def _candidate_pairs(dofs, coupling, parent, T_pj, axis, prismatic, geom_joint, T_jg, T_wp, aabb, bc, bh, obR, obc, obh,
+                     T_wg, pairs):
+    """Hand FK, broadphase and oriented-box filter in one pass: the number of (geometry, body) pairs left for the
+    narrowphase, written to ``pairs``; the geometries' world poses to ``T_wg``."""
+    T_pg = _frames(dofs, coupling, parent, T_pj, axis, prismatic, geom_joint, T_jg)[0]
+    n = _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs)
+    if n == 0:
+        return 0
+    return _narrow_candidates(T_wg, aabb, obR, obc, obh, pairs, n)
 
 
 class HandCollider:
@@ -173,6 +127,10 @@ class HandCollider:
         self._T_wg = np.zeros((len(self.geoms), 4, 4))
         self._pairs = np.zeros((len(self.geoms) * max(len(bodies), 1), 2), dtype=np.int64)
         self._Transform3s = coal.Transform3s
+        k = hand.kin
+        self._fk_args = (np.ascontiguousarray(hand.coupling, dtype=np.float64), k.parent, k.T_parent_joint, k.axis, k.prismatic,
+                         hand._geom_joint, hand._T_joint_geom)  # fmt: skip
+        self._box_args = (self.aabb, self.bc, self.bh, self.obR, self.obc, self.obh, self._T_wg, self._pairs)
 
     @classmethod
     def from_scene(cls, scene: Any) -> "HandCollider":
@@ -180,11 +138,10 @@ class HandCollider:
 
     def collides(self, T_base_palm: NDArray[np.float64], dofs: NDArray[np.float64]) -> bool:
         """True if any hand geometry at ``dofs`` (n_dof,), palm at ``T_base_palm``, intersects any body."""
-        T_pg = self.hand.geometry_transforms(dofs.reshape(1, -1))[0]
-        n = _broadphase(T_base_palm, T_pg, self.aabb, self.bc, self.bh, self._T_wg, self._pairs)
-        if n == 0:
-            return False
-        n = _narrow_candidates(self._T_wg, self.aabb, self.obR, self.obc, self.obh, self._pairs, n)
+        d = dofs.reshape(1, -1)
+        if not d.flags.c_contiguous or d.dtype != np.float64:
+            d = np.ascontiguousarray(d, dtype=np.float64)
+        n = _candidate_pairs(d, *self._fk_args, T_base_palm, *self._box_args)
         if n == 0:
             return False
         res, req, Tw = self._res, self._req, self._T_wg

@@ -8,7 +8,7 @@ Closest points are what GraspIt's contact energy needs for every virtual contact
 served from a precomputed signed distance grid (``DistanceField``; default 2.5 mm cells, 6 cm margin):
 trilinear SDF d and the interpolated node direction n of its gradient (exact at the nodes: (p - closest)/d)
 give the normal; closest = p - trilinear(node-to-closest-point offsets). Points outside the grid
-fall back to exact trimesh queries. :func:`closest_points_kernel` is the ``@njit`` version for other numba
+fall back to exact queries (:mod:`~reachgrasp.grasping.triangle_grid`). :func:`closest_points_kernel` is the ``@njit`` version for other numba
 code (no Python overhead per call); it clamps outside points to the grid and adds the distance to the box.
 
 Sign convention: d < 0 inside the object, > 0 outside, for watertight meshes. For open scans (several parts),
@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
+from reachgrasp.grasping.triangle_grid import TriangleGrid, build_triangle_grid, closest_on_triangle, closest_points_on_mesh
 
 __all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT", "MIN_EXTENT", "MAX_FACES",
            "MESH_FORMATS", "MeshError", "MeshNotFoundError", "load_mesh", "mesh_id", "mesh_digest",
@@ -142,46 +143,6 @@ def closest_points_kernel(values: F64, normals: Any, offsets: Any, origin: F64, 
             dist[m] = d + e if d >= 0 else d - e
 
 
-@nb.njit(cache=True, inline="always")
-def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
-    """Closest point to p on triangle abc (Ericson, Real-Time Collision Detection 5.1.5), scalars only."""
-    abx, aby, abz = bx - ax, by - ay, bz - az
-    acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        return ax, ay, az
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
-    if d3 >= 0.0 and d4 <= d3:
-        return bx, by, bz
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        t = d1 / (d1 - d3) if d1 != d3 else 0.0
-        return ax + t * abx, ay + t * aby, az + t * abz
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return cx, cy, cz
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        t = d2 / (d2 - d6) if d2 != d6 else 0.0
-        return ax + t * acx, ay + t * acy, az + t * acz
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        den = (d4 - d3) + (d5 - d6)
-        t = (d4 - d3) / den if den > 0.0 else 0.0
-        return bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
-    tot = va + vb + vc
-    if tot == 0.0:  # degenerate triangle
-        return ax, ay, az
-    v, w = vb / tot, vc / tot
-    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
-
-
 @nb.njit(cache=True)
 def _point_triangle_distance(P: F64, A: F64, B: F64, C: F64, cand: NDArray[np.int64], out_d: F64,
                              out_cp: F64, out_f: NDArray[np.int64]) -> None:
@@ -193,7 +154,7 @@ def _point_triangle_distance(P: F64, A: F64, B: F64, C: F64, cand: NDArray[np.in
             f = cand[n, m]
             if f < 0:
                 continue
-            qx, qy, qz = _closest_on_triangle(px, py, pz, A[f, 0], A[f, 1], A[f, 2], B[f, 0], B[f, 1], B[f, 2],
+            qx, qy, qz = closest_on_triangle(px, py, pz, A[f, 0], A[f, 1], A[f, 2], B[f, 0], B[f, 1], B[f, 2],
                                               C[f, 0], C[f, 1], C[f, 2])
             dd = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
             if dd < best:
@@ -733,16 +694,19 @@ class GraspObject:
         return C, D, Nn
 
     @cached_property
-    def _vertex_tree(self) -> Any:
-        """KD-tree of the mesh's referenced vertices (what ``trimesh.proximity.nearby_faces`` builds per call)."""
-        from scipy.spatial import cKDTree
-
-        return cKDTree(self.mesh.vertices[self.mesh.referenced_vertices])
+    def triangle_grid(self) -> TriangleGrid:
+        """The mesh's triangles binned for exact closest-point queries (object frame)."""
+        m = self.mesh
+        return build_triangle_grid(m.vertices, m.faces, m.face_normals)
 
     def closest_points_exact(self, points_object: ArrayLike) -> tuple[F64, F64, F64]:
-        """Exact (trimesh) closest points; distance signed by the closest face's normal; normal = face normal."""
+        """Exact closest points (N, 3), distance (N,) signed by the closest face's normal, that face normal (N, 3).
+
+        ``points_object`` (N, 3) finite points in the object frame (m). Where the closest point lies on an edge or a
+        vertex, the face whose normal points most toward the query point is taken.
+        """
         P = np.asarray(points_object, dtype=np.float64).reshape(-1, 3)
-        C, d, f = _trimesh_closest_point(self.mesh, P, self._vertex_tree)
+        C, d, f = closest_points_on_mesh(self.triangle_grid, P)
         n = self.mesh.face_normals[f]
         s = np.sign(np.einsum("ij,ij->i", P - C, n))
         s[s == 0] = 1.0
@@ -757,59 +721,6 @@ class GraspObject:
     def to_world(self, points_object: ArrayLike) -> F64:
         P = np.asarray(points_object, dtype=np.float64)
         return P @ self.T_base_object[:3, :3].T + self.T_base_object[:3, 3]
-
-
-def _trimesh_closest_point(mesh: Any, points: F64, kdtree: Any) -> tuple[F64, F64, NDArray[np.int64]]:
-    """``trimesh.proximity.closest_point(mesh, points)`` (trimesh 4-5, MIT licence) with the vertex KD-tree passed
-    in instead of rebuilt on every call; same steps, so the same closest points, distances and face ids.
-
-    ``points`` (N, 3) -> closest points (N, 3), unsigned distances (N,), triangle ids (N,)."""
-    from trimesh import proximity
-    from trimesh.constants import tol
-    from trimesh.triangles import closest_point as corresponding
-    from trimesh.util import diagonal_dot
-
-    if len(points) == 0:
-        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64)
-    # nearby_faces: faces whose AABB meets the box around each point out to its nearest vertex
-    rtree = mesh.triangles_tree
-    chunk = max(1, proximity._MEMORY_LIMIT // (16 * len(mesh.faces)))
-    candidates: list[Any] = []
-    for start in range(0, len(points), chunk):
-        query = points[start : start + chunk]
-        distance = kdtree.query(query)[0].reshape((-1, 1)) + tol.merge
-        try:  # rtree's batch API (>= 1.4.1), else one query per box as trimesh falls back to
-            ids, counts = rtree.intersection_v(query - distance, query + distance)
-            candidates.extend(np.array_split(ids, np.cumsum(counts)[:-1]))
-        except BaseException:  # noqa: BLE001 - trimesh's own fallback condition
-            candidates.extend(list(rtree.intersection(b)) for b in np.hstack((query - distance, query + distance)))
-    triangles = mesh.triangles.view(np.ndarray)
-    all_candidates = np.concatenate(candidates)
-    num_candidates = list(map(len, candidates))
-    tile_idxs = np.repeat(np.arange(len(points)), num_candidates)
-    query_point = points[tile_idxs, :]
-    query_close = corresponding(triangles[all_candidates], query_point)
-    query_group = np.cumsum(num_candidates)[:-1]
-    query_vector = query_point - query_close
-    query_distance = diagonal_dot(query_vector, query_vector)
-    qds = np.array_split(query_distance, query_group)
-    idxs = np.int32([qd.argsort()[:2] if len(qd) > 1 else [0, 0] for qd in qds])
-    idxs[1:] += query_group.reshape(-1, 1)
-    two_points = query_close[idxs]
-    two_dists = query_distance[idxs]
-    two_candidates = all_candidates[idxs]
-    result_close = query_close[idxs[:, 0]]
-    result_tid = two_candidates[:, 0]
-    result_distance = two_dists[:, 0]
-    # the same closest point on two faces: take the face whose normal points most toward the query point
-    c_mask = (np.ptp(two_dists, axis=1) < tol.merge) & np.all(np.abs(two_dists) > tol.merge, axis=1)
-    normals = mesh.face_normals[two_candidates[c_mask]]
-    vectors = query_vector[idxs[c_mask]] / two_dists[c_mask].reshape(-1, 2, 1) ** 0.5
-    c_idxs = (normals * vectors).sum(axis=2).argmax(axis=1)
-    result_tid[c_mask] = two_candidates[c_mask, c_idxs]
-    result_distance[c_mask] = two_dists[c_mask, c_idxs]
-    result_close[c_mask] = two_points[c_mask, c_idxs]
-    return result_close, result_distance**0.5, result_tid
 
 
 def _split_components(mesh: Any) -> list[Any]:

@@ -579,27 +579,77 @@ def separated_from_origin(wrenches: ArrayLike, rel_tol: float = 1e-9) -> bool:
     return n > 0.0 and float((w @ (u / n)).min()) > tol
 
 
-def origin_in_hull(wrenches: ArrayLike) -> bool:
-    """Whether the origin lies in the closed convex hull of (M, d) wrenches: a separating direction when a cheap
-    one exists (:func:`separated_from_origin`), else one small LP (HiGHS, ~2 ms for M = 128, d = 6) instead of the
-    hull (~15-40 ms). False proves "no force closure"; True leaves it open."""
-    from scipy.optimize import linprog
+DESCENT_STEPS = 200
+"""Most steps of the separating-direction descent in :func:`origin_in_hull`."""
 
-    w = np.asarray(wrenches, dtype=np.float64)
+
+@nb.njit(cache=True)
+def _descent_separates(w: NDArray[np.float64], max_steps: int, rel_tol: float) -> bool:
+    """Gilbert's descent toward the point of the (M, d) wrenches' hull nearest the origin (Frank-Wolfe with exact
+    line search). True as soon as the current point ``x`` separates: every wrench has ``w . x > rel_tol * scale *
+    |x|`` (a proof that the origin lies outside the hull); False when it does not within ``max_steps``."""
+    m, d = w.shape
+    scale = 0.0
+    for i in range(m):
+        for k in range(d):
+            scale = max(scale, abs(w[i, k]))
+    tol = rel_tol * scale
+    x = np.empty(d)
+    bi, bn = 0, math.inf
+    for i in range(m):
+        n = 0.0
+        for k in range(d):
+            n += w[i, k] * w[i, k]
+        if n < bn:
+            bi, bn = i, n
+    for k in range(d):
+        x[k] = w[bi, k]
+    for _ in range(max_steps):
+        xn = 0.0
+        for k in range(d):
+            xn += x[k] * x[k]
+        xn = math.sqrt(xn)
+        if xn == 0.0:
+            return False
+        best, si = math.inf, 0
+        for i in range(m):
+            v = 0.0
+            for k in range(d):
+                v += w[i, k] * x[k]
+            if v < best:
+                best, si = v, i
+        if best > tol * xn:
+            return True
+        num = den = 0.0
+        for k in range(d):
+            dk = w[si, k] - x[k]
+            num -= x[k] * dk
+            den += dk * dk
+        if den == 0.0:
+            return False
+        g = min(max(num / den, 0.0), 1.0)
+        for k in range(d):
+            x[k] += g * (w[si, k] - x[k])
+    return False
+
+
+def origin_in_hull(wrenches: ArrayLike) -> bool:
+    """Whether the origin may lie in the closed convex hull of (M, d) wrenches. False is a proof that it does not
+    (no force closure): a direction along which every wrench is positive, either a cheap one
+    (:func:`separated_from_origin`) or the point a short descent toward the hull's point nearest the origin reaches
+    (:data:`DESCENT_STEPS` steps, ~0.1 ms for M = 128, d = 6; the hull costs ~2-40 ms). True leaves it open (the
+    hull decides)."""
+    w = np.ascontiguousarray(wrenches, dtype=np.float64)
     if separated_from_origin(w):
         return False
-    m = len(w)
-    A = np.vstack([w.T, np.ones((1, m))])
-    b = np.r_[np.zeros(w.shape[1]), 1.0]
-    res = linprog(np.zeros(m), A_eq=A, b_eq=b, bounds=(0, None), method="highs")
-    return bool(res.status != 2)  # 2 = infeasible; anything else (solved, numerical trouble) goes to the hull
+    return not _descent_separates(w, DESCENT_STEPS, 1e-9)
 
 
-def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False, lp: bool = True) -> GWSQuality | None:
+def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False, separate: bool = True) -> GWSQuality | None:
     """The quality of (M, d) wrenches when it needs no hull, else None (the hull decides).
 
     No hull is needed for wrenches that cannot span the space (fewer than d + 1, not finite, all zero) and, unless
-    ``volume`` is asked for (or ``lp`` is False), for those whose hull cannot contain the origin
+    ``volume`` is asked for (or ``separate`` is False), for those whose hull cannot contain the origin
     (:func:`origin_in_hull` is False: no force closure, volume NaN). :func:`gws_quality` is this test followed by
     the hull."""
     w = wrenches
@@ -607,7 +657,7 @@ def gws_prefilter(wrenches: NDArray[np.float64], volume: bool = False, lp: bool 
         return GWSQuality(-1.0, 0.0)
     if float(np.linalg.norm(w, axis=1).max()) == 0.0:
         return GWSQuality(-1.0, 0.0)
-    if lp and not volume and not origin_in_hull(w):
+    if separate and not volume and not origin_in_hull(w):
         return GWSQuality(-1.0, float("nan"))
     return None
 

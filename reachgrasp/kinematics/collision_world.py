@@ -21,6 +21,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from reachgrasp.kinematics.obb import obb_filter
+
 __all__ = ["CollisionWorld", "to_transform3s", "from_transform3s", "local_aabb"]
 
 F64 = NDArray[np.float64]
@@ -203,11 +205,15 @@ class CollisionWorld:
 
     # -- queries --------------------------------------------------------------------------------------
     def _candidates(self, aabb_local: F64, T: F64) -> NDArray[np.int64]:
-        """(P, 2) pairs (query index, body index) whose world AABBs overlap."""
+        """(P, 2) pairs (query index, body index) whose world AABBs overlap and whose oriented boxes (the local
+        AABBs posed) overlap too."""
         if not self._bodies:
             return np.zeros((0, 2), dtype=np.int64)
-        return _overlap_pairs(np.ascontiguousarray(aabb_local), np.ascontiguousarray(T), self._centers, self._halves,
-                              self._lo, self._hi)
+        A, Tc = np.ascontiguousarray(aabb_local, dtype=np.float64), np.ascontiguousarray(T, dtype=np.float64)
+        pairs = _overlap_pairs(A, Tc, self._centers, self._halves, self._lo, self._hi)
+        if len(pairs) == 0:
+            return pairs
+        return pairs[: obb_filter(Tc, A, *self.oriented_boxes(), pairs, len(pairs))]
 
     def _hit(self, g: Any, tf: Any, bi: int) -> bool:
         key = (id(g), bi)
