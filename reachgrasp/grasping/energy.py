@@ -30,6 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.reachability._sdf_kernels import sdf_value_at_transform as _sdf_value
+from reachgrasp.grasping.hand import hand_contacts_kernel
+from reachgrasp.grasping.objects import closest_points_kernel
 from reachgrasp.grasping.quality import ForceEdges, force_edges, potential_epsilon_kernel
 from reachgrasp.grasping.search_space import SearchSpace, amplitudes_to_dofs_into, state_to_pose_into
 
@@ -328,6 +330,25 @@ def _prepare(x, n_pos, A_inv, E, origin, lo, hi, T_bo, T_pe, T_op, T_bp, T_be, d
             T_be[i, j] = s
 
 
+@nb.njit(cache=True)
+def _posture_energy(dofs2, coupling, parent, T_pj, axis, prismatic, contact_joint, p_joint, n_joint, T_op, pos_obj,
+                    pos_mm, nrm_obj, f_vals, f_normals, f_offsets, f_origin, f_h, cl, cd, cn, cok, closest_mm, code,
+                    vals, shape, mins, steps, a, periodic, T_be, a1, a2, a3, coef, count, dist, cos_t, tx, ty, buf,
+                    terms):  # fmt: skip
+    """The annealer's energy of one collision-free posture in one pass: the hand's virtual contacts, their object
+    frame coordinates, the object's closest points, the SDF value (SA-Ours) and the energy; the same kernels, in
+    the same order, as :class:`SearchEvaluator` calls them one by one. Returns (energy, R)."""
+    pos, nrm = hand_contacts_kernel(dofs2, coupling, parent, T_pj, axis, prismatic, contact_joint, p_joint, n_joint)
+    _to_object_frame(T_op, pos[0], nrm[0], pos_obj, pos_mm, nrm_obj)
+    closest_points_kernel(f_vals, f_normals, f_offsets, f_origin, f_h, pos_obj, cl, cd, cn, cok)
+    for k in range(cl.shape[0]):
+        for i in range(3):
+            closest_mm[k, i] = cl[k, i] * 1e3
+    R = _sdf_value(vals, shape, mins, steps, a, periodic, T_be) if code == 3 else 0.0
+    e = _energy_kernel(code, a1, a2, a3, R, pos_mm, nrm_obj, closest_mm, cn, coef, count, dist, cos_t, tx, ty, buf, terms)
+    return e, R
+
+
 # -- batched evaluation ----------------------------------------------------------------------------------------------
 @dataclass
 class EnergyTerms:
@@ -511,6 +532,7 @@ class SearchEvaluator:
         self.terms = np.zeros(3)
         self.last_R = np.nan
         self.profile = profile
+        self._fused = self._fused_args()
         self.timers = dict.fromkeys(_TIMERS, 0.0)
         self.calls = 0
 
@@ -520,10 +542,28 @@ class SearchEvaluator:
         _prepare(x, 6, self.A_inv, self.E, self.origin, self.lo, self.hi, self.T_bo, self.T_pe, self.T_op, self.T_bp, self.T_be, self.dofs)
         if self._collides():
             return None
+        if self._fused is not None:
+            e, self.last_R = _posture_energy(self.dofs2, *self._fused)
+            return e
         pos, nrm = self.hand.contacts(self.dofs2)
         _to_object_frame(self.T_op, pos[0], nrm[0], self.pos_obj, self.pos_mm, self.nrm_obj)
         closest, surf_n = self.closest(self.pos_obj)
         return self._energy(closest, surf_n)
+
+    def _fused_args(self) -> tuple | None:
+        """The arguments of :func:`_posture_energy` after the dofs, or None when the hand or the object has no numba
+        kernels (then the stages run one by one)."""
+        hand_args = getattr(self.hand, "contacts_kernel_args", None)
+        if hand_args is None or self.closest.args is None:
+            return None
+        K = int(self.hand.n_contacts)
+        self._cl, self._cd, self._cn = np.empty((K, 3)), np.empty(K), np.empty((K, 3))
+        self._cok, self._closest_mm = np.empty(K, dtype=np.bool_), np.empty((K, 3))
+        t, e = self.table, self.energy
+        return (*hand_args, self.T_op, self.pos_obj, self.pos_mm, self.nrm_obj, *self.closest.args, self._cl, self._cd,
+                self._cn, self._cok, self._closest_mm, e.code, t.vals, t.shape, t.mins, t.steps, t.a, t.periodic,
+                self.T_be, e.alpha1, e.alpha2, e.alpha3, self.coef, self.count, self.dist, self.cos_t, self.tx, self.ty,
+                self.buf, self.terms)  # fmt: skip
 
     def _collides(self) -> bool:
         if self.collider is not None:
