@@ -7,6 +7,7 @@ links touch the collision world, then reports the contacts with the target objec
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -25,6 +26,9 @@ F64 = NDArray[np.float64]
 BOX_SLACK = 1e-9
 """Slack (m) of the contact search's shortcut: a link is skipped without posing its samples only if the corners of
 their box miss the object's box by this much more than the contact tolerance."""
+
+NEAR_SAMPLE = 5e-3
+"""A touching link whose samples all miss the contact tolerance reports its nearest sample if nearer than this (m)."""
 
 CLEAR_MARGIN = 1e-9
 """Slack (m) of the broadphase shortcut: a moved link counts as clear only if its boxes, grown by this much, miss
@@ -234,6 +238,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     T_ow = np.linalg.inv(T_wo)
     Tl = hand.link_transforms_from_joints(q[None])[0]
     lo_o, hi_o = obj.mesh.bounds
+    reach = NEAR_SAMPLE + math.sqrt(3.0) * float(obj.distance_field.spacing) + BOX_SLACK
     pts, nrm, links = [], [], []
     boxes = hand._link_sample_boxes
     for name, S in hand._link_samples.items():
@@ -245,11 +250,15 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
         if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
+        # only samples near the object's box can be within 5 mm of it by the grid (1-Lipschitz within a cell)
+        V = V[np.all((V >= lo_o - reach) & (V <= hi_o + reach), axis=1)]
+        if len(V) == 0:
+            continue
         _, dist, _ = obj.closest_points(V)
         sel = np.abs(dist) < tol
         if not np.any(sel):
             k = int(np.argmin(dist))
-            if dist[k] >= 5e-3:
+            if dist[k] >= NEAR_SAMPLE:
                 continue
             sel = np.zeros(len(V), dtype=bool)
             sel[k] = True

@@ -233,12 +233,17 @@ class CollisionWorld:
         A = np.asarray(aabb_local, dtype=np.float64) if aabb_local is not None else np.array([local_aabb(g) for g in geometries])
         out = []
         tfs: dict[int, Any] = {}
-        for gi, bi in self._candidates(A, T):
+        pairs = self._candidates(A, T).tolist()
+        if not pairs:
+            return out
+        import coal
+
+        for gi, bi in pairs:
             tf = tfs.get(gi)
             if tf is None:
-                tf = tfs[gi] = to_transform3s(T[gi])
-            if self._hit(geometries[gi], tf, int(bi)):
-                out.append((int(gi), int(bi)))
+                tf = tfs[gi] = coal.Transform3s(T[gi, :3, :3], T[gi, :3, 3])
+            if self._hit(geometries[gi], tf, bi):
+                out.append((gi, bi))
                 if first_only:
                     break
         return out
