@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 if TYPE_CHECKING:  # pragma: no cover
     from reachgrasp.kinematics.robot import Robot
 
-__all__ = ["Chain", "chain_of", "fk", "fk_jacobian", "reach_bounds"]
+__all__ = ["Chain", "chain_of", "fk", "fk_jacobian", "fk_rotation_position", "reach_bounds"]
 
 
 def _align_z(axis: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -146,6 +146,25 @@ def _forward(ch: Chain, theta: NDArray[np.float64], want_jac: bool):
     return R_ee, p_ee, zs, os_
 
 
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.cross(a, b)`` of (..., 3) arrays with the same products and differences, without its axis handling
+    (which costs more than the arithmetic for one IK target)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+def fk_rotation_position(robot_or_chain: "Robot | Chain", theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, n_dof) joint values -> (R_base_ee (N, 3, 3), p_base_ee (N, 3)): :func:`fk_jacobian` without the Jacobian."""
+    ch = robot_or_chain if isinstance(robot_or_chain, Chain) else chain_of(robot_or_chain)
+    R, p, _, _ = _forward(ch, np.atleast_2d(np.asarray(theta, dtype=np.float64)), False)
+    return R, p
+
+
 def fk(robot_or_chain: "Robot | Chain", theta: ArrayLike) -> NDArray[np.float64]:
     """(N, n_dof) joint values -> (N, 4, 4) ``T_base_ee``."""
     ch = robot_or_chain if isinstance(robot_or_chain, Chain) else chain_of(robot_or_chain)
@@ -169,7 +188,7 @@ def fk_jacobian(
     th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
     R, p, z, o = _forward(ch, th, True)
     J = np.empty((len(th), 6, ch.n_dof))
-    lin = np.cross(z, p[:, None, :] - o)  # (N, n, 3)
+    lin = _cross(z, p[:, None, :] - o)  # (N, n, 3)
     lin[:, ch.prismatic] = z[:, ch.prismatic]
     ang = z.copy()
     ang[:, ch.prismatic] = 0.0

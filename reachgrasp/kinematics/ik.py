@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.kinematics.collision import ENV, SELF, CollisionChecker, checker_for
-from reachgrasp.kinematics.chain import Chain, chain_of, fk_jacobian, reach_bounds
+from reachgrasp.kinematics.chain import Chain, chain_of, fk_jacobian, fk_rotation_position, reach_bounds
 from reachgrasp.rotations import as_transforms
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -173,7 +173,7 @@ def _errors(
 def pose_errors(robot: "Robot", theta: ArrayLike, targets: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """FK position (m) and rotation (rad) errors of joint values against target poses."""
     T = as_transforms(targets)
-    R, p, _ = fk_jacobian(robot, theta)
+    R, p = fk_rotation_position(robot, theta)
     e = _errors(T[:, :3, :3], T[:, :3, 3], R, p)
     return np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
 
@@ -323,7 +323,7 @@ class IKSolver:
     ) -> tuple[NDArray[np.int8], NDArray[np.float64], NDArray[np.float64]]:
         """Full check of candidate solutions: (reason, pos_err, rot_err). Reason OK only if all checks pass."""
         s = self.settings
-        R, p, _ = fk_jacobian(self.chain, q)
+        R, p = fk_rotation_position(self.chain, q)
         e = _errors(T[:, :3, :3], T[:, :3, 3], R, p)
         pe, re = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
         reason = np.full(len(q), Reason.NO_IK, dtype=np.int8)
