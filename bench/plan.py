@@ -22,7 +22,8 @@ comes from one more call with wrappers around the stages:
 * ik: collision-free IK of the closed grasps (``reachgrasp`` only, ``GraspVerifier.verify``)
 * other: the rest (candidate energies, result models) = total - the above
 
-Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--json]``;
+Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--repeats 5] [--json]``
+(the reachgrasp ``plan()`` headline is the median of ``--repeats`` timed calls);
 ``--json`` prints one JSON object as the last line.
 """
 
@@ -117,16 +118,19 @@ def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, flo
     return res, total, acc
 
 
-def _timed_plan(scene, planner: str, steps: int, seed: int) -> tuple[object, float, dict[str, float]]:
-    """Warm-up ``plan()``, then the timed call (the headline), then the instrumented one (the split)."""
+def _timed_plan(scene, planner: str, steps: int, seed: int, repeats: int = 1) -> tuple[object, float, dict[str, float], list[float]]:
+    """Warm-up ``plan()``, then ``repeats`` timed calls (the headline is their median), then the instrumented one
+    (the split). Returns (result, median seconds, split, every timed call's seconds)."""
     from reachgrasp.grasping.planner import plan
 
     plan(scene, planner, steps=steps, seed=seed)
-    t0 = time.perf_counter()
-    res = plan(scene, planner, steps=steps, seed=seed)
-    seconds = time.perf_counter() - t0
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        res = plan(scene, planner, steps=steps, seed=seed)
+        times.append(time.perf_counter() - t0)
     _, _, split = _plan_split(scene, planner, steps, seed)
-    return res, seconds, split
+    return res, float(np.median(times)), split, times
 
 
 def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
@@ -143,7 +147,7 @@ def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
     prof_total = time.perf_counter() - t0
     split = dict(ev.timers)
     split["loop"] = max(prof_total - sum(split.values()), 0.0)
-    pr, plan_seconds, plan_split = _timed_plan(scene, planner, steps, seed)
+    pr, plan_seconds, plan_split, _ = _timed_plan(scene, planner, steps, seed)
     st = res.stats
     return {
         "seconds": seconds,
@@ -171,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--hands", default="fetch,staubli_barrett")
+    ap.add_argument("--repeats", type=int, default=5, help="timed reachgrasp plan() calls (the median is reported)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     robots = [r.strip() for r in args.hands.split(",") if r.strip()]
@@ -199,14 +204,16 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {stage:20s}" + "".join(f"{v:12.3f}" for v in vals))
             for p in ("sa-ours", "sa-cp"):
                 print(f"  {p} plan() split (s): {_print_split(rows[p]['plan_split_seconds'])}")
-            rg_res, rg_s, rg_split = _timed_plan(scene, "reachgrasp", args.steps, args.seed)
+            rg_res, rg_s, rg_split, rg_times = _timed_plan(scene, "reachgrasp", args.steps, args.seed, args.repeats)
             rg_fc = float(np.mean([g.force_closure for g in rg_res.grasps])) if rg_res.grasps else None
-            print(f"reachgrasp (IK-verified) plan(): {rg_s:.3f} s for {rg_res.n_returned} grasps, force closure "
+            print(f"reachgrasp (IK-verified) plan(): {rg_s:.3f} s (median of {len(rg_times)}: "
+                  f"{', '.join(f'{t:.3f}' for t in rg_times)}) for {rg_res.n_returned} grasps, force closure "
                   f"{'-' if rg_fc is None else f'{rg_fc:.2f}'}, {len(rg_res.stats)} annealing round(s) "
                   f"(target {PLAN_TARGET_SECONDS.get(robot, float('nan'))} s for the whole call)")
             print(f"  reachgrasp plan() split (s): {_print_split(rg_split)}")
             out[f"reachgrasp_{short}_plan_split_seconds"] = rg_split
             out[f"reachgrasp_{short}_plan_seconds"] = rg_s
+            out[f"reachgrasp_{short}_plan_seconds_each"] = rg_times
             out[f"reachgrasp_{short}_force_closure_fraction"] = rg_fc
             out[f"reachgrasp_{short}_rounds"] = len(rg_res.stats)
             s = rows["sa-ours"]["seconds"]
