@@ -118,3 +118,23 @@ def test_sa_ours_requires_an_sdf():
         SearchEvaluator(sc, SA_OURS)
     with pytest.raises(ValueError, match="SDF"):
         grasp_energy_terms(pinch_pose()[None], [[0.03]], sc, energy=SA_OURS)
+
+
+def test_one_pass_evaluator_equals_the_stage_by_stage_one(scene):
+    """The fused numba pass and the stage-by-stage path give the same energies and SDF values, bit for bit."""
+    hand = scene.hand
+    rng = np.random.default_rng(4)
+    fused, staged = SearchEvaluator(scene, SA_OURS), SearchEvaluator(scene, SA_OURS)
+    assert fused._fused is not None
+    staged._fused = None
+    n = 0
+    for _ in range(80):
+        T = pinch_pose()
+        T[:3, 3] += rng.normal(scale=0.01, size=3)
+        x = pose_to_state(T, hand.T_palm_approach, rng.uniform(0.008, 0.02, 1))
+        a, b = fused(x), staged(x)
+        assert (a is None) == (b is None)
+        if a is not None:
+            n += 1
+            assert a == b and fused.last_R == staged.last_R
+    assert n > 10
