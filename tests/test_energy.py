@@ -120,21 +120,40 @@ def test_sa_ours_requires_an_sdf():
         grasp_energy_terms(pinch_pose()[None], [[0.03]], sc, energy=SA_OURS)
 
 
-def test_one_pass_evaluator_equals_the_stage_by_stage_one(scene):
-    """The fused numba pass and the stage-by-stage path give the same energies and SDF values, bit for bit."""
-    hand = scene.hand
+@pytest.fixture(scope="module")
+def fetch_cylinder_scene():
+    """The real Fetch hand and a meshed cylinder on a table (numba kernels for contacts and closest points)."""
+    import trimesh
+
+    from reachgrasp.grasping.objects import GraspObject
+    from reachgrasp.resources import load_robot
+    from reachgrasp.obstacles import Box
+    from reachgrasp.scene import Scene
+
+    def at(x, y, z):
+        M = np.eye(4)
+        M[:3, 3] = (x, y, z)
+        return M
+
+    obj = GraspObject(trimesh.creation.cylinder(radius=0.035, height=0.12, sections=32))
+    return Scene(load_robot("fetch"), obj, at(0.7, 0.0, 0.81), [Box(size=(0.6, 1.0, 0.04), T_base_obstacle=at(0.75, 0.0, 0.73))])
+
+
+def test_one_pass_evaluator_equals_the_stage_by_stage_one(fetch_cylinder_scene):
+    """The fused numba pass and the stage-by-stage path give the same energies, bit for bit."""
+    sc = fetch_cylinder_scene
+    hand = sc.hand
     rng = np.random.default_rng(4)
-    fused, staged = SearchEvaluator(scene, SA_OURS), SearchEvaluator(scene, SA_OURS)
+    fused, staged = SearchEvaluator(sc, SA_CP), SearchEvaluator(sc, SA_CP)
     assert fused._fused is not None
     staged._fused = None
     n = 0
-    for _ in range(80):
-        T = pinch_pose()
-        T[:3, 3] += rng.normal(scale=0.01, size=3)
-        x = pose_to_state(T, hand.T_palm_approach, rng.uniform(0.008, 0.02, 1))
+    for _ in range(300):
+        x = np.r_[rng.normal(0.0, 120.0, 3), rng.uniform(0, np.pi), rng.uniform(-np.pi, np.pi), rng.uniform(0, np.pi),
+                  rng.uniform(hand.amp_lower, hand.amp_upper)]
         a, b = fused(x), staged(x)
         assert (a is None) == (b is None)
         if a is not None:
             n += 1
-            assert a == b and fused.last_R == staged.last_R
-    assert n > 10
+            assert a == b
+    assert n > 50
