@@ -262,3 +262,31 @@ def test_split_modules_are_re_exported_from_hand():
         assert getattr(H, name) is getattr(C, name)
     for name in ("AutograspResult", "autograsp"):
         assert getattr(H, name) is getattr(A, name)
+
+
+def test_contact_search_over_near_samples_only_finds_the_same_contacts(barrett: Hand, monkeypatch) -> None:
+    """Closing on a concave object from random poses: the contacts found from the link samples near the object's box
+    are those found from all samples."""
+    from scipy.spatial.transform import Rotation
+
+    from reachgrasp.grasping import autograsp as A
+
+    mug = trimesh.creation.annulus(r_min=0.03, r_max=0.04, height=0.09, sections=24)
+    rng = np.random.default_rng(2)
+    closed = []
+    for k in range(24):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.random(random_state=k).as_matrix()
+        T[:3, 3] = rng.normal([0.0, 0.0, 0.11], 0.03)
+        obj = GraspObject(mug, name="mug", T_base_object=T)
+        world = CollisionWorld()
+        world.add_object(obj)
+        start = np.array([rng.uniform(0, np.pi), 0.0, 0.0, 0.0])
+        closed.append((obj, barrett.autograsp(np.eye(4), start, world, obj)))
+    touching = [(o, r) for o, r in closed if not r.in_collision and len(r.contact_points_world)]
+    assert len(touching) >= 6
+    monkeypatch.setattr(A, "_sample_reach", lambda obj: np.inf)  # every sample
+    for obj, r in touching:
+        P, N, links = A._object_contacts(barrett, np.eye(4), r.joint_values, obj, 1e-3)
+        assert links == r.contact_links
+        assert np.array_equal(P, r.contact_points_world) and np.array_equal(N, r.contact_normals_world)

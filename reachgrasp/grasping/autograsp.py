@@ -238,7 +238,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     T_ow = np.linalg.inv(T_wo)
     Tl = hand.link_transforms_from_joints(q[None])[0]
     lo_o, hi_o = obj.mesh.bounds
-    reach = NEAR_SAMPLE + math.sqrt(3.0) * float(obj.distance_field.spacing) + BOX_SLACK
+    reach = _sample_reach(obj)
     pts, nrm, links = [], [], []
     boxes = hand._link_sample_boxes
     for name, S in hand._link_samples.items():
@@ -271,6 +271,14 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         return np.zeros((0, 3)), np.zeros((0, 3)), ()
     P, Nn = np.concatenate(pts), np.concatenate(nrm)
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
+
+
+def _sample_reach(obj: "GraspObject") -> float:
+    """How far outside the object's box (m) a link sample may be and still be within :data:`NEAR_SAMPLE` of the
+    object by its distance grid. The grid interpolates exact node distances of a 1-Lipschitz function, so it reads at
+    least the true distance minus a cell diagonal: a sample farther than NEAR_SAMPLE plus a diagonal from the box
+    reads more than NEAR_SAMPLE."""
+    return NEAR_SAMPLE + math.sqrt(3.0) * float(obj.distance_field.spacing) + BOX_SLACK
 
 
 def _first_rows(key: NDArray[np.int64]) -> NDArray[np.int64]:
