@@ -445,6 +445,14 @@ def test_feasibility_labels_take_witnesses_from_recorded_runs(tmp_path):
     doc = json.loads((out / "feasibility.json").read_text())
     assert doc["scenes"]["s0"]["witness"] == {"planner": "reachgrasp", "seed": 0, "steps": 400, "rank": 1, "from": "runs.jsonl"}
     assert read_labels(out, specs)["s0"] is True
+    assert read_labels(out, specs)["s1"] is False  # the search found none
+    # a later run of s1 that returned a feasible grasp overturns the search's "infeasible", without a search
+    with (out / "runs.jsonl").open("a") as f:
+        f.write(json.dumps({**recs[1], "seed": 3, "ik_verdicts": [True], "fc_verdicts": [True]}) + "\n")
+    CALLS.clear()
+    label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
+    assert CALLS == [] and read_labels(out, specs)["s1"] is True
+    assert json.loads((out / "feasibility.json").read_text())["scenes"]["s1"]["witness"]["seed"] == 3
 
 
 def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():

@@ -11,7 +11,8 @@ stopping at the first solution. A feasible scene costs one or a few plans; an in
 
 Labels are written to ``<out>/feasibility.json`` after every scene (``{"command", "settings", "scenes": {name:
 label}}``), keyed by scene name and scene hash: a rerun labels only new or changed scenes. The report reads them
-(:func:`read_labels`) and computes the issue targets over the feasible scenes.
+(:func:`read_labels`) and computes the issue targets over the feasible scenes. A recorded run that returned such a
+grasp labels its scene feasible, also one an earlier search had labelled infeasible.
 """
 
 from __future__ import annotations
@@ -173,10 +174,11 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     data = _load(path)
     labels: dict[str, Any] = dict(data.get("scenes") or {})
     done = read_labels(out, specs) or {}
-    todo = [s for s in specs if s.name not in done]
     records = read_records(out)  # runs that already returned a feasible grasp label their scene for free
-    from_runs = [lab for lab in (witness_from_runs(s, records) for s in todo) if lab is not None]
-    todo = [s for s in todo if s.name not in {lab["scene"] for lab in from_runs}]
+    # a witness also overturns an earlier "infeasible": a later run found what that search did not
+    from_runs = [lab for lab in (witness_from_runs(s, records) for s in specs if done.get(s.name) is not True)
+                 if lab is not None]
+    todo = [s for s in specs if s.name not in done and s.name not in {lab["scene"] for lab in from_runs}]
     commands = list(data.get("commands") or [])
     if command and todo:
         commands.append(command)
