@@ -450,8 +450,8 @@ def test_feasibility_labels_take_witnesses_from_recorded_runs(tmp_path):
     with (out / "runs.jsonl").open("a") as f:
         f.write(json.dumps({**recs[1], "seed": 3, "ik_verdicts": [True], "fc_verdicts": [True]}) + "\n")
     CALLS.clear()
-    label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
-    assert CALLS == [] and read_labels(out, specs)["s1"] is True
+    st = label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
+    assert CALLS == [] and read_labels(out, specs)["s1"] is True and st["overturned"] == 1
     assert json.loads((out / "feasibility.json").read_text())["scenes"]["s1"]["witness"]["seed"] == 3
 
 

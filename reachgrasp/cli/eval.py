@@ -165,7 +165,8 @@ def eval_command(
             typer.echo(json.dumps(lst))
         else:
             per = "–" if lst["seconds_per_scene"] is None else f"{lst['seconds_per_scene']:.0f}"
-            typer.echo(f"{lst['ran']} scenes labelled ({lst['skipped']} already in {out / 'feasibility.json'}) in "
+            over = f", {lst['overturned']} infeasible ones turned feasible by a recorded run" if lst.get("overturned") else ""
+            typer.echo(f"{lst['ran']} scenes labelled ({lst['skipped']} already in {out / 'feasibility.json'}{over}) in "
                        f"{lst['seconds']:.0f} s ({per} s per scene): {lst['feasible']} feasible, {lst['infeasible']} "
                        f"infeasible, {lst['undecided']} undecided")  # fmt: skip
         return

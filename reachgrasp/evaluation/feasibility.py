@@ -162,8 +162,9 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
                  progress: bool = True, start_method: str = "spawn") -> dict[str, Any]:  # fmt: skip
     """Label every scene not yet labelled (same name and hash, decided) into ``<out_dir>/feasibility.json``.
 
-    Returns ``{"total", "skipped", "ran", "feasible", "infeasible", "undecided", "seconds", "seconds_per_scene"}``
-    (counts over all of ``specs``; seconds for the scenes labelled now).
+    Returns ``{"total", "skipped", "ran", "overturned", "feasible", "infeasible", "undecided", "seconds",
+    "seconds_per_scene"}`` (counts over all of ``specs``; ``overturned``: "infeasible" labels a recorded run's witness
+    turned feasible; seconds for the scenes labelled now).
     """
     for p in settings.planners:
         if p not in PLANNERS:
@@ -226,7 +227,8 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
         if bar:
             bar.close()
     final = read_labels(out, specs) or {}
-    return {"total": len(specs), "skipped": len(specs) - len(todo), "ran": len(todo),
+    overturned = sum(1 for lab in from_runs if done.get(lab["scene"]) is False)
+    return {"total": len(specs), "skipped": len(specs) - len(todo), "ran": len(todo), "overturned": overturned,
             "feasible": sum(final.values()), "infeasible": sum(not v for v in final.values()),
             "undecided": len(specs) - len(final), "seconds": time.perf_counter() - t0,
             "seconds_per_scene": (sum(secs) / len(secs)) if secs else None}  # fmt: skip
