@@ -374,7 +374,7 @@ class PlanRequest(BaseModel):
         default="contacts", description="reachgrasp: order of the returned grasps: 'contacts' (most real contacts of the "
         "closed hand first, ties in search order; chosen on the tuning scenes for lift success) or 'search' (the "
         "SA-Ours order: SDF-reachable first, then energy)")
-    rescue_rounds: int = Field(default=8, ge=0, le=50, description="reachgrasp: after those, further chains only while no "
+    rescue_rounds: int = Field(default=16, ge=0, le=50, description="reachgrasp: after those, further chains only while no "
                                "verified grasp holds (bounded by timeout_s where the service runs it)")
     require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
                                         "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
