@@ -382,8 +382,6 @@ class _Closest:
         args = getattr(obj, "kernel_args", None)
         self.args = args
         if args is not None:
-            from reachgrasp.grasping.objects import closest_points_kernel
-
             self.kernel = closest_points_kernel
         self._buf: dict[int, tuple] = {}
 

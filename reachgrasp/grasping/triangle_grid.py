@@ -74,34 +74,28 @@ def build_triangle_grid(vertices: ArrayLike, faces: ArrayLike, face_normals: Arr
     tlo = np.clip(np.floor((T.min(axis=1) - lo) / cell).astype(np.int64), 0, dims - 1)
     thi = np.clip(np.floor((T.max(axis=1) - lo) / cell).astype(np.int64), 0, dims - 1)
     counts = np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)
-    _count_cells(tlo, thi, dims, counts)
+    tris = np.empty(0, dtype=np.int64)
+    _bin_cells(tlo, thi, dims, counts, tris, False)
     start = np.concatenate([[0], np.cumsum(counts[:-1])]).astype(np.int64)
     tris = np.empty(int(start[-1]), dtype=np.int64)
-    _fill_cells(tlo, thi, dims, start.copy(), tris)
+    _bin_cells(tlo, thi, dims, start.copy(), tris, True)
     N = np.asarray(face_normals, dtype=np.float64).reshape(-1, 3)
     return TriangleGrid(origin=lo, cell=cell, dims=dims, start=start, tris=tris, A=np.ascontiguousarray(T[:, 0]),
                         B=np.ascontiguousarray(T[:, 1]), C=np.ascontiguousarray(T[:, 2]), normals=np.ascontiguousarray(N))
 
 
 @nb.njit(cache=True)
-def _count_cells(tlo, thi, dims, counts):
-    ny, nz = dims[1], dims[2]
-    for f in range(tlo.shape[0]):
-        for i in range(tlo[f, 0], thi[f, 0] + 1):
-            for j in range(tlo[f, 1], thi[f, 1] + 1):
-                for k in range(tlo[f, 2], thi[f, 2] + 1):
-                    counts[(i * ny + j) * nz + k] += 1
-
-
-@nb.njit(cache=True)
-def _fill_cells(tlo, thi, dims, cursor, tris):
+def _bin_cells(tlo, thi, dims, cursor, tris, fill):
+    """Each triangle into the cells of its box: counts per cell into ``cursor`` (``fill`` False), or the triangle
+    ids into ``tris`` at ``cursor`` (the cells' starts, advanced as they fill)."""
     ny, nz = dims[1], dims[2]
     for f in range(tlo.shape[0]):
         for i in range(tlo[f, 0], thi[f, 0] + 1):
             for j in range(tlo[f, 1], thi[f, 1] + 1):
                 for k in range(tlo[f, 2], thi[f, 2] + 1):
                     c = (i * ny + j) * nz + k
-                    tris[cursor[c]] = f
+                    if fill:
+                        tris[cursor[c]] = f
                     cursor[c] += 1
 
 
