@@ -6,6 +6,10 @@ Usage: ``python scripts/lift_study.py --robot fetch --scenes scenes/fetch_tuning
 epsilon, n_contacts, energy, R, the approach direction's z (base frame), and the centre of mass in the palm frame
 relative to the hand's approach point (m). Resumes: scenes already in ``--out`` are skipped.
 
+Each line also stores the grasp itself (``grasp``, the ``Grasp`` model as JSON), so that a change of the lift
+simulation can be measured on the same grasps: ``--relift IN --out OUT [--no-srdf-excludes]`` re-simulates every
+stored grasp and writes the rows again with the new outcome.
+
 ``python scripts/lift_study.py --analyse results/lift_study/*.jsonl`` prints, per file, the lift success of the
 first grasp under each candidate order (over the scenes with grasps) and the best any order could do.
 """
@@ -45,6 +49,28 @@ def analyse(paths: list[str]) -> None:
             print(f"  {name:42s} first grasp lifts: {np.mean([min(v, key=key)['lift'] for v in by.values()]):.3f}")
 
 
+def relift(a: argparse.Namespace) -> None:
+    from reachgrasp.evaluation.lift import LiftSettings, simulate_lift, ycb_mass
+    from reachgrasp.evaluation.scenes import build_scene, load_scene_file
+    from reachgrasp.models import Grasp
+
+    settings = LiftSettings(srdf_excludes=not a.no_srdf_excludes)
+    entries = {e.name: e for e in load_scene_file(a.scenes, a.robot)}
+    rows = [json.loads(l) for l in Path(a.relift).read_text().splitlines()]
+    scenes: dict[str, object] = {}
+    with Path(a.out).open("w") as f:
+        for r in rows:
+            if r.get("rank") is not None:
+                if "grasp" not in r:
+                    raise SystemExit(f"{a.relift}: rows without a stored grasp (written before grasps were kept)")
+                e = entries[r["scene"]]
+                scene = scenes.setdefault(r["scene"], build_scene(e))
+                lr = simulate_lift(scene, Grasp.model_validate(r["grasp"]), float(ycb_mass(e.mesh_path)),
+                                   seed=a.seed, settings=settings)
+                r.update(lift=bool(lr.success), rise_m=float(lr.object_rise_m), slip_m=float(lr.slip_m))
+            f.write(json.dumps(r) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--analyse", nargs="+", metavar="JSONL", help="print the order comparison of study files")
@@ -54,9 +80,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-grasps", type=int, default=20)
+    ap.add_argument("--relift", metavar="JSONL", help="re-simulate the grasps stored in a study file into --out")
+    ap.add_argument("--no-srdf-excludes", action="store_true",
+                    help="let the hand's SRDF-disabled link pairs collide in the lift (the earlier simulation)")
     a = ap.parse_args()
     if a.analyse:
         return analyse(a.analyse)
+    if a.relift:
+        if not (a.robot and a.scenes and a.out):
+            ap.error("--relift needs --robot, --scenes and --out")
+        return relift(a)
     if not (a.robot and a.scenes and a.out):
         ap.error("--robot, --scenes and --out are required (or --analyse FILES)")
 
@@ -89,7 +122,7 @@ def main() -> None:
                 "lift": bool(lr.success), "rise_m": float(lr.object_rise_m), "slip_m": float(lr.slip_m),
                 "epsilon": g.epsilon, "n_contacts": g.n_contacts, "energy": g.energy, "R": g.R,
                 "approach_z": float(g.approach_direction[2]), "com_palm_m": (com_palm - q).tolist(),
-                "dofs": list(g.dofs),
+                "dofs": list(g.dofs), "grasp": g.model_dump(mode="json"),
             })
         if not rows:
             rows.append({"scene": e.name, "kind": e.kind, "object": e.object_id, "rank": None})

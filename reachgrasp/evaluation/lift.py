@@ -8,6 +8,9 @@ second finger; Barrett: the second finger's spread, each finger's distal joint a
 joint equality constraints (rigid coupling: the Barrett's breakaway clutch is not modelled). DOFs that GraspIt does
 not close (Barrett spread) are held at their pre-grasp value.
 
+Hand link pairs that the robot's SRDF disables (never in contact, or adjacent) do not collide with each other
+(``LiftSettings.srdf_excludes``): the links are convex hulls, which overlap where the real links do not.
+
 World: the scene's obstacles and the robot's static environment (floor, table, walls) as static geoms (primitives;
 mesh obstacles as their convex hull), the object as a free body with the given mass at its centre of mass
 (inertia of its convex hull, scaled to the mass) and its collision geometry: the convex pieces of its collision mesh
@@ -62,6 +65,8 @@ class LiftSettings:
     finger_force: float = 60.0
     finger_torque: float = 2.5
     hold_torque: float = 5.0  # DOFs that do not close (Barrett spread)
+    # hand link pairs the SRDF disables do not collide (their convex hulls overlap where the links do not)
+    srdf_excludes: bool = True
 
 
 @dataclass
@@ -168,6 +173,30 @@ def _obstacle_geom(ob: Any, name: str, fr: str) -> tuple[str, str]:
     return _mesh_asset(f"{name}_mesh", _hull_vertices(m)), f'<geom name="{name}" type="mesh" mesh="{name}_mesh" {fr}/>'
 
 
+def _hand_body(kin: Any, link: str) -> str:
+    """Name of the MuJoCo body that carries ``link``'s geoms (``palm`` for links fixed to the palm)."""
+    j = int(kin.link_joint[kin.link_names.index(link)])
+    return "palm" if j < 0 else f"b_{kin.joint_names[j]}"
+
+
+def _hand_excludes(hand: Any, srdf_pairs: Sequence[tuple[str, str]]) -> list[str]:
+    """``<exclude>`` elements for the hand link pairs the robot's SRDF disables (never in contact, or adjacent).
+
+    The links are convex hulls here, larger than the links themselves (the Barrett palm's hull overlaps its
+    proximal finger links by about 1 cm at full spread). MuJoCo already skips parent-child bodies; the SRDF's other
+    hand pairs are the ones the real links cannot reach.
+    """
+    kin = hand.kin
+    links = set(kin.link_names)
+    out: set[tuple[str, str]] = set()
+    for a, b in srdf_pairs:
+        if a in links and b in links:
+            ba, bb = sorted((_hand_body(kin, a), _hand_body(kin, b)))
+            if ba != bb:
+                out.add((ba, bb))
+    return [f'<exclude body1="{a}" body2="{b}"/>' for a, b in sorted(out)]
+
+
 def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list[str], list[str], dict[str, Any]]:
     """Assets, palm body xml (free joint, children), actuators, equalities and index info of the hand."""
     kin = hand.kin
@@ -258,6 +287,7 @@ def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None =
                  'rgba="0 1 0 0.3"/></body>')
     world.append(palm)
     eqs.append('<weld body1="palm" body2="target" relpose="0 0 0 1 0 0 0" solref="0.01 1"/>')
+    excludes = _hand_excludes(scene.hand, getattr(scene.robot, "srdf_pairs", None) or []) if s.srdf_excludes else []
     xml = (
         '<mujoco model="reachgrasp_lift">'
         f'<option timestep="{s.timestep}" gravity="0 0 -9.81" cone="elliptic" impratio="10" integrator="implicitfast"/>'
@@ -269,9 +299,10 @@ def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None =
         '<worldbody><light pos="0.5 0 3" dir="0 0 -1" directional="true"/>' + "".join(world) + "</worldbody>"
         "<equality>" + "".join(eqs) + "</equality>"
         "<actuator>" + "".join(acts) + "</actuator>"
-        "</mujoco>"
+        + ("<contact>" + "".join(excludes) + "</contact>" if excludes else "")
+        + "</mujoco>"
     )
-    return xml, {"n_object_pieces": len(pieces)}
+    return xml, {"n_object_pieces": len(pieces), "hand_pairs_excluded": len(excludes)}
 
 
 # ----------------------------------------------------------------------------------------------------------
