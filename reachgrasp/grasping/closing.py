@@ -93,7 +93,8 @@ def _hull_quality(w: NDArray[np.float64], volume: bool) -> GWSQuality:
 def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any,
               defer_hull: bool = False, volume: bool = False) -> Closed:  # fmt: skip
     """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
-    scaled by the object's max radius.
+    scaled by the object's max radius. A grasp whose pre-grasp or closed posture makes two hand links touch that
+    the robot's SRDF does not let pass (:attr:`Hand.self_collision`) counts as in collision.
 
     ``volume``: also compute the wrench space's volume (the whole 6-D hull, several times the cost of the epsilon
     alone, :func:`~reachgrasp.grasping.quality.gws_epsilon`); else ``volume`` is NaN.
@@ -110,6 +111,9 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
         jv = hand.joint_values(closed[None])
     jv = np.asarray(jv, dtype=np.float64).ravel()
     if bool(res.in_collision):
+        return Closed(True, closed, jv, -1.0, 0.0, 0)
+    sc = hand.self_collision
+    if sc and (sc.collides(pre_dofs) or sc.collides_joints(jv)):  # fingers that would pass through each other
         return Closed(True, closed, jv, -1.0, 0.0, 0)
     T_ob = invert_transform(np.asarray(scene.T_base_object))
     cp = np.asarray(res.contact_points_world, dtype=np.float64).reshape(-1, 3)

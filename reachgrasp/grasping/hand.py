@@ -52,6 +52,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from reachgrasp.kinematics.collision_world import CollisionWorld
     from reachgrasp.grasping.objects import GraspObject
     from reachgrasp.kinematics.robot import Robot, RobotConfig
+    from reachgrasp.grasping.self_collision import HandSelfCollision
 
 __all__ = ["Hand", "HandConfig", "DofSpec", "HandContact", "AutograspResult", "HandConfigError"]
 
@@ -546,6 +547,20 @@ class Hand:
         T = self.geometry_transforms(np.asarray(dofs, dtype=np.float64).reshape(1, -1))[0]
         return [(g, T[i]) for i, g in enumerate(self.geometries)]
 
+    @cached_property
+    def self_collision(self) -> "HandSelfCollision":
+        """Self-collision test over the link pairs the robot's SRDF does not disable (none without an SRDF)."""
+        from reachgrasp.grasping.self_collision import HandSelfCollision
+        from reachgrasp.kinematics.package import read_srdf
+
+        srdf = getattr(self.robot_config, "srdf", None)
+        if srdf is None:
+            return HandSelfCollision(self, None)
+        from reachgrasp.kinematics.package import read_urdf
+
+        links = read_urdf(self.robot_config.urdf, self.robot_config.root).links
+        return HandSelfCollision(self, read_srdf(srdf, links))
+
     def in_collision(self, T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld") -> bool:
         """True if any hand link intersects any body of ``world`` (hand self-collision is not checked)."""
         T = np.asarray(T_world_palm, dtype=np.float64) @ self.geometry_transforms(np.asarray(dofs, dtype=np.float64).reshape(1, -1))[0]
@@ -564,13 +579,21 @@ class Hand:
     @cached_property
     def _link_samples(self) -> dict[str, F64]:
         """Surface samples (~2 mm apart, plus vertices) of each link's collision mesh, link frame."""
+        return {name: S for name, (S, _) in self._link_surface.items()}
+
+    @cached_property
+    def _link_surface(self) -> dict[str, tuple[F64, F64 | None]]:
+        """Per link: its surface samples (n, 3) (link frame) and, where the link's surface is smooth at a sample,
+        the outward unit normal there (n, 3), NaN at creases and corners (:func:`sample_normals`); None for a mesh
+        whose outward side is unknown (inconsistent winding)."""
         import trimesh
 
-        out = {}
+        out: dict[str, tuple[F64, F64 | None]] = {}
         for name, m in self.link_meshes().items():
             n = int(min(20000, max(200, m.area / 2e-3**2)))
-            S, _ = trimesh.sample.sample_surface(m, n, seed=0)
-            out[name] = np.concatenate([np.asarray(S), m.vertices])
+            S, face = trimesh.sample.sample_surface(m, n, seed=0)
+            P = np.concatenate([np.asarray(S), m.vertices])
+            out[name] = (P, sample_normals(m, P, np.asarray(face)))
         return out
 
     @cached_property
@@ -598,6 +621,47 @@ class Hand:
                   obj: "GraspObject | None" = None, **kw: Any) -> AutograspResult:
         """Close the hand as GraspIt's static autoGrasp does; see :func:`reachgrasp.grasping.autograsp.autograsp`."""
         return autograsp(self, T_world_palm, dofs, world, obj, **kw)
+
+
+CREASE_ANGLE = math.radians(30.0)
+"""Dihedral angle (rad) above which two faces of a link mesh meet at a crease (an edge of the link)."""
+
+CREASE_BAND = 1.0e-3
+"""Samples nearer than this (m) to a crease have no single surface normal."""
+
+
+def sample_normals(mesh: Any, points: F64, face: NDArray[np.int64]) -> F64 | None:
+    """Outward unit normals (P, 3) of a link mesh at ``points``: its surface samples (on faces ``face``, (n,))
+    followed by its vertices (P = n + n_vertices); NaN rows within :data:`CREASE_BAND` of a crease
+    (:data:`CREASE_ANGLE`), which every vertex on one is. None when the mesh's winding is inconsistent (its outward
+    side is unknown).
+
+    Args:
+        mesh: the link's trimesh, link frame.
+        points: (P, 3) samples then vertices, link frame (m).
+        face: (n,) face index of each surface sample.
+    """
+    if not mesh.is_winding_consistent:
+        return None
+    sign = -1.0 if float(mesh.volume) < 0.0 else 1.0
+    N = np.concatenate([np.asarray(mesh.face_normals, dtype=np.float64)[face],
+                        np.asarray(mesh.vertex_normals, dtype=np.float64)]) * sign
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    edges = np.asarray(mesh.face_adjacency_edges, dtype=np.int64)[np.asarray(mesh.face_adjacency_angles) > CREASE_ANGLE]
+    if len(edges) == 0:
+        return N
+    from scipy.spatial import cKDTree
+
+    # the creases as points every CREASE_BAND / 4; a sample within CREASE_BAND of one of them is on a crease
+    a, b = V[edges[:, 0]], V[edges[:, 1]]
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / (0.25 * CREASE_BAND))).astype(np.int64)
+    e = np.repeat(np.arange(len(edges)), n + 1)
+    t = np.concatenate([np.linspace(0.0, 1.0, k + 1) for k in n])
+    C = a[e] + t[:, None] * (b - a)[e]
+    d, _ = cKDTree(C).query(points, distance_upper_bound=CREASE_BAND)
+    near = np.isfinite(d)
+    N[near] = np.nan
+    return N
 
 
 def _palm_in_reduced_world(model: Any, palm: str) -> F64:
