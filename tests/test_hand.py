@@ -220,8 +220,8 @@ def test_fetch_autograsp_box_between_fingers(fetch: Hand) -> None:
     yl = P[np.array(r.contact_links) == "l_gripper_finger_link", 1]
     yr = P[np.array(r.contact_links) == "r_gripper_finger_link", 1]
     assert np.allclose(yl, -0.02, atol=1e-4) and np.allclose(yr, 0.02, atol=1e-4)  # opposite faces
-    assert np.all(N[:, 1] * P[:, 1] >= -1e-9)  # outward normals (points on a box edge may blend with the side)
-    assert np.mean(np.abs(N[:, 1]) > 0.99) >= 0.75
+    assert np.all(N[:, 1] * P[:, 1] >= -1e-9)  # outward normals
+    assert np.all(np.abs(N[:, 1]) > 0.95)  # one patch per pad: its normal across the closing direction
 
 
 def test_barrett_autograsp_cylinder(barrett: Hand) -> None:

@@ -241,7 +241,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     reach = _sample_reach(obj)
     pts, nrm, links = [], [], []
     boxes = hand._link_sample_boxes
-    for name, S in hand._link_samples.items():
+    for name, (S, Ns) in hand._link_surface.items():
         li = hand.kin.link_index(name)
         T_ol = T_ow @ T_world_palm @ Tl[li]
         C = boxes[name] @ T_ol[:3, :3].T + T_ol[:3, 3]  # the corners of the samples' box contain the samples
@@ -251,7 +251,8 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
             continue
         # only samples near the object's box can be within 5 mm of it by the grid (1-Lipschitz within a cell)
-        V = V[np.all((V >= lo_o - reach) & (V <= hi_o + reach), axis=1)]
+        keep = np.all((V >= lo_o - reach) & (V <= hi_o + reach), axis=1)
+        V = V[keep]
         if len(V) == 0:
             continue
         _, dist, _ = obj.closest_points(V)
@@ -263,6 +264,8 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
             sel = np.zeros(len(V), dtype=bool)
             sel[k] = True
         cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
+        if Ns is not None:
+            n = _face_normals(n, Ns[keep][sel] @ T_ol[:3, :3].T, cp)
         P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
         pts.append(P)
         nrm.append(Nn)
@@ -271,6 +274,46 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         return np.zeros((0, 3)), np.zeros((0, 3)), ()
     P, Nn = np.concatenate(pts), np.concatenate(nrm)
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
+
+
+PATCH_GAP = 6e-3
+"""Contacts of one link closer than this (m) to each other belong to one contact patch (three times the ~2 mm
+spacing of the link samples, so that one patch is not split by the gaps of random sampling)."""
+
+
+def _face_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64:
+    """Contact normals (M, 3) of one link's contacts, outward from the object: one normal per contact patch.
+
+    A patch (contacts chained within :data:`PATCH_GAP`, ``points`` (M, 3); all one patch without them) is one area
+    of contact, which pushes within one friction cone about one normal. Within the contact tolerance both surfaces'
+    normals fan out about it where they are curved (a flat pad over a plate's rim meets the rim's sides, whose
+    normals point sideways), and the fan would act as several contacts pushing in different directions; the
+    patch's normal is the mean of the object's normals ``n_object`` and the link face's (``-n_link``; NaN rows at
+    the link's creases and corners are left out).
+    """
+    M = len(n_object)
+    if M == 0:
+        return n_object
+    if points is None or M == 1:
+        label = np.zeros(M, dtype=np.int64)
+    else:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(points).query_pairs(PATCH_GAP, output_type="ndarray")
+        adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(M, M))
+        label = connected_components(adj, directed=False)[1]
+    ok = np.isfinite(n_link[:, 0])
+    both = n_object + np.where(ok[:, None], -np.nan_to_num(n_link), 0.0)
+    out = n_object.copy()
+    for k in np.unique(label):
+        sel = label == k
+        m = both[sel].sum(0)
+        nm = float(np.linalg.norm(m))
+        if nm > 1e-9:
+            out[sel] = m / nm
+    return out
 
 
 def _sample_reach(obj: "GraspObject") -> float:

@@ -1,0 +1,110 @@
+"""The closed hand's contact model: face normals at smooth link surfaces, and hand self-collision from the SRDF."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from reachgrasp.grasping.autograsp import _face_normals
+from reachgrasp.grasping.hand import CREASE_BAND, Hand, sample_normals
+from reachgrasp.grasping.objects import GraspObject
+from reachgrasp.kinematics.collision_world import CollisionWorld
+
+
+@pytest.fixture(scope="module")
+def fetch() -> Hand:
+    return Hand.load("fetch")
+
+
+@pytest.fixture(scope="module")
+def barrett() -> Hand:
+    return Hand.load("staubli_barrett")
+
+
+def test_sample_normals_outward_on_faces_and_undefined_at_creases() -> None:
+    box = trimesh.creation.box((0.04, 0.02, 0.01))
+    P, face = trimesh.sample.sample_surface(box, 4000, seed=1)
+    P = np.concatenate([P, box.vertices])
+    N = sample_normals(box, P, face)
+    assert N is not None and N.shape == P.shape
+    h = np.array([0.02, 0.01, 0.005])
+    to_edge = np.sort(h - np.abs(P), axis=1)[:, 1]  # distance to the nearest edge: second-smallest slack
+    ok = np.isfinite(N[:, 0])
+    assert not ok[-8:].any()  # corners
+    assert not ok[to_edge < 0.9 * CREASE_BAND].any()
+    assert ok[to_edge > 1.1 * CREASE_BAND].all()
+    np.testing.assert_allclose(np.einsum("ij,ij->i", N[ok], box.face_normals[face[ok[:-8]]]), 1.0)
+    # outward: the normal points away from the centre
+    assert np.all(np.einsum("ij,ij->i", N[ok], P[ok]) > 0)
+    flipped = box.copy()
+    flipped.invert()
+    np.testing.assert_allclose(sample_normals(flipped, P, face)[ok], N[ok])  # an inside-out mesh is still outward
+    broken = box.copy()
+    broken.faces[0] = broken.faces[0][::-1]
+    assert sample_normals(broken, P, face) is None  # winding inconsistent: no outward side
+
+
+def test_one_normal_per_patch_from_both_surfaces() -> None:
+    # a flat face (link normal -z) over a rim whose mesh normals fan out sideways: one patch, pushing along z
+    fan = np.array([[0.0, 0.6, 0.8], [0.0, -0.6, 0.8], [0.0, 0.0, 1.0]])
+    flat_link = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [np.nan, np.nan, np.nan]])
+    P = np.array([[0.0, -0.001, 0.0], [0.0, 0.001, 0.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(_face_normals(fan, flat_link, P), [[0.0, 0.0, 1.0]] * 3, atol=1e-12)
+    # the same contacts 2 cm apart are two patches, each with its own normal
+    P2 = np.array([[0.0, -0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.01, 0.002]])
+    N2 = _face_normals(fan, np.full((3, 3), np.nan), P2)
+    np.testing.assert_allclose(N2[0], fan[0])
+    np.testing.assert_allclose(N2[1], N2[2])
+    np.testing.assert_allclose(N2[1], (fan[1] + fan[2]) / np.linalg.norm(fan[1] + fan[2]))
+
+
+def test_pads_pinching_a_ball_push_through_its_centre(fetch: Hand) -> None:
+    """Contacts within the tolerance band of a curved surface: the mesh normals there fan out by up to ~18 degrees
+    (2 cm radius, 1 mm band); each pad's patch pushes along one normal, towards the ball's centre."""
+    from reachgrasp.grasping.quality import grasp_quality
+
+    T = np.eye(4)
+    T[:3, 3] = [0.175, 0.0, 0.0]
+    obj = GraspObject(trimesh.creation.icosphere(subdivisions=4, radius=0.02), name="ball", T_base_object=T)
+    world = CollisionWorld()
+    world.add_object(obj)
+    r = fetch.autograsp(np.eye(4), fetch.dof_upper.copy(), world, obj)
+    assert not r.in_collision and set(r.contact_links) == {"l_gripper_finger_link", "r_gripper_finger_link"}
+    N, P = r.contact_normals_world, r.contact_points_world
+    for link in ("l_gripper_finger_link", "r_gripper_finger_link"):
+        n = N[np.array(r.contact_links) == link]
+        np.testing.assert_allclose(n, np.repeat(n[:1], len(n), axis=0))  # one patch, one normal
+        assert abs(abs(n[0, 1]) - 1.0) < 1e-3  # along the closing direction (palm y)
+    assert np.all(N[:, 1] * P[:, 1] > 0)  # outward
+    # two opposed patches with friction still hold the ball
+    assert grasp_quality(P, -N, T[:3, 3], 0.02).epsilon > 0
+
+
+def test_barrett_self_collision_pairs_come_from_the_srdf(barrett: Hand, fetch: Hand) -> None:
+    sc = barrett.self_collision
+    names = {frozenset((barrett.link_names[barrett.geom_link[i]], barrett.link_names[barrett.geom_link[j]])) for i, j in sc.pairs}
+    assert frozenset(("bh_finger_13_link", "bh_finger_33_link")) in names  # fingertips can meet
+    assert not any("bh_base_link" in p for p in names)  # the SRDF: the palm never touches a finger
+    assert len(fetch.self_collision.pairs) == 0  # the Fetch's two fingers never meet (SRDF)
+    assert not sc.collides([0.0, 0.0, 0.0, 0.0]) and not sc.collides([np.pi, 0.0, 0.0, 0.0])
+    # spread 1.7 rad, fingers 1 and 3 curled to ~1.7 rad: their tips pass through each other
+    assert sc.collides([1.715, 1.749, 1.613, 1.63])
+    assert not sc.collides([1.715, 0.5, 0.5, 0.5])
+
+
+def test_closing_into_a_self_collision_counts_as_in_collision(barrett: Hand) -> None:
+    from reachgrasp.grasping.closing import close_one
+    from reachgrasp.resources import load_robot
+    from reachgrasp.scene import Scene
+
+    robot = load_robot("staubli_barrett")
+    T = np.eye(4)
+    T[:3, 3] = [0.6, 0.0, 0.3]
+    scene = Scene(robot, GraspObject(trimesh.creation.box((0.01, 0.01, 0.01))), T, [])
+    T_far = np.eye(4)
+    T_far[:3, 3] = [0.6, 0.5, 0.9]  # nothing to touch: the fingers close to their limits
+    free = close_one(scene, T_far, np.array([0.0, 0.0, 0.0, 0.0]), scene.object)
+    crossing = close_one(scene, T_far, np.array([1.715, 1.6, 1.6, 1.6]), scene.object)
+    assert not free.in_collision
+    assert crossing.in_collision
