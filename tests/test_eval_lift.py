@@ -117,3 +117,32 @@ def test_ycb_mass_reads_provenance():
     assert ycb_mass("005_tomato_soup_can") == pytest.approx(0.349)
     with pytest.raises(FileNotFoundError):
         ycb_mass("999_no_such_object")
+
+
+def test_srdf_disabled_hand_pairs_do_not_collide():
+    """The Barrett's palm hull overlaps its proximal links' hulls at full spread; the SRDF says they never touch."""
+    import mujoco
+
+    from reachgrasp.evaluation.lift import LiftSettings
+
+    robot = load_robot("staubli_barrett")
+    sc = Scene(robot, GraspObject(trimesh.creation.box((0.04, 0.04, 0.04))), T(-0.6, 0.0, -0.405), [])
+    hand = sc.hand
+
+    def hand_pairs(settings):
+        xml, info = build_lift_model(sc, 0.1, settings)
+        m = mujoco.MjModel.from_xml_string(xml)
+        d = mujoco.MjData(m)
+        ja = m.joint("palm_free").qposadr[0]
+        d.qpos[ja:ja + 3] = (-0.6, 0.0, 0.0)  # well above the box and the table
+        for jn, v in zip(hand.joint_names, hand.joint_values(np.array([np.pi, 1.0, 1.0, 1.0]))[0]):
+            d.qpos[m.joint(jn).qposadr[0]] = v
+        mujoco.mj_forward(m, d)
+        names = {(m.geom(c.geom1).name, m.geom(c.geom2).name) for c in d.contact[: d.ncon]}
+        return info["hand_pairs_excluded"], {p for p in names if p[0].startswith("g_") and p[1].startswith("g_")}
+
+    n_off, hulls = hand_pairs(LiftSettings(srdf_excludes=False))
+    n_on, none = hand_pairs(LiftSettings())
+    assert n_off == 0 and n_on > 10
+    assert ("g_bh_base_link", "g_bh_finger_12_link") in hulls  # the hull overlap the SRDF rules out
+    assert not none
