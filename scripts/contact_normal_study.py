@@ -19,6 +19,14 @@ from typing import Any
 import numpy as np
 
 
+def _read_text(path: str) -> str:
+    """A study file's text (``.gz`` files decompressed)."""
+    import gzip
+
+    p = Path(path)
+    return gzip.decompress(p.read_bytes()).decode() if p.suffix == ".gz" else p.read_text()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robot", required=True)
@@ -34,7 +42,7 @@ def main() -> None:
     from reachgrasp.models import Grasp
 
     entries = {e.name: e for e in load_scene_file(a.scenes, a.robot)}
-    rows = [json.loads(l) for l in Path(a.study).read_text().splitlines()]
+    rows = [json.loads(l) for l in _read_text(a.study).splitlines()]
     rows = [r for r in rows if r.get("rank") is not None and "grasp" in r]
     import math
 

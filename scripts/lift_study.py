@@ -56,7 +56,7 @@ def relift(a: argparse.Namespace) -> None:
 
     settings = LiftSettings(srdf_excludes=not a.no_srdf_excludes)
     entries = {e.name: e for e in load_scene_file(a.scenes, a.robot)}
-    rows = [json.loads(l) for l in Path(a.relift).read_text().splitlines()]
+    rows = [json.loads(l) for l in _read_text(a.relift).splitlines()]
     scenes: dict[str, object] = {}
     with Path(a.out).open("w") as f:
         for r in rows:
@@ -69,6 +69,14 @@ def relift(a: argparse.Namespace) -> None:
                                    seed=a.seed, settings=settings)
                 r.update(lift=bool(lr.success), rise_m=float(lr.object_rise_m), slip_m=float(lr.slip_m))
             f.write(json.dumps(r) + "\n")
+
+
+def _read_text(path: str) -> str:
+    """A study file's text (``.gz`` files decompressed)."""
+    import gzip
+
+    p = Path(path)
+    return gzip.decompress(p.read_bytes()).decode() if p.suffix == ".gz" else p.read_text()
 
 
 def main() -> None:
