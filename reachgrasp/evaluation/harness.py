@@ -17,7 +17,8 @@ One **run** = one scene, planner, number of annealing steps and seed:
    TRAC-IK did not; ``tracik_only``: the reverse). ``tracik_status`` is ``"ok"``, ``"unavailable"`` (pytracik not
    installed: no verdicts, never counted as agreement), ``"off"`` or ``"error: ..."``;
 5. **lift success** of the first valid grasp (:func:`reachgrasp.evaluation.lift.simulate_lift`, MuJoCo,
-   free-floating hand, the object's YCB mass); None when no grasp was valid.
+   free-floating hand, the object's YCB mass); None when no grasp was valid. The lifted grasp is kept in the record
+   (``lift_grasp``, the Grasp model as JSON), so that a changed simulation can re-lift it without planning again.
 
 Planners: ``sa-cp`` (GraspIt contacts + potential), ``sa-ours`` (the shipped SDF), ``sa-ours-embedded`` (the
 scene's obstacles embedded in the SDF, the paper's mode: grid positions inside an obstacle grown by
@@ -319,6 +320,9 @@ def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: Eva
             rec["lift_success"] = bool(getattr(lr, "success", False))
             rec["lift_rise_m"] = _as_float(getattr(lr, "object_rise_m", None))
             rec["lift_slip_m"] = _as_float(getattr(lr, "slip_m", None))
+            dump = getattr(grasps[valid], "model_dump", None)
+            if dump is not None:  # the lifted grasp itself, so a change of the simulation can re-lift it
+                rec["lift_grasp"] = dump(mode="json")
     except Exception as e:  # a failing run must not kill the matrix: record it, retry on the next invocation
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=6)

@@ -20,8 +20,10 @@ Sequence (timestep 2 ms, gravity on, elliptic friction cones, friction 1.0 slidi
 
 1. settle 0.2 s: hand at the grasp's palm pose (``pose_in_base``) with the pre-grasp opening
    (``grasp.pregrasp_dofs`` if present, else fully open), object resting;
-2. close 0.3-1.0 s: the closing DOFs are driven to their closed limit with limited force until the fingers stall
-   (every hand joint slower than 5 mm/s or 5 mrad/s for 50 ms);
+2. close: the closing DOFs' targets move to their closed limit at the driving joints' URDF velocity limits (Fetch
+   0.05 m/s per finger, Barrett 2.0 rad/s; ``LiftSettings.velocity_limited_closing``), the fingers following with
+   limited force, until the targets arrived and the fingers stall (every hand joint slower than 5 mm/s or 5 mrad/s
+   for 50 ms), at least 0.3 s, at most 1 s after the targets arrived;
 3. lift: the mocap rises ``lift_height`` along world +z over 1 s (minimum-jerk profile);
 4. hold ``hold_seconds``.
 
@@ -67,6 +69,8 @@ class LiftSettings:
     hold_torque: float = 5.0  # DOFs that do not close (Barrett spread)
     # hand link pairs the SRDF disables do not collide (their convex hulls overlap where the links do not)
     srdf_excludes: bool = True
+    # the closing targets move at the URDF's velocity limit of each driving joint (a step target otherwise)
+    velocity_limited_closing: bool = True
 
 
 @dataclass
@@ -313,6 +317,21 @@ def _palm_matrix(grasp: Any) -> F64:
     return p.matrix() if hasattr(p, "matrix") else np.asarray(p, dtype=np.float64)
 
 
+def _dof_speed_limits(scene: Any, hand: Any) -> F64:
+    """(n_dof,) the URDF velocity limit of each DOF's driving joint (rad/s or m/s); inf where the URDF gives none."""
+    out = np.full(hand.n_dof, np.inf)
+    model = getattr(scene.robot, "model_full", None)
+    if model is None:
+        return out
+    for k, dof in enumerate(hand.config.dofs):
+        if model.existJointName(dof.drive):
+            j = model.joints[model.getJointId(dof.drive)]
+            v = float(model.velocityLimit[j.idx_v])
+            if math.isfinite(v) and v > 0:
+                out[k] = v
+    return out
+
+
 def _min_jerk(u: float) -> float:
     u = min(max(u, 0.0), 1.0)
     return u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
@@ -391,16 +410,21 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     dt = s.timestep
     step(s.settle_s / dt)
     z_rest = obj_pos()
-    # close until stall
-    d.ctrl[:] = np.where(hand.close_velocity != 0, close_target, ctrl_open)
+    # close until stall: the targets ramp from the opening to the closed limits at the joints' speed limits
+    closing = hand.close_velocity != 0
+    vmax = _dof_speed_limits(scene, hand) if s.velocity_limited_closing else np.full(hand.n_dof, np.inf)
+    span = np.abs(close_target - ctrl_open)
+    ramp_s = float(np.max(np.where(closing, span / vmax, 0.0), initial=0.0))
     t, still = 0.0, 0.0
     chunk = 5
-    while t < s.close_max_s:
+    while t < ramp_s + s.close_max_s:
+        frac = np.minimum(1.0, (t + chunk * dt) * vmax / np.maximum(span, 1e-12))
+        d.ctrl[:] = np.where(closing, ctrl_open + frac * (close_target - ctrl_open), ctrl_open)
         step(chunk)
         t += chunk * dt
         v = np.abs(d.qvel[hand_dofadr])
         still = still + chunk * dt if np.all(v < s.stall_speed) else 0.0
-        if t >= s.close_min_s and still >= s.stall_s:
+        if t >= max(s.close_min_s, ramp_s) and still >= s.stall_s:
             break
     close_time = t
     contacts_closed = hand_contacts()
