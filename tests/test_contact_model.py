@@ -13,13 +13,8 @@ from reachgrasp.kinematics.collision_world import CollisionWorld
 
 
 @pytest.fixture(scope="module")
-def fetch() -> Hand:
-    return Hand.load("fetch")
-
-
-@pytest.fixture(scope="module")
-def barrett() -> Hand:
-    return Hand.load("staubli_barrett")
+def hands() -> dict[str, Hand]:
+    return {name: Hand.load(name) for name in ("fetch", "staubli_barrett")}
 
 
 def test_sample_normals_outward_on_faces_and_undefined_at_creases() -> None:
@@ -59,11 +54,12 @@ def test_one_normal_per_patch_from_both_surfaces() -> None:
     np.testing.assert_allclose(N2[1], (fan[1] + fan[2]) / np.linalg.norm(fan[1] + fan[2]))
 
 
-def test_pads_pinching_a_ball_push_through_its_centre(fetch: Hand) -> None:
+def test_pads_pinching_a_ball_push_through_its_centre(hands: dict[str, Hand]) -> None:
     """Contacts within the tolerance band of a curved surface: the mesh normals there fan out by up to ~18 degrees
     (2 cm radius, 1 mm band); each pad's patch pushes along one normal, towards the ball's centre."""
     from reachgrasp.grasping.quality import grasp_quality
 
+    fetch = hands["fetch"]
     T = np.eye(4)
     T[:3, 3] = [0.175, 0.0, 0.0]
     obj = GraspObject(trimesh.creation.icosphere(subdivisions=4, radius=0.02), name="ball", T_base_object=T)
@@ -81,7 +77,8 @@ def test_pads_pinching_a_ball_push_through_its_centre(fetch: Hand) -> None:
     assert grasp_quality(P, -N, T[:3, 3], 0.02).epsilon > 0
 
 
-def test_barrett_self_collision_pairs_come_from_the_srdf(barrett: Hand, fetch: Hand) -> None:
+def test_barrett_self_collision_pairs_come_from_the_srdf(hands: dict[str, Hand]) -> None:
+    barrett, fetch = hands["staubli_barrett"], hands["fetch"]
     sc = barrett.self_collision
     names = {frozenset((barrett.link_names[barrett.geom_link[i]], barrett.link_names[barrett.geom_link[j]])) for i, j in sc.pairs}
     assert frozenset(("bh_finger_13_link", "bh_finger_33_link")) in names  # fingertips can meet
@@ -93,7 +90,7 @@ def test_barrett_self_collision_pairs_come_from_the_srdf(barrett: Hand, fetch: H
     assert not sc.collides([1.715, 0.5, 0.5, 0.5])
 
 
-def test_closing_into_a_self_collision_counts_as_in_collision(barrett: Hand) -> None:
+def test_closing_into_a_self_collision_counts_as_in_collision() -> None:
     from reachgrasp.grasping.closing import close_one
     from reachgrasp.resources import load_robot
     from reachgrasp.scene import Scene
