@@ -54,7 +54,8 @@ def relift(a: argparse.Namespace) -> None:
     from reachgrasp.evaluation.scenes import build_scene, load_scene_file
     from reachgrasp.models import Grasp
 
-    settings = LiftSettings(srdf_excludes=not a.no_srdf_excludes, velocity_limited_closing=not a.step_closing)
+    settings = LiftSettings(srdf_excludes=not a.no_srdf_excludes, velocity_limited_closing=not a.step_closing,
+                            breakaway_fingers=not a.rigid_fingers)
     entries = {e.name: e for e in load_scene_file(a.scenes, a.robot)}
     rows = [json.loads(l) for l in _read_text(a.relift).splitlines()]
     scenes: dict[str, object] = {}
@@ -89,6 +90,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-grasps", type=int, default=20)
     ap.add_argument("--relift", metavar="JSONL", help="re-simulate the grasps stored in a study file into --out")
+    ap.add_argument("--rigid-fingers", action="store_true",
+                    help="couple breakaway fingers rigidly (the earlier simulation)")
     ap.add_argument("--step-closing", action="store_true",
                     help="close with step targets, not at the joints' URDF speed limits (the earlier simulation)")
     ap.add_argument("--no-srdf-excludes", action="store_true",

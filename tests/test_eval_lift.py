@@ -146,3 +146,24 @@ def test_srdf_disabled_hand_pairs_do_not_collide():
     assert n_off == 0 and n_on > 10
     assert ("g_bh_base_link", "g_bh_finger_12_link") in hulls  # the hull overlap the SRDF rules out
     assert not none
+
+
+def test_barrett_fingers_break_away_at_the_box():
+    """Closing on a box from above: each proximal link stops on the box, then its distal link goes on closing (the
+    breakaway clutch); coupled rigidly, the distal joints keep the 0.344 ratio and the box is pushed off centre."""
+    from reachgrasp.evaluation.lift import LiftSettings
+
+    robot = load_robot("staubli_barrett")
+    box = GraspObject(trimesh.creation.box((0.06, 0.06, 0.08)))
+    To = T(-0.6, 0.0, -0.425 + 0.04)
+    sc = Scene(robot, box, To, [])
+    Tp = T(-0.6, 0.0, To[2, 3] + 0.10)
+    Tp[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    g = grasp_from_palm(robot, Tp, [0.0, 1.0, 1.0, 1.0], pregrasp_dofs=[0.0, 0.0, 0.0, 0.0], T_base_object=To,
+                        hand=sc.hand)
+    j = simulate_lift(sc, g, mass_kg=0.3).details["final_joints"]
+    prox = [j["bh_j12_joint"], j["bh_j22_joint"], j["bh_j32_joint"]]
+    assert max(prox) - min(prox) < 0.05  # all three stopped on the box faces, 3 cm from its axis
+    assert j["bh_j13_joint"] > 0.344 * j["bh_j12_joint"] + 0.1 and j["bh_j23_joint"] > 0.344 * j["bh_j22_joint"] + 0.1
+    r = simulate_lift(sc, g, mass_kg=0.3, settings=LiftSettings(breakaway_fingers=False)).details["final_joints"]
+    assert abs(r["bh_j13_joint"] - 0.344 * r["bh_j12_joint"]) < 0.02

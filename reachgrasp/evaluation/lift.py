@@ -5,8 +5,10 @@ scripted trajectory; gravity is compensated on the hand bodies (``gravcomp``). I
 URDF collision meshes of the hand links (``Hand.link_meshes``), on the hand's URDF joint tree expressed in the palm
 frame. Each hand DOF is one force-limited position actuator on its driving joint; coupled joints (Fetch: the
 second finger; Barrett: the second finger's spread, each finger's distal joint at 0.344 x proximal) follow through
-joint equality constraints (rigid coupling: the Barrett's breakaway clutch is not modelled). DOFs that GraspIt does
-not close (Barrett spread) are held at their pre-grasp value.
+joint equality constraints. Breakaway DOFs (Barrett fingers, ``LiftSettings.breakaway_fingers``) model the hand's
+clutch: once the proximal link is blocked (its joint 0.05 rad behind the motor's target), the coupling is released,
+the proximal joint is held where it stopped and the distal joint closes on its own force-limited drive, as GraspIt!'s
+autograsp closes them. DOFs that GraspIt does not close (Barrett spread) are held at their pre-grasp value.
 
 Hand link pairs that the robot's SRDF disables (never in contact, or adjacent) do not collide with each other
 (``LiftSettings.srdf_excludes``): the links are convex hulls, which overlap where the real links do not.
@@ -69,6 +71,11 @@ class LiftSettings:
     hold_torque: float = 5.0  # DOFs that do not close (Barrett spread)
     # hand link pairs the SRDF disables do not collide (their convex hulls overlap where the links do not)
     srdf_excludes: bool = True
+    # breakaway fingers (Barrett): rigidly coupled until the proximal link is blocked; then the proximal joint is
+    # held where it stopped and the distal joint closes on its own drive, as the hand's breakaway clutch does
+    # (rigid coupling throughout otherwise)
+    breakaway_fingers: bool = True
+    blocked_rad: float = 0.05  # a driving joint this far behind its target is blocked (rad)
     # the closing targets move at the URDF's velocity limit of each driving joint (a step target otherwise)
     velocity_limited_closing: bool = True
 
@@ -236,6 +243,9 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             '<inertial pos="0 0 0" mass="0.5" diaginertia="0.002 0.002 0.002"/>'
             + "".join(geoms_of.get(-1, [])) + "".join(body(c) for c in children.get(-1, [])) + "</body>")
     acts, eqs = [], []
+    plan: list[tuple[int, float, bool]] = []  # per actuator: DOF, ratio to the DOF value, breakaway-coupled joint
+    breaks: list[tuple[int, str]] = []  # (DOF, coupling equality) that breaks away when the DOF's drive is blocked
+    locks: list[tuple[int, str]] = []  # (DOF, equality holding its drive joint where it broke away)
     for k, d in enumerate(hand.config.dofs):
         drive = d.drive
         j = kin.joint_names.index(drive)
@@ -246,10 +256,21 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             f, kp = (s.finger_torque if closing else s.hold_torque), 30.0
         acts.append(f'<position name="a_{d.name}" joint="{drive}" kp="{kp}" forcelimited="true" '
                     f'forcerange="{-f} {f}" ctrllimited="false"/>')
+        plan.append((k, 1.0, False))
         for cj, ratio in d.coupled.items():
-            eqs.append(f'<joint joint1="{cj}" joint2="{drive}" polycoef="0 {ratio:.12g} 0 0 0" '
+            eqs.append(f'<joint name="couple_{cj}" joint1="{cj}" joint2="{drive}" polycoef="0 {ratio:.12g} 0 0 0" '
                        f'solref="{2 * s.timestep:g} 1"/>')
-    return assets, palm, acts, eqs, {}
+            if s.breakaway_fingers and hand.breakaway[k] and closing:
+                # its own drive, following the DOF's motor; it takes over when the coupling breaks away
+                acts.append(f'<position name="a_{d.name}__{cj}" joint="{cj}" kp="{kp}" forcelimited="true" '
+                            f'forcerange="{-f} {f}" ctrllimited="false"/>')
+                plan.append((k, float(ratio), True))
+                breaks.append((k, f"couple_{cj}"))
+        if any(b[0] == k for b in breaks):  # the clutch holds the proximal link once it broke away
+            eqs.append(f'<joint name="lock_{drive}" joint1="{drive}" polycoef="0 0 0 0 0" active="false" '
+                       f'solref="{2 * s.timestep:g} 1"/>')
+            locks.append((k, f"lock_{drive}"))
+    return assets, palm, acts, eqs, {"actuators": plan, "breakaway": breaks, "locks": locks}
 
 
 def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None = None) -> tuple[str, dict[str, Any]]:
@@ -285,7 +306,7 @@ def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None =
     world.append(f'<body name="object" {_pose_attr(To)}><freejoint name="object_free"/>'
                  f'<inertial pos="{com[0]:.9g} {com[1]:.9g} {com[2]:.9g}" mass="{mass_kg:.9g}" fullinertia="{full}"/>'
                  + "".join(ogeoms) + "</body>")
-    hassets, palm, acts, eqs, _ = _hand_xml(scene.hand, s, fr)
+    hassets, palm, acts, eqs, hinfo = _hand_xml(scene.hand, s, fr)
     assets += hassets
     world.append('<body name="target" mocap="true"><geom type="sphere" size="0.005" contype="0" conaffinity="0" '
                  'rgba="0 1 0 0.3"/></body>')
@@ -306,7 +327,7 @@ def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None =
         + ("<contact>" + "".join(excludes) + "</contact>" if excludes else "")
         + "</mujoco>"
     )
-    return xml, {"n_object_pieces": len(pieces), "hand_pairs_excluded": len(excludes)}
+    return xml, {"n_object_pieces": len(pieces), "hand_pairs_excluded": len(excludes), **hinfo}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -378,7 +399,15 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     for jn, v in zip(hand.joint_names, qj):
         d.qpos[m.joint(jn).qposadr[0]] = v
     ctrl_open = d0.copy()
-    d.ctrl[:] = ctrl_open
+    act = info["actuators"]  # (DOF, ratio, breakaway-coupled) per actuator
+    act_dof = np.array([a[0] for a in act], dtype=np.int64)
+    act_ratio = np.array([a[1] for a in act])
+
+    def drive(motor: F64) -> None:
+        """Actuator targets from the DOFs' motor positions (n_dof,)."""
+        d.ctrl[:] = act_ratio * motor[act_dof]
+
+    drive(ctrl_open)
     mujoco.mj_forward(m, d)
 
     obj_id = m.body("object").id
@@ -417,9 +446,23 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     ramp_s = float(np.max(np.where(closing, span / vmax, 0.0), initial=0.0))
     t, still = 0.0, 0.0
     chunk = 5
+    motor = ctrl_open.copy()
+    advance = np.where(closing, np.sign(close_target - ctrl_open) * np.minimum(vmax * chunk * dt, span), 0.0)
+    drive_qadr = np.array([m.jnt_qposadr[m.joint(dd.drive).id] for dd in hand.config.dofs], dtype=np.int64)
+    breaks = [(k, m.equality(name).id) for k, name in info["breakaway"]]
+    locks = [(k, m.equality(name).id) for k, name in info["locks"]]
     while t < ramp_s + s.close_max_s:
-        frac = np.minimum(1.0, (t + chunk * dt) * vmax / np.maximum(span, 1e-12))
-        d.ctrl[:] = np.where(closing, ctrl_open + frac * (close_target - ctrl_open), ctrl_open)
+        motor = np.where(close_target >= ctrl_open, np.minimum(motor + advance, close_target),
+                         np.maximum(motor + advance, close_target))
+        drive(motor)
+        lag = np.abs(motor - d.qpos[drive_qadr]) > s.blocked_rad  # the proximal link is blocked
+        for k, e in breaks:
+            if lag[k] and d.eq_active[e]:
+                d.eq_active[e] = 0
+        for k, e in locks:
+            if lag[k] and not d.eq_active[e]:
+                m.eq_data[e, 0] = d.qpos[drive_qadr[k]]
+                d.eq_active[e] = 1
         step(chunk)
         t += chunk * dt
         v = np.abs(d.qvel[hand_dofadr])
