@@ -112,7 +112,7 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     jv = np.asarray(jv, dtype=np.float64).ravel()
     if bool(res.in_collision):
         return Closed(True, closed, jv, -1.0, 0.0, 0)
-    sc = hand.self_collision
+    sc = getattr(hand, "self_collision", None)  # hand models without link pairs to check have none
     if sc and (sc.collides(pre_dofs) or sc.collides_joints(jv)):  # fingers that would pass through each other
         return Closed(True, closed, jv, -1.0, 0.0, 0)
     T_ob = invert_transform(np.asarray(scene.T_base_object))
