@@ -48,7 +48,7 @@ def main() -> None:
 
     from reachgrasp.grasping import hand as H
 
-    face_rule = ag._face_normals
+    face_rule = ag._patch_normals
     crease0 = H.CREASE_ANGLE
     angles = [float(x) for x in a.crease_angles.split(",") if x.strip()]
     rules = {"object normals": (lambda n_object, *_: n_object, crease0),
@@ -59,7 +59,7 @@ def main() -> None:
     scenes: dict[str, Any] = {}
     try:
         for name, (rule, crease) in rules.items():
-            ag._face_normals = rule
+            ag._patch_normals = rule
             H.CREASE_ANGLE = crease
             for scene in scenes.values():
                 scene.hand.__dict__.pop("_link_surface", None)  # the link normals at this crease angle
@@ -77,7 +77,7 @@ def main() -> None:
                     s[1] += fc and r["lift"]
                     s[2] += (not fc) and r["lift"]
     finally:
-        ag._face_normals = face_rule
+        ag._patch_normals = face_rule
         H.CREASE_ANGLE = crease0
     n_lift = collections.Counter(r["object"] for r in rows if r["lift"])
     n_all = collections.Counter(r["object"] for r in rows)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from reachgrasp.grasping.autograsp import _face_normals
+from reachgrasp.grasping.autograsp import _patch_normals
 from reachgrasp.grasping.hand import CREASE_BAND, Hand, sample_normals
 from reachgrasp.grasping.objects import GraspObject
 from reachgrasp.kinematics.collision_world import CollisionWorld
@@ -45,10 +45,10 @@ def test_one_normal_per_patch_from_both_surfaces() -> None:
     fan = np.array([[0.0, 0.6, 0.8], [0.0, -0.6, 0.8], [0.0, 0.0, 1.0]])
     flat_link = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [np.nan, np.nan, np.nan]])
     P = np.array([[0.0, -0.001, 0.0], [0.0, 0.001, 0.0], [0.0, 0.0, 0.0]])
-    np.testing.assert_allclose(_face_normals(fan, flat_link, P), [[0.0, 0.0, 1.0]] * 3, atol=1e-12)
+    np.testing.assert_allclose(_patch_normals(fan, flat_link, P), [[0.0, 0.0, 1.0]] * 3, atol=1e-12)
     # the same contacts 2 cm apart are two patches, each with its own normal
     P2 = np.array([[0.0, -0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.01, 0.002]])
-    N2 = _face_normals(fan, np.full((3, 3), np.nan), P2)
+    N2 = _patch_normals(fan, np.full((3, 3), np.nan), P2)
     np.testing.assert_allclose(N2[0], fan[0])
     np.testing.assert_allclose(N2[1], N2[2])
     np.testing.assert_allclose(N2[1], (fan[1] + fan[2]) / np.linalg.norm(fan[1] + fan[2]))

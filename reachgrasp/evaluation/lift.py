@@ -243,7 +243,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             '<inertial pos="0 0 0" mass="0.5" diaginertia="0.002 0.002 0.002"/>'
             + "".join(geoms_of.get(-1, [])) + "".join(body(c) for c in children.get(-1, [])) + "</body>")
     acts, eqs = [], []
-    plan: list[tuple[int, float, bool]] = []  # per actuator: DOF, ratio to the DOF value, breakaway-coupled joint
+    plan: list[tuple[int, float]] = []  # per actuator: its DOF and its target's ratio to the DOF's motor
     breaks: list[tuple[int, str]] = []  # (DOF, coupling equality) that breaks away when the DOF's drive is blocked
     locks: list[tuple[int, str]] = []  # (DOF, equality holding its drive joint where it broke away)
     for k, d in enumerate(hand.config.dofs):
@@ -256,7 +256,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             f, kp = (s.finger_torque if closing else s.hold_torque), 30.0
         acts.append(f'<position name="a_{d.name}" joint="{drive}" kp="{kp}" forcelimited="true" '
                     f'forcerange="{-f} {f}" ctrllimited="false"/>')
-        plan.append((k, 1.0, False))
+        plan.append((k, 1.0))
         for cj, ratio in d.coupled.items():
             eqs.append(f'<joint name="couple_{cj}" joint1="{cj}" joint2="{drive}" polycoef="0 {ratio:.12g} 0 0 0" '
                        f'solref="{2 * s.timestep:g} 1"/>')
@@ -264,7 +264,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
                 # its own drive, following the DOF's motor; it takes over when the coupling breaks away
                 acts.append(f'<position name="a_{d.name}__{cj}" joint="{cj}" kp="{kp}" forcelimited="true" '
                             f'forcerange="{-f} {f}" ctrllimited="false"/>')
-                plan.append((k, float(ratio), True))
+                plan.append((k, float(ratio)))
                 breaks.append((k, f"couple_{cj}"))
         if any(b[0] == k for b in breaks):  # the clutch holds the proximal link once it broke away
             eqs.append(f'<joint name="lock_{drive}" joint1="{drive}" polycoef="0 0 0 0 0" active="false" '
@@ -399,7 +399,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     for jn, v in zip(hand.joint_names, qj):
         d.qpos[m.joint(jn).qposadr[0]] = v
     ctrl_open = d0.copy()
-    act = info["actuators"]  # (DOF, ratio, breakaway-coupled) per actuator
+    act = info["actuators"]  # (DOF, ratio) per actuator
     act_dof = np.array([a[0] for a in act], dtype=np.int64)
     act_ratio = np.array([a[1] for a in act])
 

@@ -265,7 +265,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
             sel[k] = True
         cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
         if Ns is not None:
-            n = _face_normals(n, Ns[keep][sel] @ T_ol[:3, :3].T, cp)
+            n = _patch_normals(n, Ns[keep][sel] @ T_ol[:3, :3].T, cp)
         P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
         pts.append(P)
         nrm.append(Nn)
@@ -281,7 +281,7 @@ PATCH_GAP = 6e-3
 spacing of the link samples, so that one patch is not split by the gaps of random sampling)."""
 
 
-def _face_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64:
+def _patch_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64:
     """Contact normals (M, 3) of one link's contacts, outward from the object: one normal per contact patch.
 
     A patch (contacts chained within :data:`PATCH_GAP`, ``points`` (M, 3); all one patch without them) is one area

@@ -551,14 +551,12 @@ class Hand:
     def self_collision(self) -> "HandSelfCollision":
         """Self-collision test over the link pairs the robot's SRDF does not disable (none without an SRDF)."""
         from reachgrasp.grasping.self_collision import HandSelfCollision
-        from reachgrasp.kinematics.package import read_srdf
+        from reachgrasp.kinematics.package import read_srdf, read_urdf
 
         srdf = getattr(self.robot_config, "srdf", None)
         if srdf is None:
             return HandSelfCollision(self, None)
-        from reachgrasp.kinematics.package import read_urdf
-
-        links = read_urdf(self.robot_config.urdf, self.robot_config.root).links
+        links = read_urdf(self.robot_config.urdf, self.robot_config.root).links  # read_srdf checks names against them
         return HandSelfCollision(self, read_srdf(srdf, links))
 
     def in_collision(self, T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld") -> bool:
