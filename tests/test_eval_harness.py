@@ -17,6 +17,7 @@ from reachgrasp.cli import app
 from reachgrasp.evaluation.harness import Backends, EvalSettings, RunKey, read_records, run_matrix
 from reachgrasp.evaluation.report import aggregate, markdown, write_outputs
 from reachgrasp.evaluation.scenes import SceneFileError, load_scene_file, parse_scene_list
+from reachgrasp.grasping.autograsp import CONTACT_MODEL
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "scenes"
@@ -424,24 +425,27 @@ def test_feasibility_labels_stop_at_the_first_feasible_grasp_and_resume(tmp_path
 
 def test_feasibility_labels_take_witnesses_from_recorded_runs(tmp_path):
     """A recorded run of the same scene that returned an IK-verified grasp with force closure labels it feasible
-    without a search; a run with none, or of a changed scene, does not."""
+    without a search; a run with none, of a changed scene or of another contact model, does not."""
     from reachgrasp.evaluation.feasibility import LabelSettings, label_scenes, read_labels
 
-    specs = _specs(tmp_path, 3)
+    specs = _specs(tmp_path, 4)
     out = tmp_path / "out"
     out.mkdir()
+    now = {"contact_model": CONTACT_MODEL}
     recs = [{"scene": "s0", "scene_hash": specs[0].hash, "planner": "reachgrasp", "seed": 0, "steps": 400, "error": None,
-             "ik_verdicts": [False, True], "fc_verdicts": [True, True]},
+             "ik_verdicts": [False, True], "fc_verdicts": [True, True], "settings": now},
             {"scene": "s1", "scene_hash": specs[1].hash, "planner": "sa-ours", "seed": 0, "steps": 400, "error": None,
-             "ik_verdicts": [True, False], "fc_verdicts": [False, True]},
+             "ik_verdicts": [True, False], "fc_verdicts": [False, True], "settings": now},
             {"scene": "s2", "scene_hash": "stale", "planner": "sa-ours", "seed": 0, "steps": 400, "error": None,
-             "ik_verdicts": [True], "fc_verdicts": [True]}]
+             "ik_verdicts": [True], "fc_verdicts": [True], "settings": now},
+            {"scene": "s3", "scene_hash": specs[3].hash, "planner": "sa-ours", "seed": 0, "steps": 400, "error": None,
+             "ik_verdicts": [True], "fc_verdicts": [True], "settings": {"n_grasps": 20}}]  # the earlier model
     (out / "runs.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
     be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
     ls = LabelSettings(steps=400, seeds=(0,), planners=("sa-ours",), quick_steps=None)
     CALLS.clear()
     label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
-    assert {c[0] for c in CALLS} == {"s1", "s2"}  # s0 needed no plan
+    assert {c[0] for c in CALLS} == {"s1", "s2", "s3"}  # s0 needed no plan
     doc = json.loads((out / "feasibility.json").read_text())
     assert doc["scenes"]["s0"]["witness"] == {"planner": "reachgrasp", "seed": 0, "steps": 400, "rank": 1, "from": "runs.jsonl"}
     assert read_labels(out, specs)["s0"] is True
@@ -453,6 +457,29 @@ def test_feasibility_labels_take_witnesses_from_recorded_runs(tmp_path):
     st = label_scenes(specs, "fetch", out, ls, backends=be, progress=False)
     assert CALLS == [] and read_labels(out, specs)["s1"] is True and st["overturned"] == 1
     assert json.loads((out / "feasibility.json").read_text())["scenes"]["s1"]["witness"]["seed"] == 3
+
+
+def test_feasibility_labels_of_another_contact_model_are_not_used(tmp_path):
+    """Force closure depends on the contact model: a label made in another one (or in none, the earlier model) is
+    neither read nor kept, and the scene is searched again."""
+    from reachgrasp.evaluation.feasibility import LABELS_FILE, LabelSettings, label_scenes, read_labels
+
+    specs = _specs(tmp_path, 2)
+    out = tmp_path / "out"
+    out.mkdir()
+    old = {s.name: {"scene": s.name, "scene_hash": s.hash, "feasible": True, "complete": True,
+                    "settings": {"steps": 400}} for s in specs}  # fmt: skip
+    (out / LABELS_FILE).write_text(json.dumps({"scenes": old}))
+    assert read_labels(out, specs) == {}
+    assert read_labels(out, specs, contact_model=None) == {"s0": True, "s1": True}
+    be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
+    CALLS.clear()
+    label_scenes(specs, "fetch", out, LabelSettings(steps=400, seeds=(1,), planners=("sa-cp",), quick_steps=None),
+                 backends=be, progress=False)  # fmt: skip
+    assert {c[0] for c in CALLS} == {"s0", "s1"}
+    assert read_labels(out, specs) == {"s0": True, "s1": False}
+    labels = json.loads((out / LABELS_FILE).read_text())["scenes"]
+    assert all(lab["settings"]["contact_model"] == CONTACT_MODEL for lab in labels.values())
 
 
 def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():

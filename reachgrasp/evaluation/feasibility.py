@@ -13,6 +13,10 @@ Labels are written to ``<out>/feasibility.json`` after every scene (``{"command"
 label}}``), keyed by scene name and scene hash: a rerun labels only new or changed scenes. The report reads them
 (:func:`read_labels`) and computes the issue targets over the feasible scenes. A recorded run that returned such a
 grasp labels its scene feasible, also one an earlier search had labelled infeasible.
+
+Force closure depends on the closed hand's contact model, so labels and run witnesses count only under the model
+they were made with (:data:`~reachgrasp.grasping.autograsp.CONTACT_MODEL`, recorded in their settings; a label or a
+run without one is of the earlier ``"point-normal"`` model): a changed model leaves every scene to be labelled again.
 """
 
 from __future__ import annotations
@@ -27,8 +31,12 @@ from typing import Any, Sequence
 
 from reachgrasp.evaluation.harness import PLANNERS, Backends, SceneCache, base_planner, read_records, _clean, _json_default
 from reachgrasp.evaluation.scenes import SceneEntry
+from reachgrasp.grasping.autograsp import CONTACT_MODEL
 
-__all__ = ["LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "label_scene", "label_scenes", "read_labels"]
+__all__ = [
+    "EARLIER_CONTACT_MODEL", "LABELS_FILE", "LABEL_PLANNERS", "LabelSettings", "contact_model_of", "label_scene",
+    "label_scenes", "read_labels",
+]  # fmt: skip
 
 LABELS_FILE = "feasibility.json"
 LABEL_PLANNERS = ("sa-ours", "reachgrasp", "sa-ours-hand", "sa-ours-embedded", "sa-ours-arm", "sa-cp", "reachgrasp-embedded")
@@ -46,6 +54,8 @@ class LabelSettings:
     n_grasps: int = 20
     quick_steps: int | None = 10000
     """Steps of the cheap first pass (each planner, the first seed); None: straight to the exhaustive pass."""
+    contact_model: str = CONTACT_MODEL
+    """The contact model force closure is judged in (recorded; labels of another model are not used)."""
 
     def passes(self) -> list[tuple[int, int, str]]:
         """(steps, seed, planner) in search order."""
@@ -104,10 +114,22 @@ def _load(path: Path) -> dict[str, Any]:
     return d if isinstance(d, dict) else {}
 
 
-def read_labels(where: str | Path, specs: Sequence[SceneEntry] | None = None) -> dict[str, bool] | None:
+EARLIER_CONTACT_MODEL = "point-normal"
+"""The contact model of labels and runs that record none."""
+
+
+def contact_model_of(entry: dict[str, Any]) -> str:
+    """The contact model a label or a run record was made with (its ``settings``)."""
+    settings = entry.get("settings")
+    model = settings.get("contact_model") if isinstance(settings, dict) else None
+    return str(model) if model else EARLIER_CONTACT_MODEL
+
+
+def read_labels(where: str | Path, specs: Sequence[SceneEntry] | None = None,
+                contact_model: str | None = CONTACT_MODEL) -> dict[str, bool] | None:  # fmt: skip
     """A labels file (or ``<dir>/feasibility.json``) -> {scene name: feasible} for labels that are decided (complete
-    search, not every plan errored) and, with ``specs``, whose hash matches the scene as it is now; None without a
-    file."""
+    search, not every plan errored), made in ``contact_model`` (None: any) and, with ``specs``, whose hash matches
+    the scene as it is now; None without a file."""
     path = Path(where)
     path = path / LABELS_FILE if path.is_dir() else path
     d = _load(path)
@@ -117,6 +139,8 @@ def read_labels(where: str | Path, specs: Sequence[SceneEntry] | None = None) ->
     out: dict[str, bool] = {}
     for name, lab in (d.get("scenes") or {}).items():
         if not isinstance(lab, dict) or lab.get("feasible") is None or not lab.get("complete", True):
+            continue
+        if contact_model is not None and contact_model_of(lab) != contact_model:
             continue
         if current is not None and current.get(name) != lab.get("scene_hash"):
             continue
@@ -138,12 +162,15 @@ def _work(spec: SceneEntry, settings: LabelSettings) -> dict[str, Any]:
     return label_scene(spec, settings, _WORKER["cache"])
 
 
-def witness_from_runs(spec: SceneEntry, records: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
-    """A label from the evaluation's own runs of this scene (same scene hash): any recorded run whose returned grasps
-    include one the evaluation's IK verified and whose closed hand has force closure (``n_feasible`` > 0) is a
-    witness, so no search is needed. None when no run has one (the search then decides)."""
+def witness_from_runs(spec: SceneEntry, records: dict[str, dict[str, Any]],
+                      contact_model: str = CONTACT_MODEL) -> dict[str, Any] | None:  # fmt: skip
+    """A label from the evaluation's own runs of this scene (same scene hash, same contact model): any recorded run
+    whose returned grasps include one the evaluation's IK verified and whose closed hand has force closure
+    (``n_feasible`` > 0) is a witness, so no search is needed. None when no run has one (the search then decides)."""
     for rec in sorted(records.values(), key=lambda r: (str(r.get("planner")), int(r.get("seed") or 0))):
         if rec.get("scene") != spec.name or rec.get("scene_hash") != spec.hash or rec.get("error"):
+            continue
+        if contact_model_of(rec) != contact_model:
             continue
         verdicts = list(zip(rec.get("ik_verdicts") or [], rec.get("fc_verdicts") or []))
         k = next((i for i, (ik, fc) in enumerate(verdicts) if ik and fc), None)
@@ -153,7 +180,7 @@ def witness_from_runs(spec: SceneEntry, records: dict[str, dict[str, Any]]) -> d
                    "from": "runs.jsonl"}  # fmt: skip
         return {"scene": spec.name, "scene_hash": spec.hash, "kind": spec.kind, "object": spec.object_id,
                 "feasible": True, "complete": True, "witness": witness, "plans": 0, "errors": 0, "tried": [],
-                "seconds": 0.0}  # fmt: skip
+                "settings": {"contact_model": contact_model}, "seconds": 0.0}  # fmt: skip
     return None
 
 
@@ -174,11 +201,11 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     path = out / LABELS_FILE
     data = _load(path)
     labels: dict[str, Any] = dict(data.get("scenes") or {})
-    done = read_labels(out, specs) or {}
+    done = read_labels(out, specs, settings.contact_model) or {}
     records = read_records(out)  # runs that already returned a feasible grasp label their scene for free
     # a witness also overturns an earlier "infeasible": a later run found what that search did not
-    from_runs = [lab for lab in (witness_from_runs(s, records) for s in specs if done.get(s.name) is not True)
-                 if lab is not None]
+    from_runs = [lab for lab in (witness_from_runs(s, records, settings.contact_model) for s in specs
+                                 if done.get(s.name) is not True) if lab is not None]  # fmt: skip
     todo = [s for s in specs if s.name not in done and s.name not in {lab["scene"] for lab in from_runs}]
     commands = list(data.get("commands") or [])
     if command and todo:
@@ -226,7 +253,7 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     finally:
         if bar:
             bar.close()
-    final = read_labels(out, specs) or {}
+    final = read_labels(out, specs, settings.contact_model) or {}
     overturned = sum(1 for lab in from_runs if done.get(lab["scene"]) is False)
     return {"total": len(specs), "skipped": len(specs) - len(todo), "ran": len(todo), "overturned": overturned,
             "feasible": sum(final.values()), "infeasible": sum(not v for v in final.values()),

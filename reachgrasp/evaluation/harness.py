@@ -49,6 +49,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from reachgrasp.evaluation.scenes import SceneEntry
+from reachgrasp.grasping.autograsp import CONTACT_MODEL
 
 __all__ = [
     "PLANNERS",
@@ -95,6 +96,8 @@ class EvalSettings:
     hold_seconds: float = 1.0
     cross_check: bool = True
     """Also solve every returned grasp with TRAC-IK (when pytracik is installed)."""
+    contact_model: str = CONTACT_MODEL
+    """The closed-hand contact model the run's force closure is judged in (recorded; not a choice)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from reachgrasp.grasping.objects import GraspObject
     from reachgrasp.kinematics.collision_world import CollisionWorld
 
-__all__ = ["AutograspResult", "autograsp"]
+__all__ = ["CONTACT_MODEL", "AutograspResult", "autograsp"]
 
 F64 = NDArray[np.float64]
 
@@ -275,6 +275,11 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     P, Nn = np.concatenate(pts), np.concatenate(nrm)
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
 
+
+CONTACT_MODEL = "patch-mean"
+"""Name of the closed-hand contact model (one normal per contact patch, :func:`_patch_normals`). Evaluations record
+it with their runs and feasibility labels, so that results of another model are never mixed in; the earlier model
+(each contact with the object's own normal at its closest point) is ``"point-normal"``."""
 
 PATCH_GAP = 6e-3
 """Contacts of one link closer than this (m) to each other belong to one contact patch (three times the ~2 mm
