@@ -290,6 +290,7 @@ def test_cli_bad_input(tmp_path):
     _bad([*base, "--only", "no_such_scene*"], "--only")
     _bad([*base, "--sdf", str(tmp_path / "no_such_sdf.npz")], "--sdf")
     _bad([*base, "--label-feasibility", "--steps", "10000,40000"], "--steps")
+    _bad([*base, "--label-feasibility", "--label-quick-steps", "-1"], "--label-quick-steps")
     _bad([*base, "--feasibility", str(tmp_path / "none.json")], "--feasibility")
     _bad([*base, "--compare-with", str(tmp_path / "no_such_dir")], "--compare-with")
     _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch

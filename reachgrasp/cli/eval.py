@@ -77,6 +77,7 @@ def eval_command(
     no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
     no_cross_check: bool = typer.Option(False, "--no-cross-check", help="Skip the TRAC-IK check of every returned grasp."),
     label_feasibility: bool = typer.Option(False, "--label-feasibility", help="Label the scenes feasible / infeasible by an exhaustive search into <out>/feasibility.json (defaults then: every planner, --steps 40000, --seeds 0,1,2,3,4) instead of running the matrix."),
+    label_quick_steps: int = typer.Option(10000, "--label-quick-steps", help="With --label-feasibility: steps of the cheap first pass (every planner at the first seed; 0: none, straight to --steps)."),
     feasibility: Optional[Path] = typer.Option(None, "--feasibility", help="Feasibility labels for the report (default: <out>/feasibility.json when present)."),
     compare_with: Optional[Path] = typer.Option(None, "--compare-with", help="Another evaluation directory (its summary.json) to compare with, e.g. the tuning set's beside the report set's."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
@@ -118,6 +119,8 @@ def eval_command(
         list(label_defaults.seeds) if label_feasibility else ([0] if quick else [0, 1, 2]))
     if label_feasibility and len(slist) != 1:
         _fail(f"--steps: --label-feasibility takes one step count, got {slist}")
+    if label_quick_steps < 0:
+        _fail(f"--label-quick-steps: must be >= 0, got {label_quick_steps}")
     if feasibility is not None and not feasibility.is_file():
         _fail(f"--feasibility: file not found: {feasibility}")
     other = None
@@ -159,7 +162,8 @@ def eval_command(
     argv = sys.argv[1:] if Path(sys.argv[0]).name == "reachgrasp" and sys.argv[1:2] == ["eval"] else None
     command = "reachgrasp " + " ".join(shlex.quote(a) for a in argv) if argv else None
     if label_feasibility:
-        ls = LabelSettings(steps=slist[0], seeds=tuple(dlist), planners=tuple(plist))
+        ls = LabelSettings(steps=slist[0], seeds=tuple(dlist), planners=tuple(plist),
+                           quick_steps=label_quick_steps or None)  # fmt: skip
         lst = label_scenes(specs, robot_name, out, ls, workers=workers, command=command, progress=progress)
         if as_json:
             typer.echo(json.dumps(lst))

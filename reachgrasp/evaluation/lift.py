@@ -436,6 +436,16 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
                 links.add(m.geom(c.geom1).name)
         return links
 
+    def hand_other_contacts() -> set[str]:
+        """Hand geom - other geom pairs touching, other than the object (the table, obstacles, the hand itself)."""
+        pairs = set()
+        for c in d.contact[: d.ncon]:
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if obj_id in (b1, b2) or not ({b1, b2} & hand_bodies):
+                continue
+            pairs.add("/".join(sorted((m.geom(c.geom1).name or f"geom{c.geom1}", m.geom(c.geom2).name or f"geom{c.geom2}"))))
+        return pairs
+
     dt = s.timestep
     step(s.settle_s / dt)
     z_rest = obj_pos()
@@ -471,6 +481,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
             break
     close_time = t
     contacts_closed = hand_contacts()
+    others_closed = hand_other_contacts()
     p0 = obj_pos()
     T0 = palm_T()
     p_in_palm0 = np.linalg.inv(T0) @ np.r_[p0, 1.0]
@@ -493,6 +504,8 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         "close_seconds": close_time,
         "settle_drop_m": float(z_rest[2] - p0[2]),
         "contacts_after_close": sorted(contacts_closed),
+        "other_contacts_after_close": sorted(others_closed),
+        "object_shift_close_m": float(np.linalg.norm(p0 - z_rest)),
         "contacts_at_end": sorted(contacts_end),
         "hand_rise_m": float(T1[2, 3] - T0[2, 3]),
         "final_dofs": [float(d.qpos[m.joint(dd.drive).qposadr[0]]) for dd in hand.config.dofs],
