@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from reachgrasp.grasping.autograsp import _patch_normals
+from reachgrasp.grasping.autograsp import _patch_normals, patch_labels
 from reachgrasp.grasping.hand import CREASE_BAND, Hand, sample_normals
 from reachgrasp.grasping.objects import GraspObject
 from reachgrasp.kinematics.collision_world import CollisionWorld
@@ -52,6 +52,24 @@ def test_one_normal_per_patch_from_both_surfaces() -> None:
     np.testing.assert_allclose(N2[0], fan[0])
     np.testing.assert_allclose(N2[1], N2[2])
     np.testing.assert_allclose(N2[1], (fan[1] + fan[2]) / np.linalg.norm(fan[1] + fan[2]))
+
+
+def test_patch_labels_are_the_connected_components_in_first_point_order() -> None:
+    """Chains of points within the gap are one patch, numbered as scipy's connected_components numbers them."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        M = int(rng.integers(2, 60))
+        P = rng.random((M, 3)) * rng.choice([0.01, 0.03, 0.1])
+        pairs = cKDTree(P).query_pairs(6e-3, output_type="ndarray").reshape(-1, 2)
+        adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(M, M))
+        np.testing.assert_array_equal(patch_labels(P, 6e-3), connected_components(adj, directed=False)[1])
+    line = np.c_[np.arange(10) * 5e-3, np.zeros(10), np.zeros(10)]  # a chain: one patch end to end
+    np.testing.assert_array_equal(patch_labels(line[::-1], 6e-3), np.zeros(10))
+    np.testing.assert_array_equal(patch_labels(line, 4e-3), np.arange(10))
 
 
 def test_pads_pinching_a_ball_push_through_its_centre(hands: dict[str, Hand]) -> None:

@@ -286,6 +286,37 @@ PATCH_GAP = 6e-3
 spacing of the link samples, so that one patch is not split by the gaps of random sampling)."""
 
 
+def patch_labels(points: F64, gap: float) -> NDArray[np.int64]:
+    """Connected components of points chained within ``gap`` (m).
+
+    Args:
+        points: (M, 3) contact points.
+        gap: two points closer than this are in one component.
+
+    Returns:
+        (M,) component of each point, numbered 0, 1, ... in the order of each component's first point (as
+        ``scipy.sparse.csgraph.connected_components`` numbers them), by label propagation with pointer jumping
+        (no sparse matrix: these graphs have tens of nodes, where building one costs more than the search).
+    """
+    from scipy.spatial import cKDTree
+
+    M = len(points)
+    label = np.arange(M, dtype=np.int64)
+    pairs = cKDTree(points).query_pairs(gap, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        while True:
+            m = np.minimum(label[i], label[j])
+            new = label.copy()
+            np.minimum.at(new, i, m)
+            np.minimum.at(new, j, m)
+            new = new[new]
+            if np.array_equal(new, label):
+                break
+            label = new
+    return np.asarray(np.unique(label, return_inverse=True)[1], dtype=np.int64).reshape(M)
+
+
 def _patch_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64:
     """Contact normals (M, 3) of one link's contacts, outward from the object: one normal per contact patch.
 
@@ -299,20 +330,11 @@ def _patch_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64
     M = len(n_object)
     if M == 0:
         return n_object
-    if points is None or M == 1:
-        label = np.zeros(M, dtype=np.int64)
-    else:
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-        from scipy.spatial import cKDTree
-
-        pairs = cKDTree(points).query_pairs(PATCH_GAP, output_type="ndarray")
-        adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(M, M))
-        label = connected_components(adj, directed=False)[1]
+    label = np.zeros(M, dtype=np.int64) if points is None or M == 1 else patch_labels(points, PATCH_GAP)
     ok = np.isfinite(n_link[:, 0])
     both = n_object + np.where(ok[:, None], -np.nan_to_num(n_link), 0.0)
     out = n_object.copy()
-    for k in np.unique(label):
+    for k in range(int(label.max()) + 1):
         sel = label == k
         m = both[sel].sum(0)
         nm = float(np.linalg.norm(m))
