@@ -513,3 +513,15 @@ def test_report_targets_over_feasible_scenes_seeds_and_set_comparison():
     assert c["force_closure_pct"]["within"] is True and c["plan_attempts"]["points"] == 0.0
     s["comparison"] = compare_sets(s, other, ("tuning", "report"))
     assert "tuning vs report set" in markdown(s)
+
+
+def test_report_names_runs_of_an_earlier_contact_model():
+    """Force closure depends on the contact model: a planner whose runs were judged in another one is flagged."""
+    now = {"contact_model": CONTACT_MODEL}
+    recs = [{**_rec("reachgrasp", 10000, 0, "a", 1.0, 1, True), "settings": now},
+            {**_rec("sa-ours", 10000, 0, "a", 1.0, 1, True), "settings": {"n_grasps": 20}}]  # fmt: skip
+    s = aggregate(recs, "fetch")
+    assert s["headline"]["reachgrasp"]["contact_models"] == [CONTACT_MODEL]
+    assert s["headline"]["sa-ours"]["contact_models"] == ["point-normal"]
+    md = markdown(s)
+    assert "Contact model" in md and "`point-normal`" in md and "reachgrasp:" not in md.split("Contact model")[1].split("\n")[0]

@@ -29,7 +29,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from reachgrasp.evaluation.harness import PLANNERS, Backends, SceneCache, base_planner, read_records, _clean, _json_default
+from reachgrasp.evaluation.harness import (EARLIER_CONTACT_MODEL, PLANNERS, Backends, SceneCache, base_planner,
+                                           contact_model_of, read_records, _clean, _json_default)  # fmt: skip
 from reachgrasp.evaluation.scenes import SceneEntry
 from reachgrasp.grasping.autograsp import CONTACT_MODEL
 
@@ -112,17 +113,6 @@ def _load(path: Path) -> dict[str, Any]:
     except ValueError:
         return {}
     return d if isinstance(d, dict) else {}
-
-
-EARLIER_CONTACT_MODEL = "point-normal"
-"""The contact model of labels and runs that record none."""
-
-
-def contact_model_of(entry: dict[str, Any]) -> str:
-    """The contact model a label or a run record was made with (its ``settings``)."""
-    settings = entry.get("settings")
-    model = settings.get("contact_model") if isinstance(settings, dict) else None
-    return str(model) if model else EARLIER_CONTACT_MODEL
 
 
 def read_labels(where: str | Path, specs: Sequence[SceneEntry] | None = None,

@@ -56,6 +56,7 @@ __all__ = [
     "DEFAULT_PLANNERS",
     "EMBED_MODES",
     "EvalSettings",
+    "contact_model_of",
     "Backends",
     "RunKey",
     "run_one",
@@ -101,6 +102,17 @@ class EvalSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+EARLIER_CONTACT_MODEL = "point-normal"
+"""The contact model of run records and labels that record none (written before models were recorded)."""
+
+
+def contact_model_of(entry: dict[str, Any]) -> str:
+    """The closed-hand contact model a run record or a feasibility label was made with (its ``settings``)."""
+    settings = entry.get("settings")
+    model = settings.get("contact_model") if isinstance(settings, dict) else None
+    return str(model) if model else EARLIER_CONTACT_MODEL
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,9 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from reachgrasp.evaluation.harness import contact_model_of
+from reachgrasp.grasping.autograsp import CONTACT_MODEL
+
 __all__ = ["PAPER", "TARGETS", "TARGETS_FEASIBLE", "aggregate", "compare_sets", "write_outputs", "CSV_FIELDS", "PLOTS"]
 
 PAPER: dict[str, dict[str, dict[str, float]]] = {
@@ -141,6 +144,7 @@ def cell_metrics(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "motion_seconds": _mean(r.get("motion_seconds") for r in recs),
         "lift_seconds": _mean(r.get("lift_seconds") for r in recs),
         "n_grasps": _mean(r.get("n_grasps") for r in recs),
+        "contact_models": sorted({contact_model_of(r) for r in recs}),
         **_quality_metrics(recs),
         **_tracik_metrics(recs),
         "by_seed": {str(sd): {"runs": len(g), "reachable_pct": 100.0 * _mean(r.get("reachable_fraction", 0.0) for r in g)}  # type: ignore[operator]
@@ -339,6 +343,13 @@ def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None
             f"{_f(h['lift_success'], '.2f')} ({h['lift_trials']}) | {_f(pl, '.2f')} | {_f(h['useful'], '.2f')} | "
             f"{_f(h['plan_seconds'], '.2f')} |"
         )
+    older = {p: [m for m in h.get("contact_models") or [] if m != CONTACT_MODEL]
+             for p, h in summary["headline"].items() if h}  # fmt: skip
+    older = {p: m for p, m in older.items() if m}
+    if older:
+        L += ["", "Contact model: force closure (and the runs' any-feasible verdicts) of "
+              + "; ".join(f"{PLANNER_LABELS.get(p, p)}: some or all runs in the `{'`, `'.join(m)}` model" for p, m in older.items())
+              + f", not today's `{CONTACT_MODEL}` (re-run them to compare)."]  # fmt: skip
     L += ["", "reachable % = mean over runs of the fraction of returned grasps with a collision-free IK solution (± s.e.m.); "
           "plan attempts = mean over runs where some grasp got an arm motion (plan found = fraction of such runs); "
           "lift success over those runs (trials in brackets); useful = runs whose first valid grasp lifts. "
