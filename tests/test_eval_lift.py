@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,6 +54,7 @@ def test_pinch_across_a_light_box_lifts_it(fetch_scene, tmp_path):
     assert res.object_rise_m > 0.09 and res.object_drop_m < 0.01 and res.slip_m < 0.01
     assert {"g_l_gripper_finger_link", "g_r_gripper_finger_link"} <= set(res.details["contacts_at_end"])
     assert res.details["free_floating_hand"]
+    assert res.details["object_shift_close_m"] < 0.005 and res.details["other_contacts_after_close"] == []
     # the fingers stopped on the box faces (5 cm apart), not inside it
     j = res.details["final_joints"]
     assert 0.045 < j["l_gripper_finger_joint"] + j["r_gripper_finger_joint"] < 0.052
@@ -76,6 +78,22 @@ def test_hand_beside_the_box_touching_one_side_fails(fetch_scene):
 def test_fingers_closing_above_the_box_fail(fetch_scene):
     res = simulate_lift(fetch_scene, _top_down(fetch_scene, dz=0.06), mass_kg=0.1)
     assert not res.success and res.object_rise_m < 0.01
+
+
+def test_lift_failures_are_classed_by_the_phase_they_happen_in(fetch_scene):
+    """scripts/lift_failures.py: a pinch that lifts is held, fingers closing on air never touched the object."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    import lift_failures
+
+    held = simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.1)
+    above = simulate_lift(fetch_scene, _top_down(fetch_scene, dz=0.06), mass_kg=0.1)
+    assert lift_failures.classify(held.success, held.details, 0.01) == "held"
+    assert lift_failures.classify(above.success, above.details, 0.01) == "no contact"
+    touched = {**above.details, "contacts_after_close": ["g_l_gripper_finger_link"]}
+    assert lift_failures.classify(False, {**touched, "object_shift_close_m": 0.02}, 0.01) == "pushed"
+    assert lift_failures.classify(False, {**touched, "object_shift_close_m": 0.002}, 0.01) == "lost in lift"
 
 
 def test_simulation_is_deterministic(fetch_scene):
