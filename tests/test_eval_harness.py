@@ -525,3 +525,26 @@ def test_report_names_runs_of_an_earlier_contact_model():
     assert s["headline"]["sa-ours"]["contact_models"] == ["point-normal"]
     md = markdown(s)
     assert "Contact model" in md and "`point-normal`" in md and "reachgrasp:" not in md.split("Contact model")[1].split("\n")[0]
+
+
+def test_feasibility_search_of_infeasible_scenes_again(tmp_path):
+    """An 'infeasible' label is only as good as its search: searching again with other seeds turns a scene
+    feasible when they find a witness, and otherwise keeps both searches' plans in the label."""
+    from reachgrasp.evaluation.feasibility import LABELS_FILE, LabelSettings, label_scenes, read_labels
+
+    specs = _specs(tmp_path, 2)
+    out = tmp_path / "out"
+    be = dataclasses.replace(FAKES, plan=_label_plan, grasp_ik=_label_ik)
+    first = LabelSettings(steps=400, seeds=(0,), planners=("sa-cp",), quick_steps=None)
+    label_scenes(specs, "fetch", out, first, backends=be, progress=False)
+    assert read_labels(out, specs) == {"s0": False, "s1": False}
+    more = LabelSettings(steps=400, seeds=(1,), planners=("sa-cp",), quick_steps=None)
+    CALLS.clear()
+    label_scenes(specs, "fetch", out, more, backends=be, progress=False)
+    assert CALLS == []  # decided labels are not searched again unless asked
+    st = label_scenes(specs, "fetch", out, more, backends=be, progress=False, search_infeasible=True)
+    assert {c[0] for c in CALLS} == {"s0", "s1"} and st["feasible"] == 1
+    assert read_labels(out, specs) == {"s0": True, "s1": False}
+    s1 = json.loads((out / LABELS_FILE).read_text())["scenes"]["s1"]
+    assert [t["seed"] for t in s1["tried"]] == [0, 1] and s1["plans"] == 2
+    assert s1["earlier_settings"][0]["seeds"] == [0] and s1["settings"]["seeds"] == [1]

@@ -78,6 +78,7 @@ def eval_command(
     no_cross_check: bool = typer.Option(False, "--no-cross-check", help="Skip the TRAC-IK check of every returned grasp."),
     label_feasibility: bool = typer.Option(False, "--label-feasibility", help="Label the scenes feasible / infeasible by an exhaustive search into <out>/feasibility.json (defaults then: every planner, --steps 40000, --seeds 0,1,2,3,4) instead of running the matrix."),
     label_quick_steps: int = typer.Option(10000, "--label-quick-steps", help="With --label-feasibility: steps of the cheap first pass (every planner at the first seed; 0: none, straight to --steps)."),
+    search_infeasible: bool = typer.Option(False, "--search-infeasible", help="With --label-feasibility: search the scenes labelled infeasible again with these settings (e.g. more seeds); a witness makes them feasible."),
     feasibility: Optional[Path] = typer.Option(None, "--feasibility", help="Feasibility labels for the report (default: <out>/feasibility.json when present)."),
     compare_with: Optional[Path] = typer.Option(None, "--compare-with", help="Another evaluation directory (its summary.json) to compare with, e.g. the tuning set's beside the report set's."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
@@ -164,7 +165,8 @@ def eval_command(
     if label_feasibility:
         ls = LabelSettings(steps=slist[0], seeds=tuple(dlist), planners=tuple(plist),
                            quick_steps=label_quick_steps or None)  # fmt: skip
-        lst = label_scenes(specs, robot_name, out, ls, workers=workers, command=command, progress=progress)
+        lst = label_scenes(specs, robot_name, out, ls, workers=workers, command=command, progress=progress,
+                           search_infeasible=search_infeasible)  # fmt: skip
         if as_json:
             typer.echo(json.dumps(lst))
         else:

@@ -176,8 +176,12 @@ def witness_from_runs(spec: SceneEntry, records: dict[str, dict[str, Any]],
 
 def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, settings: LabelSettings = LabelSettings(),
                  workers: int = 1, backends: Backends = Backends(), command: str | None = None,
-                 progress: bool = True, start_method: str = "spawn") -> dict[str, Any]:  # fmt: skip
+                 progress: bool = True, start_method: str = "spawn", search_infeasible: bool = False) -> dict[str, Any]:  # fmt: skip
     """Label every scene not yet labelled (same name and hash, decided) into ``<out_dir>/feasibility.json``.
+
+    ``search_infeasible``: also search the scenes labelled infeasible again, with ``settings`` (e.g. more seeds): a
+    witness makes them feasible; otherwise the label stays infeasible and keeps the earlier searches (``tried`` of
+    both, ``earlier_settings``).
 
     Returns ``{"total", "skipped", "ran", "overturned", "feasible", "infeasible", "undecided", "seconds",
     "seconds_per_scene"}`` (counts over all of ``specs``; ``overturned``: "infeasible" labels a recorded run's witness
@@ -196,7 +200,9 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     # a witness also overturns an earlier "infeasible": a later run found what that search did not
     from_runs = [lab for lab in (witness_from_runs(s, records, settings.contact_model) for s in specs
                                  if done.get(s.name) is not True) if lab is not None]  # fmt: skip
-    todo = [s for s in specs if s.name not in done and s.name not in {lab["scene"] for lab in from_runs}]
+    witnessed = {lab["scene"] for lab in from_runs}
+    todo = [s for s in specs if (s.name not in done or (search_infeasible and done[s.name] is False))
+            and s.name not in witnessed]  # fmt: skip
     commands = list(data.get("commands") or [])
     if command and todo:
         commands.append(command)
@@ -204,6 +210,11 @@ def label_scenes(specs: Sequence[SceneEntry], robot: str, out_dir: str | Path, s
     secs: list[float] = []
 
     def save(lab: dict[str, Any]) -> None:
+        old = labels.get(lab["scene"])
+        if lab.get("plans") and lab.get("feasible") is False and done.get(lab["scene"]) is False and old:
+            lab = {**lab, "tried": list(old.get("tried") or []) + list(lab.get("tried") or []),
+                   "plans": int(old.get("plans") or 0) + int(lab["plans"]),
+                   "earlier_settings": list(old.get("earlier_settings") or []) + [old.get("settings")]}  # fmt: skip
         labels[lab["scene"]] = lab
         if lab.get("plans"):
             secs.append(float(lab.get("seconds") or 0.0))
