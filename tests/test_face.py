@@ -220,6 +220,10 @@ def test_reachgrasp_searches_on_only_while_no_grasp_holds(monkeypatch):
     monkeypatch.setattr(verify.GraspVerifier, "verify_pose", lambda self, T, dofs: verify.GraspIK(False, None, "no_ik"))
     none = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3)
     assert none.n_returned == 0 and len(none.stats) == 1 + 1 + 3 and none.shortfall_reason
+    # a time budget stops the rescue rounds (never the normal ones) and says so
+    capped = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3,
+                     rescue_budget_s=1e-6)  # fmt: skip
+    assert capped.n_returned == 0 and len(capped.stats) == 1 + 1 and "budget" in capped.shortfall_reason
 
 
 def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_so():

@@ -131,6 +131,7 @@ class _VerifiedStats:
     dropped: int = 0
     ik_checked: int = 0
     ik_failed: int = 0
+    budget_stop: bool = False
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
@@ -166,8 +167,13 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     rescue = int(request.rescue_rounds)
     # spawn(k)[:m] == spawn(m): the first rounds' seeds do not depend on how many rescue rounds may follow
     seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds + rescue)
+    t_start = time.perf_counter()
+    budget = request.rescue_budget_s
     for r in range(rounds + rescue):
         if r >= rounds and good:
+            break
+        if r >= rounds and budget is not None and time.perf_counter() - t_start >= budget:
+            st.budget_stop = True
             break
         res, _ = run_chain(scene, energy, int(request.steps), seeds[r], request.n_candidates, params, progress=progress)
         stats.append(res.stats.to_dict())
@@ -284,7 +290,8 @@ def plan(
             if n_fc < req.n_grasps:
                 why = (f"{vst.rounds} annealing round(s), {vst.closed} candidates closed: {vst.dropped} collided, "
                        f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; {n_fc} verified grasps "
-                       f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}")  # fmt: skip
+                       f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}"
+                       + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else ""))  # fmt: skip
         else:
             # The chain's seed is the first child of SeedSequence(seed): the stream earlier versions used, so a
             # seed gives the same grasps as before.
