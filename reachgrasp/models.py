@@ -377,8 +377,9 @@ class PlanRequest(BaseModel):
     rescue_rounds: int = Field(default=16, ge=0, le=50, description="reachgrasp: after those, further chains only while no "
                                "verified grasp holds (bounded by timeout_s where the service runs it)")
     rescue_budget_s: float | None = Field(default=None, gt=0, le=86400, allow_inf_nan=False, description="reachgrasp: no "
-                                          "rescue round starts once the call has run this long (s); the plan returns "
-                                          "what it found, with the reason (default: no budget)")
+                                          "rescue round starts once the search (annealing and closing, from its first "
+                                          "round) has run this long (s); the plan returns what it found, with the "
+                                          "reason (default: no budget)")
     require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
                                         "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
                                         "false: fill the list with IK-verified grasps without it")

@@ -426,29 +426,23 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         T[:3, 3] = d.xpos[m.body("palm").id]
         return T
 
-    def hand_contacts() -> set[str]:
-        links = set()
+    def hand_contacts() -> tuple[set[str], set[str]]:
+        """(hand geoms touching the object, hand geom / other geom pairs touching: the table, obstacles, the hand)."""
+        links, others = set(), set()
         for c in d.contact[: d.ncon]:
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             if b1 == obj_id and b2 in hand_bodies:
                 links.add(m.geom(c.geom2).name)
             elif b2 == obj_id and b1 in hand_bodies:
                 links.add(m.geom(c.geom1).name)
-        return links
-
-    def hand_other_contacts() -> set[str]:
-        """Hand geom - other geom pairs touching, other than the object (the table, obstacles, the hand itself)."""
-        pairs = set()
-        for c in d.contact[: d.ncon]:
-            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            if obj_id in (b1, b2) or not ({b1, b2} & hand_bodies):
-                continue
-            pairs.add("/".join(sorted((m.geom(c.geom1).name or f"geom{c.geom1}", m.geom(c.geom2).name or f"geom{c.geom2}"))))
-        return pairs
+            elif obj_id not in (b1, b2) and {b1, b2} & hand_bodies:
+                names = (m.geom(c.geom1).name or f"geom{c.geom1}", m.geom(c.geom2).name or f"geom{c.geom2}")
+                others.add("/".join(sorted(names)))
+        return links, others
 
     dt = s.timestep
     step(s.settle_s / dt)
-    z_rest = obj_pos()
+    p_rest = obj_pos()
     # close until stall: the targets ramp from the opening to the closed limits at the joints' speed limits
     closing = hand.close_velocity != 0
     vmax = _dof_speed_limits(scene, hand) if s.velocity_limited_closing else np.full(hand.n_dof, np.inf)
@@ -480,8 +474,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         if t >= max(s.close_min_s, ramp_s) and still >= s.stall_s:
             break
     close_time = t
-    contacts_closed = hand_contacts()
-    others_closed = hand_other_contacts()
+    contacts_closed, others_closed = hand_contacts()
     p0 = obj_pos()
     T0 = palm_T()
     p_in_palm0 = np.linalg.inv(T0) @ np.r_[p0, 1.0]
@@ -497,15 +490,15 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     T1 = palm_T()
     p_in_palm1 = np.linalg.inv(T1) @ np.r_[p1, 1.0]
     rise = float(p1[2] - p0[2])
-    contacts_end = hand_contacts()
+    contacts_end, _ = hand_contacts()
     ok = rise >= s.success_ratio * lift_height and len(contacts_end) > 0
     details: dict[str, Any] = {
         "free_floating_hand": True,
         "close_seconds": close_time,
-        "settle_drop_m": float(z_rest[2] - p0[2]),
+        "settle_drop_m": float(p_rest[2] - p0[2]),
         "contacts_after_close": sorted(contacts_closed),
         "other_contacts_after_close": sorted(others_closed),
-        "object_shift_close_m": float(np.linalg.norm(p0 - z_rest)),
+        "object_shift_close_m": float(np.linalg.norm(p0 - p_rest)),
         "contacts_at_end": sorted(contacts_end),
         "hand_rise_m": float(T1[2, 3] - T0[2, 3]),
         "final_dofs": [float(d.qpos[m.joint(dd.drive).qposadr[0]]) for dd in hand.config.dofs],

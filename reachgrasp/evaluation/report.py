@@ -343,9 +343,8 @@ def markdown(summary: dict[str, Any], command: str | Sequence[str] | None = None
             f"{_f(h['lift_success'], '.2f')} ({h['lift_trials']}) | {_f(pl, '.2f')} | {_f(h['useful'], '.2f')} | "
             f"{_f(h['plan_seconds'], '.2f')} |"
         )
-    older = {p: [m for m in h.get("contact_models") or [] if m != CONTACT_MODEL]
-             for p, h in summary["headline"].items() if h}  # fmt: skip
-    older = {p: m for p, m in older.items() if m}
+    older = {p: m for p, h in summary["headline"].items() if h
+             for m in [[x for x in h.get("contact_models") or [] if x != CONTACT_MODEL]] if m}  # fmt: skip
     if older:
         L += ["", "Contact model: force closure (and the runs' any-feasible verdicts) of "
               + "; ".join(f"{PLANNER_LABELS.get(p, p)}: some or all runs in the `{'`, `'.join(m)}` model" for p, m in older.items())
