@@ -385,6 +385,10 @@ class PlanRequest(BaseModel):
                                         "false: fill the list with IK-verified grasps without it")
     gws_volume: bool = Field(default=False, description="also compute each closed grasp's 6-D wrench-space volume (the whole "
                              "6-D hull, several times the cost of epsilon and the force-closure verdict, which do not need it)")
+    object_mass_kg: float | None = Field(default=None, gt=0, le=1000, allow_inf_nan=False, description="reachgrasp: the "
+                                         "object's mass (kg); when given, grasps that hold its weight against gravity "
+                                         "with the hand's drive limits (holding_weight_n) count as found and lead, "
+                                         "the others follow them (default: not checked)")
 
     @model_validator(mode="after")
     def _candidates(self) -> "PlanRequest":
@@ -426,6 +430,10 @@ class Grasp(BaseModel):
     potential_energy: float | None = None
     arm_joint_values: dict[str, float] | None = Field(
         default=None, description="the arm's collision-free IK solution for ee_pose (rad / m by joint), when verified"
+    )
+    holding_weight_n: float | None = Field(
+        default=None, description="largest weight (N) the closed grasp's contacts hold against gravity in the scene, "
+        "with the hand's friction and drive limits; null unless the request gave object_mass_kg"
     )
 
 

@@ -240,3 +240,22 @@ def test_scene_falls_back_where_the_paper_embedding_leaves_no_approach_and_says_
     assert again.embedding == "none" and again.embedding_fallback and again.sdf_cache_key == scene.sdf_cache_key
     out = rg.plan(scene, steps=200, n_grasps=2, seed=0)
     assert out.embedding == "none"
+
+
+def test_reachgrasp_with_the_object_mass_counts_only_grasps_that_hold_its_weight():
+    """object_mass_kg: every returned grasp carries its holding weight; a light object changes nothing else, an
+    object too heavy for every grasp makes the search go on through the rescue rounds and returns the too-weak
+    ones strongest first, saying so."""
+    scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
+    kw = dict(steps=600, n_grasps=2, seed=2, extra_rounds=1, rescue_rounds=2)
+    base = rg.plan(scene, "reachgrasp", **kw)
+    light = rg.plan(scene, "reachgrasp", object_mass_kg=1e-3, **kw)
+    assert base.n_returned > 0 and all(g.holding_weight_n is None for g in base.grasps)
+    assert all(g.holding_weight_n is not None and g.holding_weight_n >= 1e-3 * 9.81 for g in light.grasps)
+    strip = lambda gs: [g.model_dump(exclude={"holding_weight_n"}) for g in gs]  # noqa: E731
+    assert strip(light.grasps) == strip(base.grasps)
+    heavy = rg.plan(scene, "reachgrasp", object_mass_kg=1000.0, **kw)
+    assert len(heavy.stats) == 1 + 1 + 2 and heavy.n_returned > 0
+    w = [g.holding_weight_n for g in heavy.grasps]
+    assert all(x is not None and x < 1000.0 * 9.81 for x in w) and w == sorted(w, reverse=True)
+    assert heavy.shortfall_reason and "weight" in heavy.shortfall_reason

@@ -73,6 +73,12 @@ class Closed:
     wrenches: NDArray[np.float64] | None = None
     screened: bool = False
     """A pending grasp passed the separation test (:func:`screen`)."""
+    contact_points: NDArray[np.float64] | None = None
+    """(M, 3) contact points on the object (m, the scene's base frame)."""
+    contact_normals: NDArray[np.float64] | None = None
+    """(M, 3) unit contact normals into the object (base frame)."""
+    contact_links: tuple[str, ...] = ()
+    """The hand link of each contact."""
 
     @property
     def pending(self) -> bool:
@@ -123,11 +129,12 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     cn_o = cn @ T_ob[:3, :3].T
     w = grasp_wrenches(cp_o, cn_o, np.asarray(obj.center_of_mass, dtype=np.float64), float(obj.max_radius))
     q: GWSQuality | None = GWSQuality(-1.0, 0.0) if len(w) == 0 else gws_prefilter(w, volume, separate=not defer_hull)
+    touch = {"contact_points": cp, "contact_normals": cn, "contact_links": tuple(getattr(res, "contact_links", ()))}
     if q is None:
         if defer_hull:
-            return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w)
+            return Closed(False, closed, jv, float("nan"), float("nan"), len(cp), w, **touch)
         q = _hull_quality(w, volume)
-    return Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp))
+    return Closed(False, closed, jv, float(q.epsilon), float(q.volume), len(cp), **touch)
 
 
 def screen(closed: Closed, volume: bool = False) -> Closed:

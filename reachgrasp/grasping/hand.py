@@ -400,6 +400,10 @@ class Hand:
             if not lo[k] < hi[k]:
                 raise HandConfigError(hc.path, f"dofs[{k}]", "empty DOF range (coupled joint limits)")
         self.dof_lower, self.dof_upper = lo, hi
+        # Drive limits: N (prismatic) or N m (revolute) per DOF, the config's ``effort`` else the URDF's.
+        self.dof_effort = np.array([d.effort if d.effort is not None else
+                                    float(model.effortLimit[model.joints[model.getJointId(d.drive)].idx_v])
+                                    for d in hc.dofs])  # fmt: skip
 
         # Eigengrasps: GraspIt's (normalised) rows mapped to URDF DOF units; amplitudes scaled to match.
         scale = np.array([d.graspit_scale for d in hc.dofs])

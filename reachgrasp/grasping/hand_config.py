@@ -8,6 +8,7 @@ to URDF units. Lengths in metres, angles in radians, frames as in :mod:`reachgra
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,8 @@ class DofSpec:
     close_velocity: float = 1.0
     breakaway: bool = False
     limits: tuple[float, float] | None = None
+    effort: float | None = None
+    """Force (N, prismatic) or torque (N m, revolute) limit of the driving joint; None: the URDF's ``effort``."""
     # URDF joint values congruent with GraspIt's own kinematics at GraspIt DOF d: joint = ratio * d + offset.
     # Used by the converter and tests to relate GraspIt link frames to URDF link frames.
     graspit_joint_map: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -110,12 +113,16 @@ class HandConfig:
                         close_velocity=float(d.get("close_velocity", 1.0)),
                         breakaway=bool(d.get("breakaway", False)),
                         limits=(float(lim[0]), float(lim[1])) if lim is not None else None,
+                        effort=float(d["effort"]) if "effort" in d else None,
                         graspit_joint_map={str(k): (float(v[0]), float(v[1]))
                                            for k, v in d.get("graspit_joint_map", {}).items()},
                     )
                 )
             except (KeyError, TypeError, ValueError, IndexError) as e:
                 raise HandConfigError(path, f"dofs[{i}]", f"bad DOF entry ({e!r})") from None
+            eff = dofs[-1].effort
+            if eff is not None and not (math.isfinite(eff) and eff > 0):
+                raise HandConfigError(path, f"dofs[{i}].effort", f"must be a positive number (N or N m), got {eff}")
             if dofs[-1].graspit_scale == 0:
                 raise HandConfigError(path, f"dofs[{i}].graspit_scale", "must be non-zero")
         n = len(dofs)

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
+from reachgrasp.grasping.gravity import GRAVITY, grasp_holding_weight
 from reachgrasp.grasping.closing import (GridClosest, close_one, ee_matrix, finish_quality, make_grasp, score_candidates,
                                         screen)
 from reachgrasp.grasping.search_space import SearchSpace
@@ -132,6 +133,7 @@ class _VerifiedStats:
     ik_checked: int = 0
     ik_failed: int = 0
     budget_stop: bool = False
+    too_weak: int = 0
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
@@ -143,6 +145,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     Candidates are taken in SA-Ours order (SDF-reachable first, then energy). Verified grasps with force closure
     are collected until ``n_grasps`` and returned with the most real contacts first (``request.order``); with ``request.require_force_closure`` off, verified ones without force
     closure fill the list when too few hold.
+    With ``request.object_mass_kg`` a grasp with force closure counts as found only if it also holds the object's
+    weight (:func:`~reachgrasp.grasping.gravity.grasp_holding_weight`); the too-weak ones follow the found ones,
+    strongest first.
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
     derived from ``request.seed``) supply more candidates; when none of them gave a verified grasp that holds, up
     to ``request.rescue_rounds`` more run until one does (a hard scene gets more search, a found grasp stops it).
@@ -155,8 +160,12 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     T_bo = np.asarray(scene.T_base_object)
     joint_names = list(getattr(scene.robot, "joint_names", []))
     good: list[Grasp] = []
+    weak: list[Grasp] = []  # force closure, but too weak for the object's weight (with object_mass_kg)
     fill: list[Grasp] = []
     fill_cap = 0 if request.require_force_closure else n
+    weight_n = None if request.object_mass_kg is None else float(request.object_mass_kg) * GRAVITY
+    T_bo_full = np.asarray(scene.T_base_object, dtype=np.float64)
+    com_base = T_bo_full[:3, :3] @ np.asarray(scene.object.center_of_mass, dtype=np.float64) + T_bo_full[:3, 3]
 
     def fill_full() -> bool:
         return len(fill) >= min(fill_cap, n - len(good))
@@ -206,6 +215,13 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             g = make_grasp(scene, c, int(i), T_bp, closed, request)
             g.reachable, g.reachability_test = True, "ik"
             g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
+            if fc and weight_n is not None:
+                g.holding_weight_n = grasp_holding_weight(scene.hand, T_bp, closed.joint_values, closed.contact_points,
+                                                          closed.contact_normals, closed.contact_links, com_base)  # fmt: skip
+                if g.holding_weight_n < weight_n:
+                    weak.append(g)
+                    st.too_weak += 1
+                    continue
             (good if fc else fill).append(g)
             if on_progress is not None:
                 on_progress("closing", min(1.0, len(good) / n))
@@ -216,7 +232,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     if request.order == "contacts":  # stable: ties keep the search order
         good.sort(key=lambda g: -g.n_contacts)
         fill.sort(key=lambda g: -g.n_contacts)
-    return good + fill[: min(fill_cap, n - len(good))], st, stats
+    weak.sort(key=lambda g: -(g.holding_weight_n or 0.0))  # the strongest of the too-weak first
+    held = good + weak[: n - len(good)]
+    return held + fill[: min(fill_cap, n - len(held))], st, stats
 
 
 def _request(request: PlanRequest | dict | str | None, overrides: dict[str, Any]) -> PlanRequest:
@@ -287,11 +305,18 @@ def plan(
             dropped = vst.dropped
             n_fc = sum(g.force_closure for g in grasps)
             why = None
+            if req.object_mass_kg is not None and vst.too_weak:
+                w = req.object_mass_kg * GRAVITY
+                n_hold = sum(g.holding_weight_n is not None and g.holding_weight_n >= w for g in grasps)
+                if n_hold < req.n_grasps:
+                    why = (f"{n_hold} returned grasps hold the object's weight ({w:.2f} N); {vst.too_weak} with "
+                           "force closure were too weak for it (they follow, strongest first)")
             if n_fc < req.n_grasps:
                 why = (f"{vst.rounds} annealing round(s), {vst.closed} candidates closed: {vst.dropped} collided, "
                        f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; {n_fc} verified grasps "
                        f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}"
-                       + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else ""))  # fmt: skip
+                       + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else "")
+                       + (f"; {why}" if why else ""))  # fmt: skip
         else:
             # The chain's seed is the first child of SeedSequence(seed): the stream earlier versions used, so a
             # seed gives the same grasps as before.
