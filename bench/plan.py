@@ -22,7 +22,8 @@ comes from one more call with wrappers around the stages:
 * ik: collision-free IK of the closed grasps (``reachgrasp`` only, ``GraspVerifier.verify``)
 * other: the rest (candidate energies, result models) = total - the above
 
-Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--repeats 5] [--json]``
+Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--repeats 5] [--mass KG]
+[--preshape search|synchronized] [--json]``
 (the reachgrasp ``plan()`` headline is the median of ``--repeats`` timed calls);
 ``--json`` prints one JSON object as the last line.
 """
@@ -79,7 +80,7 @@ PLAN_TARGET_SECONDS = {"fetch": 1.0, "staubli_barrett": 2.0}
 PLAN_STAGES = ("annealing", "closing", "quality", "ik", "other")
 
 
-def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, float, dict[str, float]]:
+def _plan_split(scene, planner: str, steps: int, seed: int, **opts) -> tuple[object, float, dict[str, float]]:
     """One ``plan()`` call with perf_counter wrappers around its stages -> (result, seconds, split seconds)."""
     from reachgrasp.grasping import closing, planner as planner_mod, verify
     from reachgrasp.grasping.hand import Hand
@@ -109,7 +110,7 @@ def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, flo
         setattr(obj, name, wrap(getattr(obj, name), stage))
     try:
         t0 = time.perf_counter()
-        res = planner_mod.plan(scene, planner, steps=steps, seed=seed)
+        res = planner_mod.plan(scene, planner, steps=steps, seed=seed, **opts)
         total = time.perf_counter() - t0
     finally:
         for obj, name, fn in saved:
@@ -118,18 +119,19 @@ def _plan_split(scene, planner: str, steps: int, seed: int) -> tuple[object, flo
     return res, total, acc
 
 
-def _timed_plan(scene, planner: str, steps: int, seed: int, repeats: int = 1) -> tuple[object, float, dict[str, float], list[float]]:
+def _timed_plan(scene, planner: str, steps: int, seed: int, repeats: int = 1, **opts) -> tuple[object, float, dict[str, float], list[float]]:
     """Warm-up ``plan()``, then ``repeats`` timed calls (the headline is their median), then the instrumented one
-    (the split). Returns (result, median seconds, split, every timed call's seconds)."""
+    (the split). ``opts``: further PlanRequest fields. Returns (result, median seconds, split, every timed call's
+    seconds)."""
     from reachgrasp.grasping.planner import plan
 
-    plan(scene, planner, steps=steps, seed=seed)
+    plan(scene, planner, steps=steps, seed=seed, **opts)
     times = []
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        res = plan(scene, planner, steps=steps, seed=seed)
+        res = plan(scene, planner, steps=steps, seed=seed, **opts)
         times.append(time.perf_counter() - t0)
-    _, _, split = _plan_split(scene, planner, steps, seed)
+    _, _, split = _plan_split(scene, planner, steps, seed, **opts)
     return res, float(np.median(times)), split, times
 
 
@@ -176,10 +178,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--hands", default="fetch,staubli_barrett")
     ap.add_argument("--repeats", type=int, default=5, help="timed reachgrasp plan() calls (the median is reported)")
+    ap.add_argument("--mass", type=float, default=None, help="reachgrasp: the object's mass (kg, object_mass_kg)")
+    ap.add_argument("--preshape", default=None, help="reachgrasp: 'search' or 'synchronized' (default: PlanRequest's)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     robots = [r.strip() for r in args.hands.split(",") if r.strip()]
-    out: dict = {"steps": args.steps, "seed": args.seed, "numba_threads": os.environ.get("NUMBA_NUM_THREADS")}
+    out: dict = {"steps": args.steps, "seed": args.seed, "numba_threads": os.environ.get("NUMBA_NUM_THREADS"),
+                 "object_mass_kg": args.mass, "preshape": args.preshape}
     with tempfile.TemporaryDirectory() as tmp:
         mesh = _mesh_file(Path(tmp))
         for robot in robots:
@@ -204,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {stage:20s}" + "".join(f"{v:12.3f}" for v in vals))
             for p in ("sa-ours", "sa-cp"):
                 print(f"  {p} plan() split (s): {_print_split(rows[p]['plan_split_seconds'])}")
-            rg_res, rg_s, rg_split, rg_times = _timed_plan(scene, "reachgrasp", args.steps, args.seed, args.repeats)
+            opts = {k: v for k, v in (("object_mass_kg", args.mass), ("preshape", args.preshape)) if v is not None}
+            rg_res, rg_s, rg_split, rg_times = _timed_plan(scene, "reachgrasp", args.steps, args.seed, args.repeats, **opts)
             rg_fc = float(np.mean([g.force_closure for g in rg_res.grasps])) if rg_res.grasps else None
             print(f"reachgrasp (IK-verified) plan(): {rg_s:.3f} s (median of {len(rg_times)}: "
                   f"{', '.join(f'{t:.3f}' for t in rg_times)}) for {rg_res.n_returned} grasps, force closure "

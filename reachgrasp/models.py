@@ -385,6 +385,12 @@ class PlanRequest(BaseModel):
                                         "false: fill the list with IK-verified grasps without it")
     gws_volume: bool = Field(default=False, description="also compute each closed grasp's 6-D wrench-space volume (the whole "
                              "6-D hull, several times the cost of epsilon and the force-closure verdict, which do not need it)")
+    preshape: Literal["search", "synchronized"] = Field(default="synchronized", description="reachgrasp: the returned "
+                                                        "pre-grasp posture: 'synchronized' (every touching finger "
+                                                        "started as far from its contact as the nearest one, so they "
+                                                        "arrive together; kept only where the hand in it clears the "
+                                                        "approach and the grasp it closes to still holds; chosen on the "
+                                                        "tuning scenes for lift success) or 'search' (the annealer's)")
     object_mass_kg: float | None = Field(default=None, gt=0, le=1000, allow_inf_nan=False, description="reachgrasp: the "
                                          "object's mass (kg); when given, grasps that hold its weight against gravity "
                                          "with the hand's drive limits (holding_weight_n) count as found and lead, "

@@ -60,6 +60,38 @@ def machine_description(workers: int) -> str:
     return f"{os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}, Python {platform.python_version()}, {workers} worker(s)"
 
 
+_RUN_FIELDS = {"planner", "steps", "n_grasps", "seed", "object_mass_kg"}
+"""PlanRequest fields the evaluation sets itself."""
+
+
+def _plan_options(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> PlanRequest fields (values read as JSON, else as strings), validated."""
+    from pydantic import ValidationError
+
+    from reachgrasp.models import PlanRequest
+
+    out: dict[str, Any] = {}
+    for it in items:
+        key, sep, raw = it.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            _fail(f"--plan-option: expected KEY=VALUE, got {it!r}")
+        if key in _RUN_FIELDS:
+            _fail(f"--plan-option: {key!r} is set by the evaluation itself")
+        if key not in PlanRequest.model_fields:
+            _fail(f"--plan-option: unknown PlanRequest field {key!r}")
+        try:
+            out[key] = json.loads(raw)
+        except ValueError:
+            out[key] = raw
+    try:
+        PlanRequest(**out)
+    except ValidationError as e:
+        err = e.errors()[0]
+        _fail(f"--plan-option: {'.'.join(map(str, err['loc']))}: {err['msg']}")
+    return out
+
+
 def eval_command(
     robot: str = typer.Option(..., "--robot", help="Robot name (robots/<name>) or config path, e.g. fetch."),
     scenes: Path = typer.Option(..., "--scenes", help="Scene file (.toml / .json): a list of scenes, e.g. scenes/fetch.toml."),
@@ -76,6 +108,8 @@ def eval_command(
     motion_time: float = typer.Option(3.0, "--motion-time", help="RRT-Connect time limit per attempt (s; at 1 s about 1 in 10 feasible motions timed out)."),
     no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
     no_cross_check: bool = typer.Option(False, "--no-cross-check", help="Skip the TRAC-IK check of every returned grasp."),
+    plan_option: Optional[list[str]] = typer.Option(None, "--plan-option", help="KEY=VALUE: a PlanRequest field every plan() gets, e.g. antipodal=true (repeatable; recorded in every run; use its own --out)."),
+    plan_with_mass: bool = typer.Option(False, "--plan-with-mass", help="Give plan() the object's mass (object_mass_kg, the YCB mass the lift uses; use its own --out)."),
     label_feasibility: bool = typer.Option(False, "--label-feasibility", help="Label the scenes feasible / infeasible by an exhaustive search into <out>/feasibility.json (defaults then: every planner, --steps 40000, --seeds 0,1,2,3,4) instead of running the matrix."),
     label_quick_steps: int = typer.Option(10000, "--label-quick-steps", help="With --label-feasibility: steps of the cheap first pass (every planner at the first seed; 0: none, straight to --steps)."),
     search_infeasible: bool = typer.Option(False, "--search-infeasible", help="With --label-feasibility: search the scenes labelled infeasible again with these settings (e.g. more seeds); a witness makes them feasible."),
@@ -158,8 +192,9 @@ def eval_command(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         _fail(f"--out: cannot create {out} ({e.strerror})")
+    options = _plan_options(plan_option or [])
     settings = EvalSettings(max_attempts=max_attempts, motion_time_limit=motion_time, lift=not no_lift,
-                            cross_check=not no_cross_check)  # fmt: skip
+                            cross_check=not no_cross_check, plan_options=options, plan_with_mass=plan_with_mass)  # fmt: skip
     argv = sys.argv[1:] if Path(sys.argv[0]).name == "reachgrasp" and sys.argv[1:2] == ["eval"] else None
     command = "reachgrasp " + " ".join(shlex.quote(a) for a in argv) if argv else None
     if label_feasibility:

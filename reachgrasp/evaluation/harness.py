@@ -99,9 +99,17 @@ class EvalSettings:
     """Also solve every returned grasp with TRAC-IK (when pytracik is installed)."""
     contact_model: str = CONTACT_MODEL
     """The closed-hand contact model the run's force closure is judged in (recorded; not a choice)."""
+    plan_options: dict[str, Any] = field(default_factory=dict)
+    """Further :class:`~reachgrasp.models.PlanRequest` fields every ``plan()`` gets (e.g. ``{"antipodal": True}``)."""
+    plan_with_mass: bool = False
+    """Give ``plan()`` the object's mass (``object_mass_kg``, the mass the lift uses)."""
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        for k in ("plan_options", "plan_with_mass"):  # recorded only when set: earlier records read the same
+            if not d[k]:
+                del d[k]
+        return d
 
 
 EARLIER_CONTACT_MODEL = "point-normal"
@@ -138,10 +146,10 @@ def _real_build_scene(spec: SceneEntry) -> Any:
     return build_scene(spec)
 
 
-def _real_plan(scene: Any, planner: str, steps: int, n_grasps: int, seed: int) -> Any:
+def _real_plan(scene: Any, planner: str, steps: int, n_grasps: int, seed: int, **options: Any) -> Any:
     from reachgrasp.grasping.planner import plan
 
-    return plan(scene, planner=planner, steps=steps, n_grasps=n_grasps, seed=seed)
+    return plan(scene, planner=planner, steps=steps, n_grasps=n_grasps, seed=seed, **options)
 
 
 def _real_grasp_ik(scene: Any, grasps: Sequence[Any]) -> list[Any]:
@@ -273,7 +281,10 @@ def run_one(spec: SceneEntry, planner: str, steps: int, seed: int, settings: Eva
         # unembedded one, which only feeds the reported R of its grasps).
         scene.sdf = sdf
         t0 = time.perf_counter()
-        res = b.plan(scene, base_planner(planner), int(steps), settings.n_grasps, int(seed))
+        options = dict(settings.plan_options)
+        if settings.plan_with_mass:
+            options["object_mass_kg"] = b.mass(spec)
+        res = b.plan(scene, base_planner(planner), int(steps), settings.n_grasps, int(seed), **options)
         rec["plan_seconds"] = time.perf_counter() - t0
         grasps = list(res.grasps)
         rec["n_grasps"] = len(grasps)

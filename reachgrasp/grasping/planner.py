@@ -31,8 +31,10 @@ from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
 from reachgrasp.grasping.gravity import GRAVITY, grasp_holding_weight
-from reachgrasp.grasping.closing import (GridClosest, close_one, ee_matrix, finish_quality, make_grasp, score_candidates,
-                                        screen)
+from reachgrasp.grasping.closing import (Candidates, GridClosest, approach_base, close_one, ee_matrix, finish_quality,
+                                        make_grasp, score_candidates, screen)
+from reachgrasp.grasping.preshape import approach_is_free, synchronized_preshape
+from reachgrasp.grasping.energy import grasp_energy_terms
 from reachgrasp.grasping.search_space import SearchSpace
 from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
 
@@ -125,6 +127,29 @@ def _close_and_score(scene: "Scene", states: NDArray[np.float64], energy: GraspE
     return grasps, dropped
 
 
+def _synchronize(scene: "Scene", energy: GraspEnergy, request: PlanRequest, c: Candidates, i: int,
+                 T_bp: NDArray[np.float64], closed: Any, grasp_obj: Any, verifier: Any) -> tuple[Candidates, int, Any, Any] | None:  # fmt: skip
+    """Candidate ``i`` with its touching fingers started equally far from the object
+    (:func:`~reachgrasp.grasping.preshape.synchronized_preshape`): the one-row candidate, its index, the grasp
+    closed from that pre-shape and its arm's IK; None (keep the annealer's pre-shape) when nothing changes, the hand
+    in that pre-shape would touch anything on the approach, or the grasp it closes to lost force closure or IK."""
+    hand = scene.hand
+    pre = synchronized_preshape(hand, c.pre[i], closed.dofs, closed.contact_links)
+    if pre is None or not approach_is_free(hand, T_bp, pre, scene.world, approach_base(scene, T_bp), request.pregrasp_distance):
+        return None
+    again = close_one(scene, T_bp, pre, grasp_obj, volume=request.gws_volume)
+    if again.in_collision or not again.epsilon > 0.0:
+        return None
+    one = Candidates(c.T_op[i : i + 1], pre[None], np.asarray(hand.amplitudes_from_dofs(pre[None]), dtype=np.float64).reshape(1, -1),
+                     grasp_energy_terms(c.T_op[i : i + 1], pre[None], scene, hand, scene.sdf if c.has_sdf else None,
+                                        energy if c.has_sdf else GraspEnergy.for_planner("sa-cp")),
+                     np.zeros(1, dtype=np.int64), c.has_sdf)  # fmt: skip
+    ik = verifier.verify_pose(ee_matrix(one, 0), again.dofs)
+    if not ik.success:
+        return None
+    return one, 0, again, ik
+
+
 @dataclass
 class _VerifiedStats:
     rounds: int = 0
@@ -134,6 +159,7 @@ class _VerifiedStats:
     ik_failed: int = 0
     budget_stop: bool = False
     too_weak: int = 0
+    synchronized: int = 0
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
@@ -212,7 +238,13 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             fc = closed.epsilon > 0.0
             if not fc and fill_full():
                 continue
-            g = make_grasp(scene, c, int(i), T_bp, closed, request)
+            cg, ig = c, int(i)
+            if fc and request.preshape == "synchronized":
+                synced = _synchronize(scene, energy, request, c, ig, T_bp, closed, grasp_obj, verifier)
+                if synced is not None:
+                    cg, ig, closed, ik = synced
+                    st.synchronized += 1
+            g = make_grasp(scene, cg, ig, T_bp, closed, request)
             g.reachable, g.reachability_test = True, "ik"
             g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
             if fc and weight_n is not None:
