@@ -185,6 +185,23 @@ def test_run_matrix_resumes(tmp_path):
     assert st["ran"] == 8 and {c[3] for c in CALLS} == {300}
 
 
+def test_plan_options_and_the_object_mass_reach_plan_and_are_recorded(tmp_path):
+    seen = []
+
+    def plan_kw(scene, planner, steps, n_grasps, seed, **kw):
+        seen.append(kw)
+        return _fake_plan(scene, planner, steps, n_grasps, seed)
+
+    be = dataclasses.replace(FAKES, plan=plan_kw)
+    settings = EvalSettings(plan_options={"preshape": "search"}, plan_with_mass=True)
+    run_matrix(_specs(tmp_path, 1), "fetch", ["reachgrasp"], [100], [0], tmp_path / "out", backends=be, progress=False,
+               settings=settings)  # fmt: skip
+    assert seen == [{"preshape": "search", "object_mass_kg": _fake_mass(None)}]
+    rec = next(iter(read_records(tmp_path / "out").values()))
+    assert rec["settings"]["plan_options"] == {"preshape": "search"} and rec["settings"]["plan_with_mass"] is True
+    assert "plan_options" not in EvalSettings().to_dict()  # unset: recorded as before
+
+
 def test_run_matrix_changed_scene_and_errors_rerun(tmp_path):
     specs = _specs(tmp_path)
     run_matrix(specs, "fetch", ["sa-ours"], [100], [0], tmp_path / "out", backends=FAKES, progress=False)
@@ -292,6 +309,10 @@ def test_cli_bad_input(tmp_path):
     _bad([*base, "--label-feasibility", "--steps", "10000,40000"], "--steps")
     _bad([*base, "--label-feasibility", "--label-quick-steps", "-1"], "--label-quick-steps")
     _bad([*base, "--feasibility", str(tmp_path / "none.json")], "--feasibility")
+    _bad([*base, "--plan-option", "no_such_field=1"], "--plan-option")
+    _bad([*base, "--plan-option", "steps=5"], "--plan-option")  # the evaluation sets it
+    _bad([*base, "--plan-option", "preshape=sideways"], "--plan-option")
+    _bad([*base, "--plan-option", "preshape"], "--plan-option")
     _bad([*base, "--compare-with", str(tmp_path / "no_such_dir")], "--compare-with")
     _bad(["--robot", "staubli_barrett", *base[2:]], "--scenes")  # scenes are for fetch
     (tmp_path / "f").write_text("x")

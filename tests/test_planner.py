@@ -241,6 +241,8 @@ def test_pose_parsing_errors_name_the_field():
         (["--robot", "no_such_robot", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1"], "--robot"),
         (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--planner", "foo"], "--planner"),
         (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--steps", "-5"], "--steps"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--mass", "-1"], "--mass"),
+        (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--preshape", "x"], "--preshape"),
         (["--robot", "fetch", "--mesh", "MESH", "--object-pose", "0.7 0 0.8 0 0 0 1", "--obstacles", "/nope.json"], "--obstacles"),
     ],
 )

@@ -28,6 +28,8 @@ OPTION_OF_FIELD = {
     "request.candidates": "--candidates",
     "request.seed": "--seed",
     "request.pregrasp_distance": "--pregrasp-distance",
+    "request.object_mass_kg": "--mass",
+    "request.preshape": "--preshape",
     "planner": "--planner",
 }
 

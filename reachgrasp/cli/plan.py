@@ -144,6 +144,8 @@ def plan_command(
     candidates: Optional[int] = typer.Option(None, "--candidates", help="Best-list size the hand is closed from (default 3 x --n-grasps; GraspIt: = --n-grasps)."),
     reachable_first: bool = typer.Option(True, "--reachable-first/--energy-order", help="Return SDF-reachable candidates (R > 0, sa-ours) and closed force-closure grasps first, or pure annealing-energy order (GraspIt!)."),
     pregrasp_distance: float = typer.Option(0.10, "--pregrasp-distance", help="Pre-grasp: the palm backed off along the approach by this distance (m)."),
+    mass: Optional[float] = typer.Option(None, "--mass", help="reachgrasp: the object's mass (kg); grasps that hold its weight against gravity with the hand's drive limits lead (holding_weight_n)."),
+    preshape: str = typer.Option("synchronized", "--preshape", help="reachgrasp: pre-grasp posture, synchronized (the touching fingers arrive together) or search (the annealer's)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
     glb: Optional[Path] = typer.Option(None, "--glb", help="Also write the scene as glTF binary: robot, arm per grasp (IK), object, obstacles, hands named grasp_00... (base frame, m; root node turns z-up into glTF's y-up)."),
@@ -159,7 +161,8 @@ def plan_command(
     try:
         req = validate(PlanRequest, {"planner": planner, "steps": steps, "n_grasps": n_grasps, "seed": seed, "candidates": candidates,
                                      "reachable_first": reachable_first, "closure_first": reachable_first,
-                                     "pregrasp_distance": pregrasp_distance}, "request")  # fmt: skip
+                                     "pregrasp_distance": pregrasp_distance, "object_mass_kg": mass,
+                                     "preshape": preshape}, "request")  # fmt: skip
     except ReachgraspError as e:
         fail_for(e)
     if glb is not None and not glb.parent.is_dir():
