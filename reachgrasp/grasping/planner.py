@@ -190,8 +190,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     fill: list[Grasp] = []
     fill_cap = 0 if request.require_force_closure else n
     weight_n = None if request.object_mass_kg is None else float(request.object_mass_kg) * GRAVITY
-    T_bo_full = np.asarray(scene.T_base_object, dtype=np.float64)
-    com_base = T_bo_full[:3, :3] @ np.asarray(scene.object.center_of_mass, dtype=np.float64) + T_bo_full[:3, 3]
+    com_base = T_bo[:3, :3] @ np.asarray(scene.object.center_of_mass, dtype=np.float64) + T_bo[:3, 3]
 
     def fill_full() -> bool:
         return len(fill) >= min(fill_cap, n - len(good))
