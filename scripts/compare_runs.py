@@ -2,7 +2,7 @@
 scenes, and which runs changed (a grasp found or lost, a lift won or lost).
 
 Usage: ``python scripts/compare_runs.py --robot R --scenes scenes/R_S.toml BEFORE/ AFTER/ [--planner reachgrasp]
-[--feasibility BEFORE/feasibility.json]`` (labels: BEFORE's by default). Both directories are evaluation
+[--feasibility BEFORE/feasibility.json] [--seeds 0,1]`` (labels: BEFORE's by default). Both directories are evaluation
 outputs (``runs.jsonl``); runs are matched by scene, steps and seed.
 """
 
@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("after", type=Path)
     ap.add_argument("--planner", default="reachgrasp")
     ap.add_argument("--feasibility", type=Path, default=None)
+    ap.add_argument("--seeds", default=None, help="only these seeds (comma-separated; default: all)")
     a = ap.parse_args()
 
     from reachgrasp.evaluation.feasibility import read_labels
@@ -36,7 +37,8 @@ def main() -> None:
     specs = load_scene_file(a.scenes, a.robot)
     labels = read_labels(a.feasibility or a.before, specs) or {}
     b, c = _runs(a.before, a.planner), _runs(a.after, a.planner)
-    keys = sorted(k for k in b.keys() & c.keys() if labels.get(k[0]))
+    seeds = None if a.seeds is None else {int(x) for x in a.seeds.split(",") if x.strip()}
+    keys = sorted(k for k in b.keys() & c.keys() if labels.get(k[0]) and (seeds is None or k[2] in seeds))
     print(f"{len(keys)} runs on feasible scenes in both ({len(c)} in {a.after})")
     for name, d in (("before", b), ("after", c)):
         m = cell_metrics([d[k] for k in keys])
