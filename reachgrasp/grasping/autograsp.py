@@ -86,7 +86,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
 
     J = len(kin.joint_names)
     # per joint: DOF, ratio, step; the chain (joint + its ancestors) of every link
-    dof_of = np.argmax(np.abs(hand.coupling) > 0, axis=1)
+    dof_of = hand.joint_dof
     ratio = hand.coupling[np.arange(J), dof_of]
     step_dof = 0.01 * hand.close_velocity * hand.graspit_scale
     target = np.where(hand.close_velocity > 0, hand.dof_upper, hand.dof_lower)

@@ -84,14 +84,23 @@ def holding_weight(points: ArrayLike, normals: ArrayLike, com: ArrayLike, mu: fl
         effort: (J,) drive limit of each joint (N or N m).
         gravity_dir: unit direction of gravity.
     """
-    from scipy.optimize import linprog
-
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(P) == 0:
         return 0.0
-    Nn = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
-    Nn = Nn / np.linalg.norm(Nn, axis=1, keepdims=True)
-    edges = _cone_edges(Nn, float(mu))
+    edges = _cone_edges(_unit(normals), float(mu))
+    return _max_weight(P, edges, com, loads, effort, gravity_dir)
+
+
+def _unit(normals: ArrayLike) -> F64:
+    N = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    return N / np.linalg.norm(N, axis=1, keepdims=True)
+
+
+def _max_weight(P: F64, edges: F64, com: ArrayLike, loads: ArrayLike | None, effort: ArrayLike | None,
+                gravity_dir: ArrayLike) -> float:  # fmt: skip
+    """The LP of :func:`holding_weight` on contacts ``P`` (M, 3) with cone edges (M, E, 3)."""
+    from scipy.optimize import linprog
+
     r = P - np.asarray(com, dtype=np.float64)
     torque = np.cross(r[:, None, :], edges)
     K = edges.shape[0] * edges.shape[1]
@@ -138,7 +147,6 @@ def grasp_holding_weight(hand: "Hand", T_base_palm: ArrayLike, joint_values: Arr
     hand's real-contact friction (``hand.config.mu``) if None."""
     k = hand.kin
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    Nn = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     m = float(hand.config.mu) if mu is None else float(mu)
     if len(P) == 0:
         return 0.0
@@ -154,8 +162,7 @@ def grasp_holding_weight(hand: "Hand", T_base_palm: ArrayLike, joint_values: Arr
         while j >= 0:
             on_joint[j, ci] = True
             j = int(k.parent[j])
-    dof_of = np.argmax(np.abs(hand.coupling) > 0, axis=1)
-    effort = np.asarray(hand.dof_effort, dtype=np.float64)[dof_of]
-    edges = _cone_edges(Nn / np.linalg.norm(Nn, axis=1, keepdims=True), m)
+    effort = np.asarray(hand.dof_effort, dtype=np.float64)[hand.joint_dof]
+    edges = _cone_edges(_unit(normals), m)
     loads = joint_loads(P, edges, on_joint, axes, origins, k.prismatic)
-    return holding_weight(P, Nn, com, m, loads, effort)
+    return _max_weight(P, edges, com, loads, effort, (0.0, 0.0, -1.0))

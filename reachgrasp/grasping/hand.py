@@ -545,6 +545,11 @@ class Hand:
     def _eye_joints(self) -> F64:
         return np.eye(len(self.kin.joint_names))
 
+    @cached_property
+    def joint_dof(self) -> NDArray[np.int64]:
+        """(J,) the DOF that drives each hand joint (order ``joint_names``)."""
+        return np.argmax(np.abs(self.coupling) > 0, axis=1)
+
     # -- collision ----------------------------------------------------------------------------------------
     def collision_objects(self, dofs: ArrayLike) -> list[tuple[Any, F64]]:
         """[(coal convex geometry, T_palm_geom 4x4)] of the hand at one DOF vector."""

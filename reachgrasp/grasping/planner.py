@@ -29,12 +29,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
-from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator
-from reachgrasp.grasping.gravity import GRAVITY, grasp_holding_weight
 from reachgrasp.grasping.closing import (Candidates, GridClosest, approach_base, close_one, ee_matrix, finish_quality,
                                         make_grasp, score_candidates, screen)
+from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator, grasp_energy_terms
+from reachgrasp.grasping.gravity import GRAVITY, grasp_holding_weight
 from reachgrasp.grasping.preshape import approach_is_free, synchronized_preshape
-from reachgrasp.grasping.energy import grasp_energy_terms
 from reachgrasp.grasping.search_space import SearchSpace
 from reachgrasp.models import EnergyWeights, Grasp, PlanRequest, PlanResult, Pose, validate
 

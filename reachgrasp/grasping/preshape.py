@@ -42,7 +42,7 @@ def synchronized_preshape(hand: "Hand", pre_dofs: ArrayLike, closed_dofs: ArrayL
     pre = np.asarray(pre_dofs, dtype=np.float64).ravel()
     done = np.asarray(closed_dofs, dtype=np.float64).ravel()
     k = hand.kin
-    dof_of = np.argmax(np.abs(hand.coupling) > 0, axis=1)
+    dof_of = hand.joint_dof
     touching = set()
     for name in contact_links:
         j = int(k.link_joint[k.link_index(str(name))])
