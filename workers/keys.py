@@ -61,5 +61,6 @@ def robot_chunks(job_id: str) -> str:
 
 
 def robot_computed(job_id: str) -> str:
-    """List of ``<chunk>:<worker id>`` for every chunk a worker computed (not read from the chunk cache)."""
+    """List of ``<chunk>:<worker id>`` for every chunk a worker computed (not read from the chunk cache), noted
+    before the chunk is stored: a worker killed in between may leave a chunk noted twice, never one not noted."""
     return f"{PREFIX}robot-computed:{job_id}"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -58,8 +59,12 @@ def _chunk_file(robot: Any, grid: Any, chunk_size: int, index: int, data_root: s
     return chunk_cache_dir(data_root) / "chunks" / f"{key}.npz"
 
 
-def run_chunk(resources: Any, data_root: str | Path, robot_name: str, chunk_size: int, index: int) -> dict[str, Any]:
-    """Make sure chunk ``index`` is in the cache; ``{"computed": bool, "seconds": s, "poses": n}``."""
+def run_chunk(resources: Any, data_root: str | Path, robot_name: str, chunk_size: int, index: int,
+              on_computed: Callable[[], None] | None = None) -> dict[str, Any]:
+    """Make sure chunk ``index`` is in the cache; ``{"computed": bool, "seconds": s, "poses": n}``.
+
+    ``on_computed`` runs after a chunk is computed and before it is stored, so a process killed in between leaves
+    a record of the work rather than a stored chunk nobody is known to have computed."""
     from reachgrasp.reachability.space import DEFAULT_BUILD_SETTINGS, ChunkResult, build_chunk
 
     robot = resources.robot(robot_name)
@@ -73,6 +78,8 @@ def run_chunk(resources: Any, data_root: str | Path, robot_name: str, chunk_size
         except (OSError, ValueError, KeyError):
             path.unlink(missing_ok=True)  # damaged: recompute
     r = build_chunk(robot, grid, index, DEFAULT_BUILD_SETTINGS, chunk_size)
+    if on_computed is not None:
+        on_computed()
     r.save(path)
     return {"computed": True, "seconds": time.perf_counter() - t, "poses": r.stop - r.start}
 

@@ -478,22 +478,27 @@ def build_reachability_chunk(job_id: str, robot: str, chunk_size: int, index: in
     if _retry(lambda: store.stop_requested(job_id), "stop"):
         _retry(lambda: store.finish(job_id, None, "cancelled", {}), "finish")
         return False
-    st["info"].update(job=job_id)
-    try:
-        out = robot_build.run_chunk(_resources(), st["data"].root, robot, chunk_size, index)
-    except Exception as e:  # noqa: BLE001 - the build fails with the reason; finished chunks stay cached
-        _build_failed(store, job_id, e)
-        return False
-    finally:
-        st["info"].update(job=None)
-    if out["computed"]:
-        def note() -> None:
+
+    def note() -> None:
+        def push() -> None:
             with st["redis"].pipeline(transaction=True) as p:
                 p.rpush(keys.robot_computed(job_id), f"{index}:{s.worker_id}")
                 p.expire(keys.robot_computed(job_id), 86400)
                 p.execute()
 
-        _retry(note, "chunk note")
+        try:
+            _retry(push, "chunk note")
+        except Exception as e:  # noqa: BLE001 - the note is a diagnostic; the chunk itself still counts
+            log.warning("job %s chunk %d: computed, but not noted: %s", job_id, index, e)
+
+    st["info"].update(job=job_id)
+    try:
+        robot_build.run_chunk(_resources(), st["data"].root, robot, chunk_size, index, on_computed=note)
+    except Exception as e:  # noqa: BLE001 - the build fails with the reason; finished chunks stay cached
+        _build_failed(store, job_id, e)
+        return False
+    finally:
+        st["info"].update(job=None)
     _, last = _retry(lambda: store.chunk_done(job_id, index, n_chunks), "chunk done")
     return last
 
