@@ -380,6 +380,11 @@ class PlanRequest(BaseModel):
                                           "rescue round starts once the search (annealing and closing, from its first "
                                           "round) has run this long (s); the plan returns what it found, with the "
                                           "reason (default: no budget)")
+    antipodal_rescue: bool = Field(default=True, description="reachgrasp: when every annealing round came back without "
+                                   "a verified grasp that holds, try antipodal pinch candidates sampled on the "
+                                   "object's surface (the last resort)")
+    antipodal_candidates: int = Field(default=300, ge=1, le=5000, description="reachgrasp: the antipodal candidates "
+                                      "closed at most, in SA-Ours order")
     require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
                                         "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
                                         "false: fill the list with IK-verified grasps without it")

@@ -215,7 +215,8 @@ def test_reachgrasp_searches_on_only_while_no_grasp_holds(monkeypatch):
     more = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=9)
     assert len(more.stats) == k and [g.model_dump() for g in more.grasps] == [g.model_dump() for g in found.grasps]
     if k > 1:  # the first round alone found none
-        assert rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=0).n_returned == 0
+        assert rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=0,
+                       antipodal_rescue=False).n_returned == 0
 
     monkeypatch.setattr(verify.GraspVerifier, "verify_pose", lambda self, T, dofs: verify.GraspIK(False, None, "no_ik"))
     none = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3)

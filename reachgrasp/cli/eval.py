@@ -108,7 +108,7 @@ def eval_command(
     motion_time: float = typer.Option(3.0, "--motion-time", help="RRT-Connect time limit per attempt (s; at 1 s about 1 in 10 feasible motions timed out)."),
     no_lift: bool = typer.Option(False, "--no-lift", help="Skip the MuJoCo lift test."),
     no_cross_check: bool = typer.Option(False, "--no-cross-check", help="Skip the TRAC-IK check of every returned grasp."),
-    plan_option: Optional[list[str]] = typer.Option(None, "--plan-option", help="KEY=VALUE: a PlanRequest field every plan() gets, e.g. antipodal=true (repeatable; recorded in every run; use its own --out)."),
+    plan_option: Optional[list[str]] = typer.Option(None, "--plan-option", help="KEY=VALUE: a PlanRequest field every plan() gets, e.g. antipodal_rescue=false (repeatable; recorded in every run; use its own --out)."),
     plan_with_mass: bool = typer.Option(False, "--plan-with-mass", help="Give plan() the object's mass (object_mass_kg, the YCB mass the lift uses; use its own --out)."),
     label_feasibility: bool = typer.Option(False, "--label-feasibility", help="Label the scenes feasible / infeasible by an exhaustive search into <out>/feasibility.json (defaults then: every planner, --steps 40000, --seeds 0,1,2,3,4) instead of running the matrix."),
     label_quick_steps: int = typer.Option(10000, "--label-quick-steps", help="With --label-feasibility: steps of the cheap first pass (every planner at the first seed; 0: none, straight to --steps)."),

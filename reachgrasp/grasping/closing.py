@@ -27,7 +27,7 @@ from reachgrasp.rotations import invert_transform
 if TYPE_CHECKING:
     from reachgrasp.scene import Scene
 
-__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "screen", "finish_quality", "ee_matrix", "score_candidates", "make_grasp"]
+__all__ = ["GridClosest", "Closed", "Candidates", "close_one", "screen", "finish_quality", "ee_matrix", "score_candidates", "score_poses", "make_grasp"]
 
 
 class GridClosest:
@@ -197,9 +197,15 @@ def score_candidates(scene: "Scene", states: NDArray[np.float64], energy: GraspE
     T_op = states_to_poses(states, hand.T_palm_approach) if len(states) else np.zeros((0, 4, 4))
     amps = states[:, 6:]
     pre = np.asarray(hand.dofs_from_amplitudes(amps), dtype=np.float64).reshape(len(states), -1) if len(states) else np.zeros((0, int(hand.n_dof)))
+    return score_poses(scene, T_op, pre, amps, energy, request, reachable_first)
+
+
+def score_poses(scene: "Scene", T_op: NDArray[np.float64], pre: NDArray[np.float64], amps: NDArray[np.float64],
+                energy: GraspEnergy, request: PlanRequest, reachable_first: bool) -> Candidates:  # fmt: skip
+    """As :func:`score_candidates`, for palm poses in the object frame (N, 4, 4) and pre-grasp dofs (N, n_dof)."""
     sdf_ok = scene.sdf is not None
     en = energy if sdf_ok else GraspEnergy.for_planner("sa-cp", alpha1=request.weights.alpha1, alpha2=request.weights.alpha2, alpha3=request.weights.alpha3)
-    terms = grasp_energy_terms(T_op, pre, scene, hand, scene.sdf if sdf_ok else None, en)
+    terms = grasp_energy_terms(T_op, pre, scene, scene.hand, scene.sdf if sdf_ok else None, en)
     order = np.argsort(terms.energy, kind="stable")
     if reachable_first and sdf_ok:
         order = order[np.argsort(~terms.reachable[order], kind="stable")]

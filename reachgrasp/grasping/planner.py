@@ -28,9 +28,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
+from reachgrasp.grasping.antipodal import antipodal_candidates
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.closing import (Candidates, GridClosest, approach_base, close_one, ee_matrix, finish_quality,
-                                        make_grasp, score_candidates, screen)
+                                        make_grasp, score_candidates, score_poses, screen)
 from reachgrasp.grasping.energy import GraspEnergy, SearchEvaluator, grasp_energy_terms
 from reachgrasp.grasping.gravity import GRAVITY, grasp_holding_weight
 from reachgrasp.grasping.preshape import approach_is_free, synchronized_preshape
@@ -159,6 +160,18 @@ class _VerifiedStats:
     budget_stop: bool = False
     too_weak: int = 0
     synchronized: int = 0
+    antipodal: int = 0
+
+
+def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
+               seed: np.random.SeedSequence) -> Candidates | None:  # fmt: skip
+    """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`) in SA-Ours order (SDF-reachable first,
+    then energy); None when the object offers none."""
+    T_op, pre = antipodal_candidates(scene, np.random.default_rng(seed))
+    if len(T_op) == 0:
+        return None
+    amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64)
+    return score_poses(scene, T_op, pre, amps, energy, request, True)
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
@@ -194,12 +207,56 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     def fill_full() -> bool:
         return len(fill) >= min(fill_cap, n - len(good))
 
+    def consider(c: Candidates, i: int) -> None:
+        """Close candidate ``i``, verify its arm and file it under good / weak / fill (or drop it)."""
+        if should_stop is not None and should_stop():
+            raise PlanCancelled("stopped while closing and verifying the candidates")
+        T_bp = T_bo @ c.T_op[i]
+        closed = close_one(scene, T_bp, c.pre[i], grasp_obj, defer_hull=True, volume=request.gws_volume)
+        st.closed += 1
+        if closed.in_collision:
+            st.dropped += 1
+            return
+        if fill_full():  # only a grasp with force closure could still be returned
+            closed = screen(closed, volume=request.gws_volume)
+            if not closed.may_hold:
+                return  # no need to verify it
+        ik = verifier.verify_pose(ee_matrix(c, i), closed.dofs)  # before the hull: IK is cheaper
+        st.ik_checked += 1
+        if not ik.success:
+            st.ik_failed += 1
+            return
+        closed = finish_quality(closed, volume=request.gws_volume)
+        fc = closed.epsilon > 0.0
+        if not fc and fill_full():
+            return
+        cg, ig = c, i
+        if fc and request.preshape == "synchronized":
+            synced = _synchronize(scene, energy, request, c, ig, T_bp, closed, grasp_obj, verifier)
+            if synced is not None:
+                cg, ig, closed, ik = synced
+                st.synchronized += 1
+        g = make_grasp(scene, cg, ig, T_bp, closed, request)
+        g.reachable, g.reachability_test = True, "ik"
+        g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
+        if fc and weight_n is not None:
+            g.holding_weight_n = grasp_holding_weight(scene.hand, T_bp, closed.joint_values, closed.contact_points,
+                                                      closed.contact_normals, closed.contact_links, com_base)  # fmt: skip
+            if g.holding_weight_n < weight_n:
+                weak.append(g)
+                st.too_weak += 1
+                return
+        (good if fc else fill).append(g)
+        if on_progress is not None:
+            on_progress("closing", min(1.0, len(good) / n))
+
     st = _VerifiedStats()
     stats: list[dict[str, Any]] = []
     rounds = 1 + int(request.extra_rounds)
     rescue = int(request.rescue_rounds)
     # spawn(k)[:m] == spawn(m): the first rounds' seeds do not depend on how many rescue rounds may follow
-    seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds + rescue)
+    seeds = np.random.SeedSequence(int(request.seed)).spawn(rounds + rescue + 1)
+    seeds_last = seeds[-1]
     t_start = time.perf_counter()
     budget = request.rescue_budget_s
     for r in range(rounds + rescue):
@@ -215,48 +272,16 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
         for i in c.order:
             if len(good) >= n:
                 break
-            if should_stop is not None and should_stop():
-                raise PlanCancelled("stopped while closing and verifying the candidates")
-            T_bp = T_bo @ c.T_op[i]
-            closed = close_one(scene, T_bp, c.pre[i], grasp_obj, defer_hull=True, volume=request.gws_volume)
-            st.closed += 1
-            if closed.in_collision:
-                st.dropped += 1
-                continue
-            if fill_full():  # only a grasp with force closure could still be returned
-                closed = screen(closed, volume=request.gws_volume)
-                if not closed.may_hold:
-                    continue  # no need to verify it
-            ik = verifier.verify_pose(ee_matrix(c, int(i)), closed.dofs)  # before the hull: IK is cheaper
-            st.ik_checked += 1
-            if not ik.success:
-                st.ik_failed += 1
-                continue
-            closed = finish_quality(closed, volume=request.gws_volume)
-            fc = closed.epsilon > 0.0
-            if not fc and fill_full():
-                continue
-            cg, ig = c, int(i)
-            if fc and request.preshape == "synchronized":
-                synced = _synchronize(scene, energy, request, c, ig, T_bp, closed, grasp_obj, verifier)
-                if synced is not None:
-                    cg, ig, closed, ik = synced
-                    st.synchronized += 1
-            g = make_grasp(scene, cg, ig, T_bp, closed, request)
-            g.reachable, g.reachability_test = True, "ik"
-            g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
-            if fc and weight_n is not None:
-                g.holding_weight_n = grasp_holding_weight(scene.hand, T_bp, closed.joint_values, closed.contact_points,
-                                                          closed.contact_normals, closed.contact_links, com_base)  # fmt: skip
-                if g.holding_weight_n < weight_n:
-                    weak.append(g)
-                    st.too_weak += 1
-                    continue
-            (good if fc else fill).append(g)
-            if on_progress is not None:
-                on_progress("closing", min(1.0, len(good) / n))
+            consider(c, int(i))
         if len(good) >= n:
             break
+    if not good and request.antipodal_rescue:  # the last resort: pinch candidates from the object's surface
+        ca = _antipodal(scene, energy, request, seeds_last)
+        for i in [] if ca is None else ca.order[: int(request.antipodal_candidates)]:
+            if len(good) >= n:
+                break
+            st.antipodal += 1
+            consider(ca, int(i))
     if on_progress is not None:
         on_progress("closing", 1.0)
     if request.order == "contacts":  # stable: ties keep the search order
@@ -342,7 +367,9 @@ def plan(
                     why = (f"{n_hold} returned grasps hold the object's weight ({w:.2f} N); {vst.too_weak} with "
                            "force closure were too weak for it (they follow, strongest first)")
             if n_fc < req.n_grasps:
-                why = (f"{vst.rounds} annealing round(s), {vst.closed} candidates closed: {vst.dropped} collided, "
+                why = (f"{vst.rounds} annealing round(s)"
+                       + (f" and {vst.antipodal} antipodal pinch candidates" if vst.antipodal else "")
+                       + f", {vst.closed} candidates closed: {vst.dropped} collided, "
                        f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; {n_fc} verified grasps "
                        f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}"
                        + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else "")
