@@ -378,9 +378,8 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     d = mujoco.MjData(m)
     T_palm = _palm_matrix(grasp)
     pre = getattr(grasp, "pregrasp_dofs", None)
-    close_target = np.where(hand.close_velocity > 0, hand.dof_upper, hand.dof_lower)
-    open_dofs = np.where(hand.close_velocity > 0, hand.dof_lower, np.where(hand.close_velocity < 0, hand.dof_upper,
-                                                                                hand.eg_origin))
+    close_target = hand.closed_dofs
+    open_dofs = hand.open_dofs
     if pre is not None and len(pre) == hand.n_dof:
         d0 = hand.clamp(np.asarray(pre, dtype=np.float64))
     else:

@@ -51,10 +51,8 @@ def pinch_family(hand: Any, n: int = 120, touch: float = 0.002) -> tuple[F64, F6
         return _FAMILIES[hand]
     from scipy.spatial import cKDTree
 
-    cv = hand.close_velocity
-    lo, hi = hand.dof_lower, hand.dof_upper
-    open_ = np.where(cv > 0, lo, np.where(cv < 0, hi, lo))
-    shut = np.where(cv > 0, hi, np.where(cv < 0, lo, lo))
+    open_ = np.where(hand.close_velocity != 0, hand.open_dofs, hand.dof_lower)
+    shut = hand.closed_dofs  # DOFs that do not close stay at their lower limit
     leaves = _leaf_links(hand)
     meshes = hand.link_meshes()
     leaves = [lk for lk in leaves if lk in meshes]
@@ -92,7 +90,8 @@ def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_
     import trimesh
 
     pts, face = trimesh.sample.sample_surface(mesh, int(n), seed=int(rng.integers(2**31)))
-    n1 = np.asarray(mesh.face_normals)[face]
+    normals = np.asarray(mesh.face_normals)
+    n1 = normals[face]
     locs, ray, tri = mesh.ray.intersects_location(pts - 1e-4 * n1, -n1, multiple_hits=True)
     best: dict[int, tuple[float, int]] = {}
     for h, (i, t) in enumerate(zip(ray, tri)):
@@ -101,7 +100,7 @@ def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_
             best[int(i)] = (d, h)
     cos = float(np.cos(np.arctan(mu)))
     keep = [(i, h, d) for i, (d, h) in best.items()
-            if d <= max_width and float(np.asarray(mesh.face_normals)[tri[h]] @ n1[i]) <= -cos]
+            if d <= max_width and float(normals[tri[h]] @ n1[i]) <= -cos]
     if not keep:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     i = np.array([k[0] for k in keep], dtype=np.int64)

@@ -89,7 +89,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     dof_of = hand.joint_dof
     ratio = hand.coupling[np.arange(J), dof_of]
     step_dof = 0.01 * hand.close_velocity * hand.graspit_scale
-    target = np.where(hand.close_velocity > 0, hand.dof_upper, hand.dof_lower)
+    target = hand.closed_dofs
     ancestors = []
     for li in range(len(hand.link_names)):
         a, j = [], int(kin.link_joint[li])

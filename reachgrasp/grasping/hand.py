@@ -546,6 +546,18 @@ class Hand:
         return np.eye(len(self.kin.joint_names))
 
     @cached_property
+    def closed_dofs(self) -> F64:
+        """(n_dof,) where each DOF closes to: its upper limit if it closes upward, else its lower one."""
+        return np.where(self.close_velocity > 0, self.dof_upper, self.dof_lower)
+
+    @cached_property
+    def open_dofs(self) -> F64:
+        """(n_dof,) the open hand: closing DOFs at the far end from :attr:`closed_dofs`, the others at the
+        eigengrasp origin."""
+        cv = self.close_velocity
+        return np.where(cv > 0, self.dof_lower, np.where(cv < 0, self.dof_upper, self.eg_origin))
+
+    @cached_property
     def joint_dof(self) -> NDArray[np.int64]:
         """(J,) the DOF that drives each hand joint (order ``joint_names``)."""
         return np.argmax(np.abs(self.coupling) > 0, axis=1)

@@ -50,9 +50,7 @@ def checked_pairs(hand: "Hand", disabled: Sequence[tuple[str, str]]) -> NDArray[
             out.append((i, j))
     pairs = np.asarray(out, dtype=np.int64).reshape(-1, 2)
     if len(pairs):
-        open_dofs = np.where(hand.close_velocity > 0, hand.dof_lower,
-                             np.where(hand.close_velocity < 0, hand.dof_upper, hand.eg_origin))
-        T = hand.geometry_transforms(open_dofs[None])[0]
+        T = hand.geometry_transforms(hand.open_dofs[None])[0]
         pairs = pairs[~_colliding(hand, T, pairs)]
     return pairs
 
