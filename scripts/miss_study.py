@@ -19,6 +19,7 @@ results/staubli_barrett_tuning/``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import collections
 import json
 import sys
@@ -32,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("out", type=Path, help="evaluation directory (runs.jsonl, feasibility.json)")
     ap.add_argument("--robot", required=True)
     ap.add_argument("--scenes", required=True, type=Path)
+    ap.add_argument("--antipodal", action="store_true",
+                    help="class the run's antipodal pinch candidates (plan()'s last resort) instead of its first round")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -60,9 +63,17 @@ def main(argv: list[str] | None = None) -> int:
         scene = build_scene(e)
         req = PlanRequest(planner="reachgrasp", steps=10000, seed=seed)
         energy = P._energy("sa-ours", req.weights)
-        first = np.random.SeedSequence(seed).spawn(1)[0]  # plan()'s first round
-        res, _ = P.run_chain(scene, energy, req.steps, first, req.n_candidates)
-        c = score_candidates(scene, res.states, energy, req, True)
+        if a.antipodal:  # plan()'s last resort, on its own seed (the last child)
+            seeds = np.random.SeedSequence(seed).spawn(1 + req.extra_rounds + req.rescue_rounds + 1)
+            c = P._antipodal(scene, energy, req, seeds[-1])
+            if c is None:
+                print(name, seed, "no antipodal candidates", flush=True)
+                continue
+            c = dataclasses.replace(c, order=c.order[: req.antipodal_candidates])
+        else:
+            first = np.random.SeedSequence(seed).spawn(1)[0]  # plan()'s first round
+            res, _ = P.run_chain(scene, energy, req.steps, first, req.n_candidates)
+            c = score_candidates(scene, res.states, energy, req, True)
         T_bo = np.asarray(scene.T_base_object)
         grasp_obj, verifier = GridClosest(scene.object), GraspVerifier(scene)
         com = T_bo[:3, :3] @ np.asarray(scene.object.center_of_mass) + T_bo[:3, 3]

@@ -8,8 +8,10 @@ midpoint of their closest points and the direction between those (the pinch axis
 An antipodal pair is two surface points whose inward normals oppose within the friction cone (``mu``): a ray
 into the object from a sampled surface point, and its exit. For a pair of width ``d`` the palm is placed so that the
 pinch midpoint at gap ``d`` sits at the pair's midpoint with the pinch axis along the pair, rolled about that axis
-(approaches from below the object's base-frame horizon are skipped), and the pre-grasp posture is the one whose
-gap is ``d + 2 * margin``; a pose whose pre-grasp hand collides is backed off along the approach until it is free.
+(evenly spaced rolls, plus the one whose approach points horizontally away from the robot's base; approaches from
+below the object's base-frame horizon are skipped), and the pre-grasp posture is the one whose gap is
+``d + 2 * margin``; a pose whose pre-grasp hand collides is backed off along the approach until it is free, and is
+also offered backed off further (a shallower pinch, nearer the fingertips).
 """
 
 from __future__ import annotations
@@ -23,10 +25,11 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from reachgrasp.scene import Scene
 
-__all__ = ["pinch_family", "antipodal_pairs", "antipodal_candidates"]
+__all__ = ["pinch_family", "pinch_tip_reach", "antipodal_pairs", "antipodal_candidates"]
 
 F64 = NDArray[np.float64]
 _FAMILIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
+_TIPS: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
 
 
 def _leaf_links(hand: Any) -> list[str]:
@@ -78,8 +81,24 @@ def pinch_family(hand: Any, n: int = 120, touch: float = 0.002) -> tuple[F64, F6
         use = [m for m in range(len(pairs)) if first[m] <= first.min() + max(1, n // 20)]
         k = int(first.min()) + 1
         out = (G[:k, use].mean(axis=1), C[:k, use].mean(axis=1), A[:k, use[0]], D[:k])
+        a_palm = hand.T_palm_approach[:3, 2]
+        tips = np.zeros(k)
+        for kk in range(k):  # how far the meeting fingertips reach past the pinch centre along the approach
+            u = out[2][kk]
+            ap = a_palm - (a_palm @ u) * u
+            ap /= np.linalg.norm(ap)
+            ends = [float(np.max((V[q] @ T[kk, idx[q]][:3, :3].T + T[kk, idx[q]][:3, 3] - out[1][kk]) @ ap))
+                    for m in use for q in pairs[m]]  # fmt: skip
+            tips[kk] = min(ends)
+        _TIPS[hand] = tips
     _FAMILIES[hand] = out
     return out
+
+
+def pinch_tip_reach(hand: Any) -> F64 | None:
+    """(k,) how far (m) the opposing fingertips reach beyond the pinch centre along the approach, along
+    :func:`pinch_family`'s closing; None without a pinch."""
+    return None if pinch_family(hand) is None else _TIPS[hand]
 
 
 def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_width: float) -> tuple[F64, F64, F64]:
@@ -109,8 +128,13 @@ def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_
 
 
 def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int = 300, n_roll: int = 8,
-                         margin: float = 0.01, max_backoff: float = 0.03) -> tuple[F64, F64]:  # fmt: skip
+                         margin: float = 0.01, max_backoff: float = 0.03,
+                         shallower: tuple[float, ...] = (0.015, 0.03)) -> tuple[F64, F64]:  # fmt: skip
     """Pinch poses on the scene's object whose pre-grasp hand is collision-free in the scene.
+
+    Each collision-free pinch is also offered backed off by each of ``shallower`` (m) along the approach, where
+    it grips the same surfaces nearer the fingertips (an object at the border of the workspace is often reachable
+    only so).
 
     Returns:
         ``(T_object_palm (N, 4, 4), pre_dofs (N, n_dof))``."""
@@ -123,6 +147,8 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
     p1, p2, width = antipodal_pairs(scene.object.mesh, n_points, rng, float(hand.config.mu), float(gap.max()) - margin)
     T_bo = np.asarray(scene.T_base_object, dtype=np.float64)
     a_palm = hand.T_palm_approach[:3, 2]
+    away = T_bo[:3, 3] * np.array([1.0, 1.0, 0.0])  # horizontal, from the base's vertical axis to the object
+    away = T_bo[:3, :3].T @ (away / max(float(np.linalg.norm(away)), 1e-9))  # object frame
     poses, pres = [], []
     for q1, q2, d in zip(p1, p2, width):
         kc = int(np.argmax(gap <= d)) if (gap <= d).any() else len(gap) - 1
@@ -138,8 +164,12 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
             e1 = np.cross(ax, [1.0, 0.0, 0.0])
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(ax, e1)
+        rolls = list(rng.uniform(0.0, 2.0 * np.pi) + np.arange(n_roll) * 2.0 * np.pi / n_roll)
+        r = away - (away @ ax) * ax  # the roll whose approach points away from the robot, if there is one
+        if np.linalg.norm(r) > 1e-3:
+            rolls.insert(0, float(np.arctan2(r @ e2, r @ e1)))
         for s in (1.0, -1.0):
-            for phi in rng.uniform(0.0, 2.0 * np.pi) + np.arange(n_roll) * 2.0 * np.pi / n_roll:
+            for phi in rolls:
                 v = np.cos(phi) * e1 + np.sin(phi) * e2  # approach direction, object frame
                 if (T_bo[:3, :3] @ v)[2] > 0.2:
                     continue  # from below
@@ -153,6 +183,12 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
                     if not hand.in_collision(Tb, pre, scene.world):
                         poses.append(np.linalg.solve(T_bo, Tb))
                         pres.append(pre)
+                        for extra in shallower:  # the same pinch nearer the fingertips: more reach
+                            Ts = Tb.copy()
+                            Ts[:3, 3] -= extra * (Tb[:3, :3] @ a_palm)
+                            if not hand.in_collision(Ts, pre, scene.world):
+                                poses.append(np.linalg.solve(T_bo, Ts))
+                                pres.append(pre)
                         break
     if not poses:
         return empty

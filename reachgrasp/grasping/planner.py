@@ -19,6 +19,7 @@ caller's own executor and merge with :func:`merge_best_lists`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -165,13 +166,19 @@ class _VerifiedStats:
 
 def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                seed: np.random.SeedSequence) -> Candidates | None:  # fmt: skip
-    """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`) in SA-Ours order (SDF-reachable first,
-    then energy); None when the object offers none."""
+    """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`): the SDF-reachable ones in energy order,
+    then the others nearest to reachable first (highest SDF value: only the arm's reach can still rule them out);
+    None when the object offers none."""
     T_op, pre = antipodal_candidates(scene, np.random.default_rng(seed))
     if len(T_op) == 0:
         return None
     amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64)
-    return score_poses(scene, T_op, pre, amps, energy, request, True)
+    c = score_poses(scene, T_op, pre, amps, energy, request, True)
+    if c.has_sdf:
+        ok = c.terms.reachable[c.order]
+        rest = c.order[~ok]
+        c = dataclasses.replace(c, order=np.concatenate([c.order[ok], rest[np.argsort(-c.terms.R[rest], kind="stable")]]))
+    return c
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
