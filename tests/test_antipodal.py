@@ -54,16 +54,20 @@ def test_antipodal_pairs_of_a_box_are_its_opposite_faces():
 
 def test_candidates_put_the_pinch_on_the_object_with_a_free_pre_grasp():
     scene = rg.Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": POSE}, "obstacles": [TABLE]})
-    T_op, pre = antipodal_candidates(scene, np.random.default_rng(1), n_points=60, n_roll=4)
-    assert len(T_op) > 20 and pre.shape == (len(T_op), scene.hand.n_dof)
+    T_op, pre, target = antipodal_candidates(scene, np.random.default_rng(1), n_points=60, n_roll=4)
+    assert len(T_op) > 20 and pre.shape == (len(T_op), scene.hand.n_dof) and target.shape == (len(T_op), 3)
     T_bo = np.asarray(scene.T_base_object)
-    gap, centre, _, _ = pinch_family(scene.hand)
-    for T, q in zip(T_op[:10], pre[:10]):
+    lo, hi = scene.object.mesh.bounds
+    assert np.all(target > lo - 1e-6) and np.all(target < hi + 1e-6)  # midpoints of pairs on the object
+    gap, centre, axis, _ = pinch_family(scene.hand)
+    for T, q, t in zip(T_op[:10], pre[:10], target[:10]):
         T_bp = T_bo @ T
         assert not scene.hand.in_collision(T_bp, q, scene.world)
-        c_obj = (T @ np.append(centre[0], 1.0))[:3]
-        lo, hi = scene.object.mesh.bounds
-        assert np.all(c_obj > lo - 0.02) and np.all(c_obj < hi + 0.02)  # the pinch is at the object
+        # the pinch axis lies across the target: the target is on the line through the pinch centre along it,
+        # at most the back-off and the shallower grip (<= 6 cm) along the approach from the centre
+        d = t - (T @ np.append(centre[-1], 1.0))[:3]
+        u = T[:3, :3] @ axis[-1]
+        assert np.linalg.norm(d - (d @ u) * u) < 0.07
         assert (T_bp[:3, :3] @ scene.hand.T_palm_approach[:3, 2])[2] <= 0.2 + 1e-9  # never from below
 
 
@@ -83,3 +87,21 @@ def test_planner_falls_back_to_antipodal_candidates_only_when_annealing_found_no
     a = rg.plan(scene, "reachgrasp", **solved)
     b = rg.plan(scene, "reachgrasp", antipodal_rescue=False, **solved)
     assert a.n_returned >= 1 and [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]
+
+
+def test_last_resort_order_reachable_nearest_the_centre_of_mass_then_nearest_to_reachable():
+    from reachgrasp.grasping import planner as P
+
+    far = [1.05, 0.35, 0.72, 0, 0, 0, 1]  # part of the pinches reachable by the SDF, part not
+    scene = rg.Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": far}, "obstacles": [TABLE]})
+    req = rg.PlanRequest(planner="reachgrasp", steps=1)
+    c = P._antipodal(scene, P._energy("sa-ours", req.weights), req, np.random.SeedSequence(0))
+    assert c is not None and sorted(c.order.tolist()) == list(range(len(c.T_op)))
+    reach = c.terms.reachable[c.order]
+    assert reach.any() and not reach.all()
+    k = int(reach.sum())
+    assert reach[:k].all()  # the SDF-reachable ones first
+    _, _, target = antipodal_candidates(scene, np.random.default_rng(np.random.SeedSequence(0)))
+    lever = np.linalg.norm(target - scene.object.center_of_mass, axis=1)[c.order[:k]]
+    assert np.all(np.diff(lever) >= 0)  # nearest the centre of mass first
+    assert np.all(np.diff(c.terms.R[c.order[k:]]) <= 0)  # then the highest SDF value first

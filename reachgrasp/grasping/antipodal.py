@@ -129,7 +129,7 @@ def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_
 
 def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int = 300, n_roll: int = 8,
                          margin: float = 0.01, max_backoff: float = 0.03,
-                         shallower: tuple[float, ...] = (0.015, 0.03)) -> tuple[F64, F64]:  # fmt: skip
+                         shallower: tuple[float, ...] = (0.015, 0.03)) -> tuple[F64, F64, F64]:  # fmt: skip
     """Pinch poses on the scene's object whose pre-grasp hand is collision-free in the scene.
 
     Each collision-free pinch is also offered backed off by each of ``shallower`` (m) along the approach, where
@@ -137,10 +137,11 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
     only so).
 
     Returns:
-        ``(T_object_palm (N, 4, 4), pre_dofs (N, n_dof))``."""
+        ``(T_object_palm (N, 4, 4), pre_dofs (N, n_dof), target_in_object (N, 3))``: the palm poses, their pre-grasp
+        DOFs and the midpoint of the antipodal pair each one pinches (object frame, metres)."""
     hand = scene.hand
     fam = pinch_family(hand)
-    empty = (np.zeros((0, 4, 4)), np.zeros((0, int(hand.n_dof))))
+    empty = (np.zeros((0, 4, 4)), np.zeros((0, int(hand.n_dof))), np.zeros((0, 3)))
     if fam is None:
         return empty
     gap, cen, axes, D = fam
@@ -149,7 +150,9 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
     a_palm = hand.T_palm_approach[:3, 2]
     away = T_bo[:3, 3] * np.array([1.0, 1.0, 0.0])  # horizontal, from the base's vertical axis to the object
     away = T_bo[:3, :3].T @ (away / max(float(np.linalg.norm(away)), 1e-9))  # object frame
-    poses, pres = [], []
+    poses: list[F64] = []
+    pres: list[F64] = []
+    targets: list[F64] = []
     for q1, q2, d in zip(p1, p2, width):
         kc = int(np.argmax(gap <= d)) if (gap <= d).any() else len(gap) - 1
         wide = np.nonzero(gap >= d + 2.0 * margin)[0]
@@ -183,13 +186,15 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
                     if not hand.in_collision(Tb, pre, scene.world):
                         poses.append(np.linalg.solve(T_bo, Tb))
                         pres.append(pre)
+                        targets.append(0.5 * (q1 + q2))
                         for extra in shallower:  # the same pinch nearer the fingertips: more reach
                             Ts = Tb.copy()
                             Ts[:3, 3] -= extra * (Tb[:3, :3] @ a_palm)
                             if not hand.in_collision(Ts, pre, scene.world):
                                 poses.append(np.linalg.solve(T_bo, Ts))
                                 pres.append(pre)
+                                targets.append(0.5 * (q1 + q2))
                         break
     if not poses:
         return empty
-    return np.array(poses), np.array(pres)
+    return np.array(poses), np.array(pres), np.array(targets)

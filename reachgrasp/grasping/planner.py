@@ -166,19 +166,22 @@ class _VerifiedStats:
 
 def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                seed: np.random.SeedSequence) -> Candidates | None:  # fmt: skip
-    """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`): the SDF-reachable ones in energy order,
-    then the others nearest to reachable first (highest SDF value: only the arm's reach can still rule them out);
-    None when the object offers none."""
-    T_op, pre = antipodal_candidates(scene, np.random.default_rng(seed))
+    """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`): the SDF-reachable ones first, those
+    pinching nearest the object's centre of mass first (the least gravity torque about the pinch), then the others
+    nearest to reachable first (highest SDF value: only the arm's reach can still rule them out); None when the
+    object offers none."""
+    T_op, pre, target = antipodal_candidates(scene, np.random.default_rng(seed))
     if len(T_op) == 0:
         return None
     amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64)
     c = score_poses(scene, T_op, pre, amps, energy, request, True)
-    if c.has_sdf:
-        ok = c.terms.reachable[c.order]
-        rest = c.order[~ok]
-        c = dataclasses.replace(c, order=np.concatenate([c.order[ok], rest[np.argsort(-c.terms.R[rest], kind="stable")]]))
-    return c
+    lever = np.linalg.norm(target - np.asarray(scene.object.center_of_mass, dtype=np.float64), axis=1)
+    if not c.has_sdf:
+        return dataclasses.replace(c, order=np.argsort(lever, kind="stable"))
+    ok = np.flatnonzero(c.terms.reachable)
+    rest = np.flatnonzero(~c.terms.reachable)
+    order = np.concatenate([ok[np.argsort(lever[ok], kind="stable")], rest[np.argsort(-c.terms.R[rest], kind="stable")]])
+    return dataclasses.replace(c, order=order)
 
 
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
