@@ -11,7 +11,8 @@ pinch midpoint at gap ``d`` sits at the pair's midpoint with the pinch axis alon
 (evenly spaced rolls, plus the one whose approach points horizontally away from the robot's base; approaches from
 below the object's base-frame horizon are skipped), and the pre-grasp posture is the one whose gap is
 ``d + 2 * margin``; a pose whose pre-grasp hand collides is backed off along the approach until it is free, and is
-also offered backed off further (a shallower pinch, nearer the fingertips).
+also offered backed off further (a shallower pinch, nearer the fingertips) where the object still lies between the
+fingers.
 """
 
 from __future__ import annotations
@@ -134,7 +135,8 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
 
     Each collision-free pinch is also offered backed off by each of ``shallower`` (m) along the approach, where
     it grips the same surfaces nearer the fingertips (an object at the border of the workspace is often reachable
-    only so).
+    only so), if the object is still between the fingers there (the pair's midpoint, moved back as far, inside it;
+    not so above a tool lying flat).
 
     Returns:
         ``(T_object_palm (N, 4, 4), pre_dofs (N, n_dof), target_in_object (N, 3))``: the palm poses, their pre-grasp
@@ -187,7 +189,11 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
                         poses.append(np.linalg.solve(T_bo, Tb))
                         pres.append(pre)
                         targets.append(0.5 * (q1 + q2))
-                        for extra in shallower:  # the same pinch nearer the fingertips: more reach
+                        mid = 0.5 * (q1 + q2) - (off + np.asarray(shallower))[:, None] * v
+                        deep = scene.object.closest_points(mid)[1] < 0.0 if len(shallower) else []
+                        for extra, inside in zip(shallower, deep):  # the same pinch nearer the fingertips
+                            if not inside:  # the object is no longer between the fingers there
+                                continue
                             Ts = Tb.copy()
                             Ts[:3, 3] -= extra * (Tb[:3, :3] @ a_palm)
                             if not hand.in_collision(Ts, pre, scene.world):
