@@ -19,8 +19,8 @@ results/staubli_barrett_tuning/``
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import collections
+import dataclasses
 import json
 import sys
 from pathlib import Path

@@ -26,11 +26,10 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from reachgrasp.scene import Scene
 
-__all__ = ["pinch_family", "pinch_tip_reach", "antipodal_pairs", "antipodal_candidates"]
+__all__ = ["pinch_family", "antipodal_pairs", "antipodal_candidates"]
 
 F64 = NDArray[np.float64]
 _FAMILIES: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
-_TIPS: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
 
 
 def _leaf_links(hand: Any) -> list[str]:
@@ -82,24 +81,8 @@ def pinch_family(hand: Any, n: int = 120, touch: float = 0.002) -> tuple[F64, F6
         use = [m for m in range(len(pairs)) if first[m] <= first.min() + max(1, n // 20)]
         k = int(first.min()) + 1
         out = (G[:k, use].mean(axis=1), C[:k, use].mean(axis=1), A[:k, use[0]], D[:k])
-        a_palm = hand.T_palm_approach[:3, 2]
-        tips = np.zeros(k)
-        for kk in range(k):  # how far the meeting fingertips reach past the pinch centre along the approach
-            u = out[2][kk]
-            ap = a_palm - (a_palm @ u) * u
-            ap /= np.linalg.norm(ap)
-            ends = [float(np.max((V[q] @ T[kk, idx[q]][:3, :3].T + T[kk, idx[q]][:3, 3] - out[1][kk]) @ ap))
-                    for m in use for q in pairs[m]]  # fmt: skip
-            tips[kk] = min(ends)
-        _TIPS[hand] = tips
     _FAMILIES[hand] = out
     return out
-
-
-def pinch_tip_reach(hand: Any) -> F64 | None:
-    """(k,) how far (m) the opposing fingertips reach beyond the pinch centre along the approach, along
-    :func:`pinch_family`'s closing; None without a pinch."""
-    return None if pinch_family(hand) is None else _TIPS[hand]
 
 
 def antipodal_pairs(mesh: Any, n: int, rng: np.random.Generator, mu: float, max_width: float) -> tuple[F64, F64, F64]:
@@ -156,6 +139,7 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
     pres: list[F64] = []
     targets: list[F64] = []
     for q1, q2, d in zip(p1, p2, width):
+        t = 0.5 * (q1 + q2)
         kc = int(np.argmax(gap <= d)) if (gap <= d).any() else len(gap) - 1
         wide = np.nonzero(gap >= d + 2.0 * margin)[0]
         pre = D[int(wide.max()) if len(wide) else 0]
@@ -181,15 +165,15 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
                 B_obj = np.column_stack([s * ax, v, np.cross(s * ax, v)])
                 T = np.eye(4)
                 T[:3, :3] = B_obj @ B_palm.T
-                T[:3, 3] = 0.5 * (q1 + q2) - T[:3, :3] @ g
+                T[:3, 3] = t - T[:3, :3] @ g
                 for off in np.arange(0.0, max_backoff + 1e-9, 0.0025):
                     Tb = T_bo @ T
                     Tb[:3, 3] -= off * (Tb[:3, :3] @ a_palm)
                     if not hand.in_collision(Tb, pre, scene.world):
                         poses.append(np.linalg.solve(T_bo, Tb))
                         pres.append(pre)
-                        targets.append(0.5 * (q1 + q2))
-                        mid = 0.5 * (q1 + q2) - (off + np.asarray(shallower))[:, None] * v
+                        targets.append(t)
+                        mid = t - (off + np.asarray(shallower, dtype=np.float64))[:, None] * v
                         deep = scene.object.closest_points(mid)[1] < 0.0 if len(shallower) else []
                         for extra, inside in zip(shallower, deep):  # the same pinch nearer the fingertips
                             if not inside:  # the object is no longer between the fingers there
@@ -199,7 +183,7 @@ def antipodal_candidates(scene: "Scene", rng: np.random.Generator, n_points: int
                             if not hand.in_collision(Ts, pre, scene.world):
                                 poses.append(np.linalg.solve(T_bo, Ts))
                                 pres.append(pre)
-                                targets.append(0.5 * (q1 + q2))
+                                targets.append(t)
                         break
     if not poses:
         return empty
