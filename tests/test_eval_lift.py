@@ -166,22 +166,52 @@ def test_srdf_disabled_hand_pairs_do_not_collide():
     assert not none
 
 
-def test_barrett_fingers_break_away_at_the_box():
-    """Closing on a box from above: each proximal link stops on the box, then its distal link goes on closing (the
-    breakaway clutch); coupled rigidly, the distal joints keep the 0.344 ratio and the box is pushed off centre."""
-    from reachgrasp.evaluation.lift import LiftSettings
+def _barrett_top_down(w: float, h: float, gap: float):
+    """Barrett above a ``w`` x ``w`` x ``h`` box on its table, palm ``gap`` above the box top, closed by the
+    planner's autograsp from open; (scene, grasp, the planner's closed joint values by name)."""
+    from reachgrasp.grasping.closing import GridClosest, close_one
 
     robot = load_robot("staubli_barrett")
-    box = GraspObject(trimesh.creation.box((0.06, 0.06, 0.08)))
-    To = T(-0.6, 0.0, -0.425 + 0.04)
-    sc = Scene(robot, box, To, [])
-    Tp = T(-0.6, 0.0, To[2, 3] + 0.10)
+    To = T(-0.6, 0.0, -0.425 + h / 2)
+    sc = Scene(robot, GraspObject(trimesh.creation.box((w, w, h))), To, [])
+    Tp = T(-0.6, 0.0, To[2, 3] + h / 2 + gap)
     Tp[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    g = grasp_from_palm(robot, Tp, [0.0, 1.0, 1.0, 1.0], pregrasp_dofs=[0.0, 0.0, 0.0, 0.0], T_base_object=To,
-                        hand=sc.hand)
-    j = simulate_lift(sc, g, mass_kg=0.3).details["final_joints"]
-    prox = [j["bh_j12_joint"], j["bh_j22_joint"], j["bh_j32_joint"]]
-    assert max(prox) - min(prox) < 0.05  # all three stopped on the box faces, 3 cm from its axis
-    assert j["bh_j13_joint"] > 0.344 * j["bh_j12_joint"] + 0.1 and j["bh_j23_joint"] > 0.344 * j["bh_j22_joint"] + 0.1
-    r = simulate_lift(sc, g, mass_kg=0.3, settings=LiftSettings(breakaway_fingers=False)).details["final_joints"]
-    assert abs(r["bh_j13_joint"] - 0.344 * r["bh_j12_joint"]) < 0.02
+    c = close_one(sc, Tp, np.zeros(4), GridClosest(sc.object))
+    assert not c.in_collision
+    g = grasp_from_palm(robot, Tp, list(c.dofs), pregrasp_dofs=[0.0] * 4, T_base_object=To, hand=sc.hand)
+    return sc, g, dict(zip(sc.hand.joint_names, c.joint_values))
+
+
+FINGERS = (("bh_j12_joint", "bh_j13_joint"), ("bh_j22_joint", "bh_j23_joint"), ("bh_j32_joint", "bh_j33_joint"))
+
+
+def test_barrett_fingers_break_away_when_the_proximal_links_are_stopped():
+    """A wide box just below the palm stops each proximal link; the clutch slips and the distal link closes on."""
+    sc, g, planned = _barrett_top_down(0.12, 0.12, 0.03)
+    r = simulate_lift(sc, g, mass_kg=0.3)
+    j = r.details["final_joints"]
+    assert r.details["broke_away"] == ["finger1", "finger2", "thumb"]
+    for prox, dist in FINGERS:
+        assert j[dist] > 0.344 * j[prox] + 0.1  # off the coupling: the distal joint went on alone
+        assert abs(j[prox] - planned[prox]) < 0.05 and abs(j[dist] - planned[dist]) < 0.05
+
+
+def test_barrett_finger_stopped_by_its_tip_stays_coupled_and_holds():
+    """Fingertips on the edges of a narrow tall box: the clutch does not slip (the hand's TorqueSwitch slips only
+    when the inner link is stopped) and the self-locking worm drives keep the two fingers from pushing the thumb
+    open, so the hand ends where the planner's autograsp closed it."""
+    from reachgrasp.evaluation.lift import LiftSettings
+
+    sc, g, planned = _barrett_top_down(0.06, 0.16, 0.05)
+    r = simulate_lift(sc, g, mass_kg=0.3)
+    j = r.details["final_joints"]
+    assert r.success and r.details["broke_away"] == []
+    for prox, dist in FINGERS:
+        assert abs(j[dist] - 0.344 * j[prox]) < 0.02
+        assert abs(j[prox] - planned[prox]) < 0.1
+    assert r.details["object_shift_close_m"] < 0.005
+    lag = simulate_lift(sc, g, mass_kg=0.3, settings=LiftSettings(breakaway_needs_proximal_contact=False))
+    assert lag.details["broke_away"]  # the earlier rule: any blocked finger let its distal link go on
+    free = simulate_lift(sc, g, mass_kg=0.3, settings=LiftSettings(self_locking_fingers=False)).details
+    assert free["final_joints"]["bh_j32_joint"] < free["final_joints"]["bh_j12_joint"] - 0.3  # thumb pushed open
+

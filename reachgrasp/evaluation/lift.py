@@ -6,9 +6,13 @@ URDF collision meshes of the hand links (``Hand.link_meshes``), on the hand's UR
 frame. Each hand DOF is one force-limited position actuator on its driving joint; coupled joints (Fetch: the
 second finger; Barrett: the second finger's spread, each finger's distal joint at 0.344 x proximal) follow through
 joint equality constraints. Breakaway DOFs (Barrett fingers, ``LiftSettings.breakaway_fingers``) model the hand's
-clutch: once the proximal link is blocked (its joint 0.05 rad behind the motor's target), the coupling is released,
-the proximal joint is held where it stopped and the distal joint closes on its own force-limited drive, as GraspIt!'s
-autograsp closes them. DOFs that GraspIt does not close (Barrett spread) are held at their pre-grasp value.
+clutch: once the proximal link is blocked by a contact of its own (its joint 0.05 rad behind the motor's target while
+the proximal link touches something), the coupling is released, the proximal joint is held where it stopped and the
+distal joint closes on its own force-limited drive, as GraspIt!'s autograsp closes them. A finger stopped by its
+fingertip alone stays coupled and stalls at its drive limit: the clutch slips only when the inner link is stopped
+(BarrettHand BH8-262 manual, "TorqueSwitch Operation"; GraspIt! ``BreakAwayDOF``). The joints of breakaway fingers are
+worm-driven and self-locking (``LiftSettings.self_locking_fingers``; the same manual: the inner link holds its
+position while the clutch free-wheels): the drive closes them, a load on the finger cannot open them. DOFs that GraspIt does not close (Barrett spread) are held at their pre-grasp value.
 
 Hand link pairs that the robot's SRDF disables (never in contact, or adjacent) do not collide with each other
 (``LiftSettings.srdf_excludes``): the links are convex hulls, which overlap where the real links do not.
@@ -76,6 +80,12 @@ class LiftSettings:
     # (rigid coupling throughout otherwise)
     breakaway_fingers: bool = True
     blocked_rad: float = 0.05  # a driving joint this far behind its target is blocked (rad)
+    # the clutch slips only while the proximal link itself touches something; False: whenever the driving joint lags
+    # (a fingertip contact then releases the coupling too, which the hand's clutch does not do)
+    breakaway_needs_proximal_contact: bool = True
+    # breakaway fingers' joints cannot be opened by a load (worm drives): each joint's opening limit follows it
+    self_locking_fingers: bool = True
+    self_locking_slack_rad: float = 0.002
     # the closing targets move at the URDF's velocity limit of each driving joint (a step target otherwise)
     velocity_limited_closing: bool = True
 
@@ -454,19 +464,45 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     drive_qadr = np.array([m.jnt_qposadr[m.joint(dd.drive).id] for dd in hand.config.dofs], dtype=np.int64)
     breaks = [(k, m.equality(name).id) for k, name in info["breakaway"]]
     locks = [(k, m.equality(name).id) for k, name in info["locks"]]
+    drive_body = np.array([m.body(f"b_{dd.drive}").id for dd in hand.config.dofs], dtype=np.int64)
+    close_sign = np.sign(close_target - ctrl_open)
+    locking = [(m.joint(jn).id, close_sign[k]) for k, dd in enumerate(hand.config.dofs)
+               if s.self_locking_fingers and hand.breakaway[k] and closing[k] for jn in (dd.drive, *dd.coupled)]  # fmt: skip
+
+    def self_lock() -> None:
+        """Move each self-locking joint's opening limit up to where the joint is (less the slack)."""
+        for j, sg in locking:
+            q = float(d.qpos[m.jnt_qposadr[j]])
+            if sg > 0:
+                m.jnt_range[j, 0] = max(m.jnt_range[j, 0], q - s.self_locking_slack_rad)
+            elif sg < 0:
+                m.jnt_range[j, 1] = min(m.jnt_range[j, 1], q + s.self_locking_slack_rad)
+    broke_away: list[int] = []
+
+    def proximal_touching() -> NDArray[np.bool_]:
+        """(n_dof,) the driving joint's link of each DOF touches another body."""
+        if not s.breakaway_needs_proximal_contact:
+            return np.ones(hand.n_dof, dtype=bool)
+        b = m.geom_bodyid[d.contact.geom[: d.ncon]] if d.ncon else np.zeros((0, 2), dtype=np.int64)
+        return np.isin(drive_body, b[b[:, 0] != b[:, 1]].ravel()) if len(b) else np.zeros(hand.n_dof, dtype=bool)
     while t < ramp_s + s.close_max_s:
         motor = np.where(close_target >= ctrl_open, np.minimum(motor + advance, close_target),
                          np.maximum(motor + advance, close_target))
         drive(motor)
-        lag = np.abs(motor - d.qpos[drive_qadr]) > s.blocked_rad  # the proximal link is blocked
+        lag = np.abs(motor - d.qpos[drive_qadr]) > s.blocked_rad  # the finger is blocked
+        if breaks and lag.any():
+            lag &= proximal_touching()  # by its proximal link
         for k, e in breaks:
             if lag[k] and d.eq_active[e]:
                 d.eq_active[e] = 0
+                if k not in broke_away:
+                    broke_away.append(k)
         for k, e in locks:
             if lag[k] and not d.eq_active[e]:
                 m.eq_data[e, 0] = d.qpos[drive_qadr[k]]
                 d.eq_active[e] = 1
         step(chunk)
+        self_lock()
         t += chunk * dt
         v = np.abs(d.qvel[hand_dofadr])
         still = still + chunk * dt if np.all(v < s.stall_speed) else 0.0
@@ -483,6 +519,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     for k in range(0, n_lift, chunk):
         d.mocap_pos[tid] = base + np.array([0.0, 0.0, lift_height * _min_jerk((k + chunk) / n_lift)])
         step(chunk)
+        self_lock()
     d.mocap_pos[tid] = base + np.array([0.0, 0.0, lift_height])
     step(hold_seconds / dt)
     p1 = obj_pos()
@@ -502,6 +539,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         "hand_rise_m": float(T1[2, 3] - T0[2, 3]),
         "final_dofs": [float(d.qpos[m.joint(dd.drive).qposadr[0]]) for dd in hand.config.dofs],
         "final_joints": {jn: float(d.qpos[m.joint(jn).qposadr[0]]) for jn in hand.joint_names},
+        "broke_away": [hand.config.dofs[k].name for k in sorted(broke_away)],
         "max_penetration_m": float(max([-c.dist for c in d.contact[: d.ncon]], default=0.0)),
         "mass_kg": float(mass_kg),
         **info,
