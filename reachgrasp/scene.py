@@ -420,21 +420,23 @@ def _object_collision(spec: Any, obj_key: str, resolve: MeshResolver, res: Any, 
 
 def convex_pieces(mesh: Any) -> tuple:
     """Convex decomposition (all pieces in one mesh, e.g. V-HACD output; a trimesh or a file path) -> coal convex
-    hulls, one per connected component (object frame, metres)."""
+    hulls, one per piece (object frame, metres). Pieces are faces joined by shared edges: hulls that touch at a
+    corner share that vertex once the mesh's duplicate vertices are merged, and must stay apart (joined, a hammer's
+    pieces became one hull of the whole hammer)."""
     import coal
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     m = mesh if not isinstance(mesh, (str, Path)) else _mesh_from_source(Path(mesh), "object.collision_mesh")
     F = np.asarray(m.faces)
-    nv = len(m.vertices)
-    rows = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    cols = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    n, label = connected_components(coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(nv, nv)), directed=False)
+    adj = np.asarray(m.face_adjacency)  # face pairs sharing an edge
+    n, flab = connected_components(coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(len(F), len(F))),
+                                   directed=False)  # fmt: skip
     out = []
     for k in range(n):
-        V = np.asarray(m.vertices[label == k], dtype=np.float64)
-        if len(V) < 4 or np.linalg.matrix_rank(V - V.mean(0), tol=1e-9) < 3:
+        faces = F[flab == k]
+        V = np.asarray(m.vertices[np.unique(faces)], dtype=np.float64)
+        if len(faces) < 4 or len(V) < 4 or np.linalg.matrix_rank(V - V.mean(0), tol=1e-9) < 3:  # no closed piece
             continue
         b = coal.BVHModelOBBRSS()
         b.beginModel(0, len(V))

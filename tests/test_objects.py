@@ -154,3 +154,25 @@ def test_convex_decomposition_runs_in_a_child_that_may_fail(monkeypatch):
 
     monkeypatch.setattr(O, "_VHACD_CHILD", "import os; os._exit(11)")
     assert O._decomposition_pieces(trimesh.creation.annulus(0.02, 0.04, 0.05)) == []
+
+
+def test_convex_pieces_touching_at_a_corner_stay_apart():
+    """V-HACD pieces that touch share a vertex once duplicates are merged; each must stay its own hull (joined, an
+    L-shaped object became the hull of the whole L and fingers collided with the empty corner)."""
+    import coal
+
+    from reachgrasp.scene import convex_pieces
+
+    a = trimesh.creation.box((0.1, 0.02, 0.02))
+    a.apply_translation((0.05, 0.0, 0.0))  # x in [0, 0.1]
+    b = trimesh.creation.box((0.02, 0.1, 0.02))
+    b.apply_translation((0.11, 0.06, 0.0))  # its corner (0.1, 0.01, -0.01) is one of a's
+    soup = trimesh.util.concatenate([a, b])
+    soup.merge_vertices()
+    pieces = convex_pieces(soup)
+    assert len(pieces) == 2
+    # a point in the empty corner of the L is outside both pieces
+    probe = coal.Sphere(0.002)
+    req, res = coal.CollisionRequest(), coal.CollisionResult()
+    tf = coal.Transform3s(np.eye(3), np.array([0.08, 0.04, 0.0]))
+    assert not any(coal.collide(p, coal.Transform3s(), probe, tf, req, res) for p in pieces)
