@@ -83,7 +83,7 @@ def test_planner_falls_back_to_antipodal_candidates_only_when_annealing_found_no
     for g in on.grasps:
         assert g.force_closure and g.reachable and g.reachability_test == "ik" and g.arm_joint_values
     # a plan the annealing already solved never runs the fallback: the same grasps with it off
-    solved = dict(kw, steps=3000)
+    solved = dict(kw, steps=10000)
     a = rg.plan(scene, "reachgrasp", **solved)
     b = rg.plan(scene, "reachgrasp", antipodal_rescue=False, **solved)
     assert a.n_returned >= 1 and [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]

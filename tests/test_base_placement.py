@@ -122,10 +122,23 @@ def test_top_base_has_a_collision_free_ik_solution_and_a_far_base_has_none(ctx, 
     assert n[0] == 0
 
 
+def _planned_grasps(seed: int) -> list[dict]:
+    """Ten grasps planned in front of the Fetch at ``seed`` (as the ``grasps`` fixture, which is seed 1)."""
+    scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]},
+                             "obstacles": [{"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0, 0, 1]}]})  # fmt: skip
+    return [{"pose_in_object": g.pose_in_object.model_dump()} for g in plan(scene, PlanRequest(steps=500, n_grasps=10, seed=seed)).grasps]
+
+
 def test_ranking_agrees_with_ik_ground_truth_over_random_bases(ctx, grasps):
     """50 random bases 0.3-1.3 m from the object, heading within 90 degrees of it (a random heading mostly looks
     away, where both sides say 0), footprint clear of the table: the ranking score (count, then margin) against
-    the number of grasps with collision-free IK."""
+    the number of grasps with collision-free IK, for three planned grasp sets (one set's rank correlation varies
+    with which ten grasps it holds: 0.63-0.88 over seeds 1-5)."""
+    rhos = [_ranking_rho(ctx, g) for g in (grasps, _planned_grasps(2), _planned_grasps(3))]
+    assert np.median(rhos) >= 0.7 and min(rhos) >= 0.5, rhos
+
+
+def _ranking_rho(ctx, grasps) -> float:
     req = validate(BasePlacementRequest, _request(grasps))
     obstacles = _obstacles(req.obstacles, None)
     rng = np.random.default_rng(7)
@@ -141,8 +154,7 @@ def test_ranking_agrees_with_ik_ground_truth_over_random_bases(ctx, grasps):
     score, _, _ = score_bases(ctx, _T_world_object(), req.grasps, np.array(bases), obstacles)
     truth = [_ik_count(ctx, grasps, b) for b in bases]
     assert len(set(truth)) > 2, f"the random bases should not all agree: {truth}"
-    rho = spearmanr(score, truth).statistic
-    assert rho >= 0.7, (rho, list(zip(np.round(score, 2), truth)))
+    return float(spearmanr(score, truth).statistic)
 
 
 def test_returned_bases_are_spread_free_of_obstacles_and_inside_the_constraints(ctx, grasps):

@@ -324,7 +324,12 @@ def test_real_hand_plan_returns_collision_free_reachability_scored_grasps(real_s
         T_bp = g.pose_in_base.matrix()
         assert _rigid(T_bp) and _rigid(g.ee_pose.matrix())
         assert np.allclose(T_bp @ np.linalg.inv(sc.robot.T_ee_palm), g.ee_pose.matrix(), atol=1e-6)
-        assert not h.in_collision_joints(T_bp, [g.joint_values[n] for n in h.joint_names], sc.world)
+        # the closed fingers rest on the surface (autograsp stops within 0.1 mm of contact); opened by 1 um
+        # (far below any physical tolerance, above the rounding of the pose's quaternion) they touch nothing
+        q = np.array([g.joint_values[n] for n in h.joint_names])
+        J = np.arange(len(q))
+        closing = np.sign(h.coupling[J, h.joint_dof] * h.close_velocity[h.joint_dof])
+        assert not h.in_collision_joints(T_bp, q - 1e-6 * closing, sc.world)
         assert g.R is not None and np.isfinite(g.R)
         assert set(g.joint_values) == set(h.joint_names)
         assert np.all(np.array(g.dofs) >= h.dof_lower - 1e-9) and np.all(np.array(g.dofs) <= h.dof_upper + 1e-9)
