@@ -424,19 +424,14 @@ def convex_pieces(mesh: Any) -> tuple:
     corner share that vertex once the mesh's duplicate vertices are merged, and must stay apart (joined, a hammer's
     pieces became one hull of the whole hammer)."""
     import coal
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+
+    from reachgrasp.grasping.objects import _split_components
 
     m = mesh if not isinstance(mesh, (str, Path)) else _mesh_from_source(Path(mesh), "object.collision_mesh")
-    F = np.asarray(m.faces)
-    adj = np.asarray(m.face_adjacency)  # face pairs sharing an edge
-    n, flab = connected_components(coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(len(F), len(F))),
-                                   directed=False)  # fmt: skip
     out = []
-    for k in range(n):
-        faces = F[flab == k]
-        V = np.asarray(m.vertices[np.unique(faces)], dtype=np.float64)
-        if len(faces) < 4 or len(V) < 4 or np.linalg.matrix_rank(V - V.mean(0), tol=1e-9) < 3:  # no closed piece
+    for piece in _split_components(m):  # faces joined by shared edges
+        V = np.asarray(piece.vertices, dtype=np.float64)
+        if len(piece.faces) < 4 or len(V) < 4 or np.linalg.matrix_rank(V - V.mean(0), tol=1e-9) < 3:  # no closed piece
             continue
         b = coal.BVHModelOBBRSS()
         b.beginModel(0, len(V))

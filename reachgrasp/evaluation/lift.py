@@ -12,7 +12,8 @@ distal joint closes on its own force-limited drive, as GraspIt!'s autograsp clos
 fingertip alone stays coupled and stalls at its drive limit: the clutch slips only when the inner link is stopped
 (BarrettHand BH8-262 manual, "TorqueSwitch Operation"; GraspIt! ``BreakAwayDOF``). The joints of breakaway fingers are
 worm-driven and self-locking (``LiftSettings.self_locking_fingers``; the same manual: the inner link holds its
-position while the clutch free-wheels): the drive closes them, a load on the finger cannot open them. DOFs that GraspIt does not close (Barrett spread) are held at their pre-grasp value.
+position while the clutch free-wheels): the drive closes them, a load on the finger cannot open them. DOFs that
+GraspIt does not close (Barrett spread) are held at their pre-grasp value.
 
 Hand link pairs that the robot's SRDF disables (never in contact, or adjacent) do not collide with each other
 (``LiftSettings.srdf_excludes``): the links are convex hulls, which overlap where the real links do not.
@@ -483,8 +484,9 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         """(n_dof,) the driving joint's link of each DOF touches another body."""
         if not s.breakaway_needs_proximal_contact:
             return np.ones(hand.n_dof, dtype=bool)
-        b = m.geom_bodyid[d.contact.geom[: d.ncon]] if d.ncon else np.zeros((0, 2), dtype=np.int64)
-        return np.isin(drive_body, b[b[:, 0] != b[:, 1]].ravel()) if len(b) else np.zeros(hand.n_dof, dtype=bool)
+        if not d.ncon:
+            return np.zeros(hand.n_dof, dtype=bool)
+        return np.isin(drive_body, m.geom_bodyid[d.contact.geom[: d.ncon]].ravel())
     while t < ramp_s + s.close_max_s:
         motor = np.where(close_target >= ctrl_open, np.minimum(motor + advance, close_target),
                          np.maximum(motor + advance, close_target))
