@@ -282,11 +282,12 @@ def test_contact_search_over_near_samples_only_finds_the_same_contacts(barrett: 
         world = CollisionWorld()
         world.add_object(obj)
         start = np.array([rng.uniform(0, np.pi), 0.0, 0.0, 0.0])
-        closed.append((obj, barrett.autograsp(np.eye(4), start, world, obj)))
-    touching = [(o, r) for o, r in closed if not r.in_collision and len(r.contact_points_world)]
+        closed.append((obj, world, barrett.autograsp(np.eye(4), start, world, obj)))
+    touching = [(o, w, r) for o, w, r in closed if not r.in_collision and len(r.contact_points_world)]
     assert len(touching) >= 6
     monkeypatch.setattr(A, "_sample_reach", lambda obj: np.inf)  # every sample
-    for obj, r in touching:
-        P, N, links = A._object_contacts(barrett, np.eye(4), r.joint_values, obj, 1e-3)
+    for obj, world, r in touching:
+        hull_touches = A.touching_links(barrett, np.eye(4), r.joint_values, world, "object", 1e-3)
+        P, N, links = A._object_contacts(barrett, np.eye(4), r.joint_values, obj, 1e-3, hull_touches)
         assert links == r.contact_links
         assert np.array_equal(P, r.contact_points_world) and np.array_equal(N, r.contact_normals_world)

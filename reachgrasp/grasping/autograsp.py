@@ -28,7 +28,8 @@ BOX_SLACK = 1e-9
 their box miss the object's box by this much more than the contact tolerance."""
 
 NEAR_SAMPLE = 5e-3
-"""A touching link whose samples all miss the contact tolerance reports its nearest sample if nearer than this (m)."""
+"""A link whose collision hull touches the object but whose samples all miss the contact tolerance reports its
+nearest sample if nearer than this (m)."""
 
 CLEAR_MARGIN = 1e-9
 """Slack (m) of the broadphase shortcut: a moved link counts as clear only if its boxes, grown by this much, miss
@@ -68,6 +69,8 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     breakaway DOFs (Barrett fingers) keep moving their distal joint after the proximal link is blocked.
     Contacts with any world body (object or obstacle) stop the links; the reported contacts are those with
     ``obj`` (points on its surface, world frame, outward object normals), found within ``contact_tol`` (m).
+    ``object_name``: the world's body (and its convex pieces ``name#i``) that is ``obj`` (default ``"object"``); a
+    link stopped by another body (the table, an obstacle) reports no contact with ``obj`` it does not touch.
     """
     T_wp = np.asarray(T_world_palm, dtype=np.float64)
     d0 = hand.clamp(np.asarray(dofs, dtype=np.float64).reshape(-1))
@@ -142,7 +145,8 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
     pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
     if obj is not None:
-        pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol)
+        touching = touching_links(hand, T_wp, q, world, object_name or "object", contact_tol)
+        pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol, touching)
     return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
 
 
@@ -226,12 +230,34 @@ def _joint_frame_q0(hand: "Hand", j: int) -> F64:
     return T
 
 
-def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject", tol: float):
+def touching_links(hand: "Hand", T_world_palm: F64, q: F64, world: "CollisionWorld", object_name: str,
+                   margin: float) -> Callable[[str], bool]:  # fmt: skip
+    """``touching(link)``: whether a collision hull of the hand link (at joint values ``q`` (J,)) is within
+    ``margin`` (m) of the world's body ``object_name`` (or one of its pieces); computed on first ask, then kept."""
+    known: dict[str, bool] = {}
+    T: list[F64] = []
+
+    def touching(link: str) -> bool:
+        if link not in known:
+            if not T:
+                T.append(T_world_palm @ hand._geometry_transforms_q(q))
+            gs = np.flatnonzero(hand.geom_link == hand.kin.link_index(link))
+            near = world.geometries_near([hand.geometries[i] for i in gs], T[0][gs], margin, object_name,
+                                         np.asarray(hand.geom_aabb_local)[gs]) if len(gs) else set()  # fmt: skip
+            known[link] = bool(near)
+        return known[link]
+
+    return touching
+
+
+def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject", tol: float,
+                     touching: Callable[[str], bool]):  # fmt: skip
     """Contacts between the hand link surfaces and the object (world frame).
 
     Each link's mesh surface is sampled (~2 mm); samples within ``tol`` of the object surface give contact
-    points (the object's closest points) and the object's outward normals there. A touching link whose convex
-    hull reached the object before its (concave) mesh did reports its single nearest sample if within 5 mm.
+    points (the object's closest points) and the object's outward normals there. A link whose convex hull
+    touches the object (``touching(link)``, :func:`touching_links`) although its (concave) mesh does not reports
+    its single nearest sample if within 5 mm; a link stopped by another body, or by nothing, reports none.
     The patch of each link is reduced to at most 8 spread-out points, like GraspIt's contact polygons.
     """
     T_wo = obj.T_base_object
@@ -259,7 +285,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         sel = np.abs(dist) < tol
         if not np.any(sel):
             k = int(np.argmin(dist))
-            if dist[k] >= NEAR_SAMPLE:
+            if dist[k] >= NEAR_SAMPLE or not touching(name):
                 continue
             sel = np.zeros(len(V), dtype=bool)
             sel[k] = True

@@ -256,6 +256,28 @@ class CollisionWorld:
         """Indices of the query geometries that intersect any body."""
         return {gi for gi, _ in self.colliding_pairs(geometries, T_world, aabb_local)}
 
+    def geometries_near(self, geometries: Sequence[Any], T_world: ArrayLike, margin: float, prefix: str,
+                        aabb_local: ArrayLike | None = None) -> set[int]:  # fmt: skip
+        """Indices of the query geometries within ``margin`` (m) of a body named ``prefix`` or ``prefix#i``.
+
+        Exact coal distances on the pairs whose boxes, grown by ``margin``, overlap (not the hot path)."""
+        import coal
+
+        T = np.asarray(T_world, dtype=np.float64).reshape(-1, 4, 4)
+        A = np.asarray(aabb_local, dtype=np.float64) if aabb_local is not None else np.array([local_aabb(g) for g in geometries])
+        A = A.reshape(-1, 2, 3) + np.array([[-margin], [margin]])
+        out: set[int] = set()
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        for gi, bi in self._candidates(A, T).tolist():
+            b = self._bodies[bi]
+            if gi in out or b.name.split("#")[0] != prefix:
+                continue
+            res.clear()
+            tf = coal.Transform3s(T[gi, :3, :3], T[gi, :3, 3])
+            if coal.distance(geometries[gi], tf, b.geometry, b.tf, req, res) <= margin:
+                out.add(gi)
+        return out
+
     @staticmethod
     def _split(geoms_with_T: Iterable[tuple[Any, ArrayLike]]) -> tuple[list[Any], F64]:
         gs, Ts = [], []
