@@ -224,6 +224,38 @@ def test_fetch_autograsp_box_between_fingers(fetch: Hand) -> None:
     assert np.all(np.abs(N[:, 1]) > 0.95)  # one patch per pad: its normal across the closing direction
 
 
+def test_fetch_autograsp_stopped_beside_the_object_reports_no_contact(fetch: Hand) -> None:
+    """A thin wall 1.5 mm beside a box's vertical edge stops the left pad 3.5 mm short of the box: that pad reports no
+    contact (the near-sample fallback is for a link whose hull touches the object); the right pad closes onto it."""
+    import coal
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", 45, degrees=True).as_matrix()  # an edge towards each pad, at y = +-21.2 mm
+    T[:3, 3] = [0.175, 0.0, 0.0]
+    obj = GraspObject(trimesh.creation.box([0.03, 0.03, 0.04]), name="box", T_base_object=T)
+    edge = 0.015 * np.sqrt(2.0)
+    world = CollisionWorld()
+    world.add_object(obj)
+    T_wall = np.eye(4)
+    T_wall[:3, 3] = [0.175, -edge - 0.0025, 0.0]  # 2 mm thick, 1.5 mm from the edge
+    world.add("wall", coal.Box(0.06, 0.002, 0.04), T_wall)
+    start = fetch.dof_upper.copy()
+    assert not fetch.in_collision(np.eye(4), start, world)
+    r = fetch.autograsp(np.eye(4), start, world, obj)
+    assert not r.in_collision
+    left, right = r.joint_values
+    assert edge + 0.0033 < left < edge + 0.0040 and edge < right < edge + 0.0006  # the left pad stopped by the wall
+    assert set(r.contact_links) == {"r_gripper_finger_link"}
+    assert np.all(np.abs(r.contact_points_world[:, 1] - edge) < 1.5e-3)  # on the faces at the edge, within 1 mm
+    T_g = fetch._geometry_transforms_q(np.asarray(r.joint_values))
+    g_left = [i for i, li in enumerate(fetch.geom_link) if fetch.kin.link_names[li] == "l_gripper_finger_link"]
+    left_pad = [fetch.geometries[i] for i in g_left]
+    assert world.geometries_near(left_pad, T_g[g_left], 1e-3, "wall")
+    assert not world.geometries_near(left_pad, T_g[g_left], 1e-3, "object")
+    assert world.geometries_near(left_pad, T_g[g_left], 5e-3, "object")  # within the fallback's 5 mm
+
+
 def test_barrett_autograsp_cylinder(barrett: Hand) -> None:
     T = np.eye(4)
     T[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]  # axis along palm x, across the fingers' closing plane

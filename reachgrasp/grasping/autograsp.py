@@ -302,10 +302,12 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
     return P @ T_wo[:3, :3].T + T_wo[:3, 3], Nn @ T_wo[:3, :3].T, tuple(links)
 
 
-CONTACT_MODEL = "patch-mean"
-"""Name of the closed-hand contact model (one normal per contact patch, :func:`_patch_normals`). Evaluations record
-it with their runs and feasibility labels, so that results of another model are never mixed in; the earlier model
-(each contact with the object's own normal at its closest point) is ``"point-normal"``."""
+CONTACT_MODEL = "patch-mean-touching"
+"""Name of the closed-hand contact model (one normal per contact patch, :func:`_patch_normals`; contacts only on
+links whose hull touches the object, :func:`touching_links`). Evaluations record it with their runs and feasibility
+labels, so that results of another model are never mixed in. Earlier models: ``"patch-mean"`` (the same, but a link
+stopped by another body, or by nothing, reported its nearest sample within 5 mm of the object) and
+``"point-normal"`` (each contact with the object's own normal at its closest point)."""
 
 PATCH_GAP = 6e-3
 """Contacts of one link closer than this (m) to each other belong to one contact patch (three times the ~2 mm
