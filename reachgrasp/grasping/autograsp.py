@@ -7,6 +7,7 @@ links touch the collision world, then reports the contacts with the target objec
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
@@ -234,18 +235,15 @@ def touching_links(hand: "Hand", T_world_palm: F64, q: F64, world: "CollisionWor
                    margin: float) -> Callable[[str], bool]:  # fmt: skip
     """``touching(link)``: whether a collision hull of the hand link (at joint values ``q`` (J,)) is within
     ``margin`` (m) of the world's body ``object_name`` (or one of its pieces); computed on first ask, then kept."""
-    known: dict[str, bool] = {}
-    T: list[F64] = []
+    @functools.cache
+    def poses() -> F64:  # (G, 4, 4) T_world_geom, posed only if a link is asked about
+        return T_world_palm @ hand._geometry_transforms_q(q)
 
+    @functools.cache
     def touching(link: str) -> bool:
-        if link not in known:
-            if not T:
-                T.append(T_world_palm @ hand._geometry_transforms_q(q))
-            gs = np.flatnonzero(hand.geom_link == hand.kin.link_index(link))
-            near = world.geometries_near([hand.geometries[i] for i in gs], T[0][gs], margin, object_name,
-                                         np.asarray(hand.geom_aabb_local)[gs]) if len(gs) else set()  # fmt: skip
-            known[link] = bool(near)
-        return known[link]
+        gs = np.flatnonzero(hand.geom_link == hand.kin.link_index(link))
+        return bool(len(gs)) and bool(world.geometries_near(
+            [hand.geometries[i] for i in gs], poses()[gs], margin, object_name, np.asarray(hand.geom_aabb_local)[gs]))
 
     return touching
 
