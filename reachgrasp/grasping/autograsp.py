@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -87,6 +88,9 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     step_collides = _step_check(hand, T_wp, world, collides_q)
     if collides_q(q):
         return AutograspResult(d0, np.zeros((0, 3)), np.zeros((0, 3)), True, joint_values=q)
+    clear = _Clearance.of(hand, T_wp, world)
+    if clear is not None:
+        clear.refresh(q)
 
     J = len(kin.joint_names)
     # per joint: DOF, ratio, step; the chain (joint + its ancestors) of every link
@@ -107,6 +111,10 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     dof_done = hand.close_velocity == 0
     steps = 0
     while steps < max_steps and not dof_done.all():
+        if clear is not None and clear.usable:  # steps certainly clear of every body: no check needed
+            steps = clear.advance(q, dof_val, dof_done, joint_stopped, step_dof, target, ratio, dof_of, steps, max_steps)
+            if steps >= max_steps or dof_done.all():
+                break
         steps += 1
         new_dof = dof_val.copy()
         for k in (~dof_done).nonzero()[0]:
@@ -142,6 +150,8 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
         for k in (~dof_done).nonzero()[0]:
             if dof_val[k] == target[k]:
                 dof_done[k] = True
+        if clear is not None:
+            clear.after_step(q, bool(hit))
     # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
     dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
     pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
@@ -149,6 +159,133 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
         touching = touching_links(hand, T_wp, q, world, object_name or "object", contact_tol)
         pts, nrm, links = _object_contacts(hand, T_wp, q, obj, contact_tol, touching)
     return AutograspResult(dofs_out, pts, nrm, False, links, steps, joint_values=q.copy())
+
+
+@nb.njit(cache=True)
+def _near_box(V: F64, lo_any: F64, hi_any: F64, lo_keep: F64, hi_keep: F64) -> NDArray[np.int64]:
+    """Rows of ``V`` (n, 3) inside the box ``lo_keep``..``hi_keep`` (3,), in order; none when, along some axis, every
+    row lies below ``lo_any`` or every row above ``hi_any`` (the points miss that box entirely)."""
+    n = V.shape[0]
+    for a in range(3):
+        below = True
+        above = True
+        for i in range(n):
+            if not V[i, a] < lo_any[a]:
+                below = False
+            if not V[i, a] > hi_any[a]:
+                above = False
+            if not below and not above:
+                break
+        if n == 0 or below or above:
+            return np.empty(0, dtype=np.int64)
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if (V[i, 0] >= lo_keep[0] and V[i, 0] <= hi_keep[0] and V[i, 1] >= lo_keep[1] and V[i, 1] <= hi_keep[1]
+                and V[i, 2] >= lo_keep[2] and V[i, 2] <= hi_keep[2]):
+            out[m] = i
+            m += 1
+    return out[:m]
+
+
+CLEARANCE_MARGIN = 1e-5
+"""Slack (m) of the clearance shortcut: a step is taken without a collision check only if every moved geometry
+stays this much farther from every body than it can have travelled (well above coal's distance tolerance)."""
+
+
+class _Clearance:
+    """Conservative advancement for :func:`autograsp`: at a collision-free configuration ``q_ref`` each geometry's
+    distance to the world (:meth:`CollisionWorld.clearance`, a lower bound) limits how far its points can move
+    before a collision is possible; while every moved geometry stays within that, the steps are taken without a
+    check (the exact check would find nothing), with the same arithmetic as the checked ones."""
+
+    def __init__(self, hand: "Hand", T_wp: F64, world: Any) -> None:
+        self.hand, self.T_wp, self.world = hand, T_wp, world
+        self.reach = hand._geom_reach  # (G, J)
+        self.movable = np.flatnonzero(self.reach.any(axis=1))
+        self.q_ref = np.zeros(self.reach.shape[1])
+        self.bound = np.zeros(len(self.reach))
+        self.usable = False
+        self._fresh = False  # refreshed since the last step taken unchecked or the last contact
+
+    @classmethod
+    def of(cls, hand: "Hand", T_wp: F64, world: Any) -> "_Clearance | None":
+        if not hasattr(world, "clearance") or not hasattr(hand, "_geom_reach"):
+            return None
+        return cls(hand, T_wp, world)
+
+    def refresh(self, q: F64) -> None:
+        """Clearances of the movable geometries at the collision-free joint values ``q`` (J,)."""
+        h, gs = self.hand, self.movable
+        T = self.T_wp @ h._geometry_transforms_q(q)[gs]
+        self.bound[:] = np.inf
+        self.bound[gs] = self.world.clearance([h.geometries[i] for i in gs], T, h.geom_aabb_local[gs])
+        self.q_ref = q.copy()
+        self.usable = True
+        self._fresh = True
+
+    def advance(self, q: F64, dof_val: F64, dof_done: Any, joint_stopped: Any, step_dof: F64, target: F64,
+                ratio: F64, dof_of: Any, steps: int, max_steps: int) -> int:  # fmt: skip
+        n = int(_advance(q, dof_val, dof_done, joint_stopped, step_dof, target, ratio, dof_of, steps, max_steps,
+                         self.q_ref, self.reach, self.bound, CLEARANCE_MARGIN))  # fmt: skip
+        if n > steps:
+            self._fresh = False
+        return n
+
+    def after_step(self, q: F64, hit: bool) -> None:
+        """After a checked step that reached ``q``: refresh unless the last refresh already gave no step (the hand
+        is about to touch; refreshing again before a link stops would cost more than it saves)."""
+        if hit or not self._fresh:
+            self.refresh(q)
+
+
+@nb.njit(cache=True)
+def _advance(q, dof_val, dof_done, joint_stopped, step_dof, target, ratio, dof_of, steps, max_steps, q_ref, reach,
+             bound, margin):  # fmt: skip
+    """:func:`autograsp`'s closing steps, in place, while every geometry moved since ``q_ref`` (J,) has travelled
+    (at most ``sum_j |dq_j| reach[g, j]``) less than its clearance ``bound[g]`` minus ``margin``; the step
+    count after them."""
+    J = q.shape[0]
+    D = dof_val.shape[0]
+    G = reach.shape[0]
+    new_dof = np.empty(D)
+    q_new = np.empty(J)
+    while steps < max_steps:
+        done = True
+        for k in range(D):
+            if not dof_done[k]:
+                done = False
+        if done:
+            break
+        for k in range(D):
+            new_dof[k] = dof_val[k]
+            if not dof_done[k]:
+                a, t = dof_val[k], target[k]
+                lo = t if t < a else a  # Python's min(a, t) and max(a, t)
+                hi = t if t > a else a
+                x = a + step_dof[k]
+                m = x if (x != x or x > lo) else lo
+                new_dof[k] = m if (m != m or m < hi) else hi
+        for j in range(J):
+            q_new[j] = q[j]
+            if not joint_stopped[j] and not dof_done[dof_of[j]]:
+                q_new[j] = ratio[j] * new_dof[dof_of[j]]
+        for g in range(G):
+            travel = 0.0
+            for j in range(J):
+                if reach[g, j] > 0.0:
+                    travel += abs(q_new[j] - q_ref[j]) * reach[g, j]
+            if travel > 0.0 and not travel < bound[g] - margin:
+                return steps
+        for j in range(J):
+            q[j] = q_new[j]
+        for k in range(D):
+            dof_val[k] = new_dof[k]
+        for k in range(D):
+            if not dof_done[k] and dof_val[k] == target[k]:
+                dof_done[k] = True
+        steps += 1
+    return steps
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -221,6 +358,28 @@ def _joint_reach(hand: "Hand") -> F64:
     return reach
 
 
+def _geometry_reach(hand: "Hand") -> F64:
+    """(G, J) per geometry and joint, how far (m) any point of the geometry can move per unit of the joint's value
+    (m per rad; 1 for a prismatic joint; 0 for joints that do not move it), in any configuration: for a revolute
+    joint, the joint placements below it and the geometry's box corners summed (a bound of the distance from its
+    axis), prismatic travel below it counted at its limit."""
+    k = hand.kin
+    G, J = len(hand.geometries), len(k.joint_names)
+    out = np.zeros((G, J))
+    span = np.maximum(np.abs(k.lower), np.abs(k.upper))
+    for g in range(G):
+        a = hand.geom_aabb_local[g]
+        c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+        T = hand._T_joint_geom[g]
+        r = float(np.max(np.linalg.norm(c @ T[:3, :3].T + T[:3, 3], axis=1)))  # from the geometry's joint origin
+        j = int(hand._geom_joint[g])
+        while j >= 0:
+            out[g, j] = 1.0 if k.prismatic[j] else r
+            r += float(np.linalg.norm(k.T_parent_joint[j][:3, 3])) + (float(span[j]) if k.prismatic[j] else 0.0)
+            j = int(k.parent[j])
+    return out
+
+
 def _joint_frame_q0(hand: "Hand", j: int) -> F64:
     k = hand.kin
     T = k.T_parent_joint[j].copy()
@@ -272,13 +431,11 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
         if np.any(C.max(0) < lo_o - tol - BOX_SLACK) or np.any(C.min(0) > hi_o + tol + BOX_SLACK):
             continue
         V = S @ T_ol[:3, :3].T + T_ol[:3, 3]  # samples in the object frame
-        if np.any(V.max(0) < lo_o - tol) or np.any(V.min(0) > hi_o + tol):
-            continue
         # only samples near the object's box can be within 5 mm of it by the grid (1-Lipschitz within a cell)
-        keep = np.all((V >= lo_o - reach) & (V <= hi_o + reach), axis=1)
-        V = V[keep]
-        if len(V) == 0:
+        keep = _near_box(V, lo_o - tol, hi_o + tol, lo_o - reach, hi_o + reach)
+        if len(keep) == 0:
             continue
+        V = V[keep]
         _, dist, _ = obj.closest_points(V)
         sel = np.abs(dist) < tol
         if not np.any(sel):
@@ -289,7 +446,7 @@ def _object_contacts(hand: "Hand", T_world_palm: F64, q: F64, obj: "GraspObject"
             sel[k] = True
         cp, _, n = obj.closest_points_exact(V[sel])  # exact points and face normals (not the hot path)
         if Ns is not None:
-            n = _patch_normals(n, Ns[keep][sel] @ T_ol[:3, :3].T, cp)
+            n = _patch_normals(n, Ns[keep[sel]] @ T_ol[:3, :3].T, cp)
         P, Nn = _reduce_patch(cp, n, cell=2e-3, max_points=8)
         pts.append(P)
         nrm.append(Nn)

@@ -37,7 +37,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reachgrasp.grasping.autograsp import AutograspResult, _joint_reach, autograsp
+from reachgrasp.grasping.autograsp import AutograspResult, _geometry_reach, _joint_reach, autograsp
 from reachgrasp.kinematics.obb import obb_overlap as _obb_overlap
 from reachgrasp.grasping.hand_config import (
     DofSpec,
@@ -594,6 +594,10 @@ class Hand:
     @cached_property
     def _joint_reach(self) -> F64:
         return _joint_reach(self)
+
+    @cached_property
+    def _geom_reach(self) -> F64:
+        return _geometry_reach(self)
 
     @cached_property
     def _link_samples(self) -> dict[str, F64]:

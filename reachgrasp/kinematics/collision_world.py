@@ -256,6 +256,44 @@ class CollisionWorld:
         """Indices of the query geometries that intersect any body."""
         return {gi for gi, _ in self.colliding_pairs(geometries, T_world, aabb_local)}
 
+    def clearance(self, geometries: Sequence[Any], T_world: ArrayLike, aabb_local: ArrayLike | None = None,
+                  exact_within: float = 0.02) -> F64:  # fmt: skip
+        """Lower bounds of each query geometry's distance to the nearest body (m).
+
+        Args:
+            geometries: G coal geometries.
+            T_world: (G, 4, 4) T_world_geom.
+            aabb_local: (G, 2, 3) the geometries' local AABBs (computed when None).
+            exact_within: pairs whose world AABBs are nearer than this (m) get coal's exact distance; farther
+                pairs count the distance between the boxes, which no point of either can be nearer than.
+
+        Returns:
+            (G,) distances, 0 for a geometry touching or intersecting a body, +inf in an empty world.
+        """
+        import coal
+
+        T = np.asarray(T_world, dtype=np.float64).reshape(-1, 4, 4)
+        A = np.asarray(aabb_local, dtype=np.float64) if aabb_local is not None else np.array([local_aabb(g) for g in geometries])
+        cw, hw = _world_boxes(A.reshape(-1, 2, 3), T)
+        gap = np.maximum(np.abs(cw[:, None, :] - self._centers[None]) - hw[:, None, :] - self._halves[None], 0.0)
+        box_d = np.sqrt(np.einsum("gbk,gbk->gb", gap, gap))  # (G, B)
+        out = np.full(len(T), np.inf)
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        for gi in range(len(T)):
+            tf = None
+            for bi in np.argsort(box_d[gi], kind="stable"):
+                lb = float(box_d[gi, bi])
+                if lb >= out[gi]:
+                    break
+                if lb < exact_within:
+                    if tf is None:
+                        tf = coal.Transform3s(T[gi, :3, :3], T[gi, :3, 3])
+                    b = self._bodies[bi]
+                    res.clear()
+                    lb = max(float(coal.distance(geometries[gi], tf, b.geometry, b.tf, req, res)), 0.0)
+                out[gi] = min(out[gi], lb)
+        return out
+
     def geometries_near(self, geometries: Sequence[Any], T_world: ArrayLike, margin: float, prefix: str,
                         aabb_local: ArrayLike | None = None) -> set[int]:  # fmt: skip
         """Indices of the query geometries within ``margin`` (m) of a body named ``prefix`` or ``prefix#i``.
