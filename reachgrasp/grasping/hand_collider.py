@@ -78,14 +78,22 @@ def _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs):
 
 @nb.njit(cache=True)
 def _candidate_pairs(dofs, coupling, parent, T_pj, axis, prismatic, geom_joint, T_jg, T_wp, aabb, bc, bh, obR, obc, obh,
-                     T_wg, pairs):
+                     T_wg, pairs, R_wg, p_wg):
     """Hand FK, broadphase and oriented-box filter in one pass: the number of (geometry, body) pairs left for the
-    narrowphase, written to ``pairs``; the geometries' world poses to ``T_wg``."""
+    narrowphase, written to ``pairs``; the geometries' world poses to ``T_wg``, and for the geometries of those pairs
+    their rotations and positions to ``R_wg`` (G, 3, 3) and ``p_wg`` (G, 3) (contiguous, as coal takes them)."""
     T_pg = _frames(dofs, coupling, parent, T_pj, axis, prismatic, geom_joint, T_jg)[0]
     n = _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs)
     if n == 0:
         return 0
-    return _narrow_candidates(T_wg, aabb, obR, obc, obh, pairs, n)
+    n = _narrow_candidates(T_wg, aabb, obR, obc, obh, pairs, n)
+    for i in range(n):
+        g = pairs[i, 0]
+        for a in range(3):
+            for b in range(3):
+                R_wg[g, a, b] = T_wg[g, a, b]
+            p_wg[g, a] = T_wg[g, a, 3]
+    return n
 
 
 class HandCollider:
@@ -126,11 +134,14 @@ class HandCollider:
         self._res = coal.CollisionResult()
         self._T_wg = np.zeros((len(self.geoms), 4, 4))
         self._pairs = np.zeros((len(self.geoms) * max(len(bodies), 1), 2), dtype=np.int64)
-        self._Transform3s = coal.Transform3s
+        self._R_wg = np.zeros((len(self.geoms), 3, 3))
+        self._p_wg = np.zeros((len(self.geoms), 3))
+        self._tf = [coal.Transform3s() for _ in self.geoms]  # reused, set before each use
         k = hand.kin
         self._fk_args = (np.ascontiguousarray(hand.coupling, dtype=np.float64), k.parent, k.T_parent_joint, k.axis, k.prismatic,
                          hand._geom_joint, hand._T_joint_geom)  # fmt: skip
-        self._box_args = (self.aabb, self.bc, self.bh, self.obR, self.obc, self.obh, self._T_wg, self._pairs)
+        self._box_args = (self.aabb, self.bc, self.bh, self.obR, self.obc, self.obh, self._T_wg, self._pairs, self._R_wg,
+                          self._p_wg)  # fmt: skip
 
     @classmethod
     def from_scene(cls, scene: Any) -> "HandCollider":
@@ -144,19 +155,22 @@ class HandCollider:
         n = _candidate_pairs(d, *self._fk_args, T_base_palm, *self._box_args)
         if n == 0:
             return False
-        res, req, Tw = self._res, self._req, self._T_wg
+        res, req, functors, body_tf, tfs = self._res, self._req, self._functors, self.body_tf, self._tf
         pairs = self._pairs[:n].tolist()
-        lh = list(self._last_hit)
-        if lh in pairs:  # temporal coherence: neighbours of a colliding state tend to hit the same pair
-            pairs.remove(lh)
-            pairs.insert(0, lh)
-        tfs: dict[int, Any] = {}
+        if n > 1:
+            lh = list(self._last_hit)
+            if lh in pairs:  # temporal coherence: neighbours of a colliding state tend to hit the same pair
+                pairs.remove(lh)
+                pairs.insert(0, lh)
+        posed = -1
         for g, b in pairs:
-            tf = tfs.get(g)
-            if tf is None:
-                tf = tfs[g] = self._Transform3s(Tw[g, :3, :3], Tw[g, :3, 3])
+            tf = tfs[g]
+            if g != posed:  # set once per run of one geometry's pairs
+                tf.setRotation(self._R_wg[g])
+                tf.setTranslation(self._p_wg[g])
+                posed = g
             res.clear()
-            if self._functors[g][b](tf, self.body_tf[b], req, res):
+            if functors[g][b](tf, body_tf[b], req, res):
                 self._last_hit = (g, b)
                 return True
         return False
