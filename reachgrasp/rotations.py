@@ -10,6 +10,8 @@ Every function is batch-first: leading dimensions are carried through.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -97,6 +99,8 @@ def quat_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
 def matrix_to_quat(R: ArrayLike) -> NDArray[np.float64]:
     """(..., 3, 3) rotation -> (..., 4) unit quaternion (x, y, z, w) with w >= 0."""
     R = np.asarray(R, dtype=np.float64)
+    if R.shape == (3, 3) and np.isfinite(R).all():
+        return np.array(_matrix_to_quat_one(R.tolist()))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     # Four candidate magnitudes; pick the best-conditioned branch per element.
     t = np.stack(
@@ -119,6 +123,26 @@ def matrix_to_quat(R: ArrayLike) -> NDArray[np.float64]:
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     q *= np.where(q[..., 3:4] < 0, -1.0, 1.0)
     return q
+
+
+def _matrix_to_quat_one(R: list[list[float]]) -> list[float]:
+    """:func:`matrix_to_quat` of one finite rotation in Python floats: the same operations in the same order (the
+    same bits), without numpy's per-call cost."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R
+    t = (1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + m00 + m11 + m22)
+    k = max(range(4), key=lambda i: (t[i], -i))  # np.argmax: the first of equal maxima
+    s = 0.5 / math.sqrt(max(t[k], 1e-300))
+    if k == 0:
+        q = [0.25 / s, (m01 + m10) * s, (m02 + m20) * s, (m21 - m12) * s]
+    elif k == 1:
+        q = [(m01 + m10) * s, 0.25 / s, (m12 + m21) * s, (m02 - m20) * s]
+    elif k == 2:
+        q = [(m02 + m20) * s, (m12 + m21) * s, 0.25 / s, (m10 - m01) * s]
+    else:
+        q = [(m21 - m12) * s, (m02 - m20) * s, (m10 - m01) * s, 0.25 / s]
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    q = [v / n for v in q]
+    return [-v for v in q] if q[3] < 0 else q
 
 
 def pose6_to_matrix(pose: ArrayLike) -> NDArray[np.float64]:

@@ -39,6 +39,16 @@ def test_quaternion_xyzw_matches_scipy_on_every_branch():
     np.testing.assert_allclose(quat_to_matrix(q), R.as_matrix(), atol=1e-12)
 
 
+def test_one_rotation_gives_the_same_bits_as_a_batch():
+    """matrix_to_quat's scalar path for one matrix computes exactly what the batched path does."""
+    R = np.concatenate([Rotation.random(2000, random_state=11).as_matrix(), np.eye(3)[None],
+                        np.diag([1.0, -1.0, -1.0])[None], np.diag([-1.0, 1.0, -1.0])[None], np.diag([-1.0, -1.0, 1.0])[None]])  # fmt: skip
+    batch = matrix_to_quat(R)
+    one = np.array([matrix_to_quat(r) for r in R])
+    np.testing.assert_array_equal(one, batch)
+    assert np.isnan(matrix_to_quat(np.full((3, 3), np.nan))).all()  # non-finite input keeps the batched path
+
+
 def test_gimbal_lock_round_trips_the_rotation():
     for pitch in (math.pi / 2, -math.pi / 2):
         R = rpy_to_matrix([0.3, pitch, -1.1])
