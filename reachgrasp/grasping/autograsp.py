@@ -474,30 +474,47 @@ def patch_labels(points: F64, gap: float) -> NDArray[np.int64]:
 
     Args:
         points: (M, 3) contact points.
-        gap: two points closer than this are in one component.
+        gap: two points at most this far apart are in one component.
 
     Returns:
         (M,) component of each point, numbered 0, 1, ... in the order of each component's first point (as
-        ``scipy.sparse.csgraph.connected_components`` numbers them), by label propagation with pointer jumping
-        (no sparse matrix: these graphs have tens of nodes, where building one costs more than the search).
+        ``scipy.sparse.csgraph.connected_components`` numbers them); all pairs compared (these graphs have tens of
+        nodes, where a tree or a sparse matrix costs more than the search).
     """
-    from scipy.spatial import cKDTree
+    P = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    return _patch_labels(P, float(gap))
 
-    M = len(points)
-    label = np.arange(M, dtype=np.int64)
-    pairs = cKDTree(points).query_pairs(gap, output_type="ndarray")
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
-        while True:
-            m = np.minimum(label[i], label[j])
-            new = label.copy()
-            np.minimum.at(new, i, m)
-            np.minimum.at(new, j, m)
-            new = new[new]
-            if np.array_equal(new, label):
-                break
-            label = new
-    return np.asarray(np.unique(label, return_inverse=True)[1], dtype=np.int64).reshape(M)
+
+@nb.njit(cache=True)
+def _patch_labels(P: F64, gap: float) -> NDArray[np.int64]:
+    M = P.shape[0]
+    root = np.arange(M)
+    g2 = gap * gap
+    for i in range(M):
+        for j in range(i + 1, M):
+            dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
+            if dx * dx + dy * dy + dz * dz <= g2:
+                a, b = i, j
+                while root[a] != a:
+                    a = root[a]
+                while root[b] != b:
+                    b = root[b]
+                if a < b:
+                    root[b] = a
+                elif b < a:
+                    root[a] = b
+    label = np.empty(M, dtype=np.int64)
+    n = 0
+    for i in range(M):  # every root is its component's first point
+        r = i
+        while root[r] != r:
+            r = root[r]
+        if r == i:
+            label[i] = n
+            n += 1
+        else:
+            label[i] = label[r]
+    return label
 
 
 def _patch_normals(n_object: F64, n_link: F64, points: F64 | None = None) -> F64:
@@ -552,10 +569,36 @@ def _reduce_patch(P: F64, N: F64, cell: float, max_points: int) -> tuple[F64, F6
     P, N = P[np.sort(first)], N[np.sort(first)]
     if len(P) <= max_points:
         return P, N
-    keep = [int(np.argmax(np.linalg.norm(P - P.mean(0), axis=1)))]
-    d = np.linalg.norm(P - P[keep[0]], axis=1)
-    while len(keep) < max_points:  # farthest-point sampling
-        i = int(np.argmax(d))
-        keep.append(i)
-        d = np.minimum(d, np.linalg.norm(P - P[i], axis=1))
+    keep = _farthest_points(np.ascontiguousarray(P), P.mean(0), max_points)
     return P[keep], N[keep]
+
+
+@nb.njit(cache=True)
+def _farthest_points(P: F64, center: F64, k: int) -> NDArray[np.int64]:
+    """Farthest-point sampling of ``k`` rows of ``P`` (n, 3), n > k: first the row farthest from ``center`` (3,), then
+    each time the row farthest from those taken (the first of equals)."""
+    n = P.shape[0]
+    keep = np.empty(k, dtype=np.int64)
+    d = np.empty(n)
+    best, arg = -1.0, 0
+    for i in range(n):
+        dx, dy, dz = P[i, 0] - center[0], P[i, 1] - center[1], P[i, 2] - center[2]
+        e = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if e > best:
+            best, arg = e, i
+    keep[0] = arg
+    for i in range(n):
+        dx, dy, dz = P[i, 0] - P[arg, 0], P[i, 1] - P[arg, 1], P[i, 2] - P[arg, 2]
+        d[i] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    for m in range(1, k):
+        best, arg = -1.0, 0
+        for i in range(n):
+            if d[i] > best:
+                best, arg = d[i], i
+        keep[m] = arg
+        for i in range(n):
+            dx, dy, dz = P[i, 0] - P[arg, 0], P[i, 1] - P[arg, 1], P[i, 2] - P[arg, 2]
+            e = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if e < d[i]:
+                d[i] = e
+    return keep

@@ -14,6 +14,7 @@ Usage::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
@@ -97,6 +98,33 @@ def _overlap_pairs(aabb_local: F64, T: F64, centers: F64, halves: F64, lo: F64, 
     return out[:n]
 
 
+@nb.njit(cache=True)
+def _box_distances(aabb_local: F64, T: F64, centers: F64, halves: F64) -> F64:
+    """(G, B) distances (m) between the world AABBs of G posed local boxes ((G, 2, 3), poses (G, 4, 4)) and B boxes
+    (centres, half extents (B, 3)); 0 where they overlap."""
+    G, B = T.shape[0], centers.shape[0]
+    out = np.zeros((G, B))
+    cw = np.empty(3)
+    hw = np.empty(3)
+    for g in range(G):
+        for a in range(3):
+            c = 0.0
+            h = 0.0
+            for b in range(3):
+                c += T[g, a, b] * 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
+                h += abs(T[g, a, b]) * 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
+            cw[a] = c + T[g, a, 3]
+            hw[a] = h
+        for m in range(B):
+            s = 0.0
+            for a in range(3):
+                e = abs(cw[a] - centers[m, a]) - hw[a] - halves[m, a]
+                if e > 0.0:
+                    s += e * e
+            out[g, m] = math.sqrt(s)
+    return out
+
+
 @dataclass
 class _Body:
     name: str
@@ -117,6 +145,7 @@ class CollisionWorld:
         self._req = coal.CollisionRequest()
         self._req.num_max_contacts = 1
         self._res = coal.CollisionResult()
+        self._dreq, self._dres = coal.DistanceRequest(), coal.DistanceResult()
         self._functors: dict[tuple[int, int], Any] = {}
         self._keepalive: dict[int, Any] = {}  # geometries whose id() keys the functor cache
         self._centers = np.zeros((0, 3))
@@ -274,15 +303,14 @@ class CollisionWorld:
 
         T = np.asarray(T_world, dtype=np.float64).reshape(-1, 4, 4)
         A = np.asarray(aabb_local, dtype=np.float64) if aabb_local is not None else np.array([local_aabb(g) for g in geometries])
-        cw, hw = _world_boxes(A.reshape(-1, 2, 3), T)
-        gap = np.maximum(np.abs(cw[:, None, :] - self._centers[None]) - hw[:, None, :] - self._halves[None], 0.0)
-        box_d = np.sqrt(np.einsum("gbk,gbk->gb", gap, gap))  # (G, B)
+        box_d = _box_distances(np.ascontiguousarray(A.reshape(-1, 2, 3)), np.ascontiguousarray(T), self._centers, self._halves)
         out = np.full(len(T), np.inf)
-        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        req, res = self._dreq, self._dres
         for gi in range(len(T)):
             tf = None
-            for bi in np.argsort(box_d[gi], kind="stable"):
-                lb = float(box_d[gi, bi])
+            row = box_d[gi].tolist()
+            for bi in sorted(range(len(row)), key=row.__getitem__):  # nearest boxes first
+                lb = row[bi]
                 if lb >= out[gi]:
                     break
                 if lb < exact_within:
