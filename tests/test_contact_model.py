@@ -123,3 +123,39 @@ def test_closing_into_a_self_collision_counts_as_in_collision() -> None:
     crossing = close_one(scene, T_far, np.array([1.715, 1.6, 1.6, 1.6]), scene.object)
     assert not free.in_collision
     assert crossing.in_collision
+
+
+def _labels_reference(points: np.ndarray, gap: float) -> np.ndarray:
+    """Components by scipy's KD-tree pairs and sparse graph: what patch_labels computes without them."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(gap, output_type="ndarray").reshape(-1, 2)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
+    return connected_components(g, directed=False)[1]
+
+
+def _farthest_reference(P: np.ndarray, k: int) -> list[int]:
+    keep = [int(np.argmax(np.linalg.norm(P - P.mean(0), axis=1)))]
+    d = np.linalg.norm(P - P[keep[0]], axis=1)
+    while len(keep) < k:
+        i = int(np.argmax(d))
+        keep.append(i)
+        d = np.minimum(d, np.linalg.norm(P - P[i], axis=1))
+    return keep
+
+
+def test_patch_components_and_reduction_match_the_numpy_and_scipy_references() -> None:
+    """Contacts 2 mm apart on a lattice put many pairs exactly at the 6 mm gap: ties fall the same way."""
+    from reachgrasp.grasping.autograsp import PATCH_GAP, _farthest_points
+
+    rng = np.random.default_rng(1)
+    for t in range(400):
+        n = int(rng.integers(2, 160))
+        P = rng.uniform(0.0, 0.02 * rng.uniform(0.2, 3.0), size=(n, 3))
+        if t % 2:
+            P = np.round(P / 0.002) * 0.002
+        np.testing.assert_array_equal(patch_labels(P, PATCH_GAP), _labels_reference(P, PATCH_GAP))
+        if n > 8:
+            np.testing.assert_array_equal(_farthest_points(P, P.mean(0), 8), _farthest_reference(P, 8))
