@@ -23,7 +23,7 @@ comes from one more call with wrappers around the stages:
 * other: the rest (candidate energies, result models) = total - the above
 
 Usage: ``python bench/plan.py [--steps 10000] [--seed 0] [--hands fetch,staubli_barrett] [--repeats 5] [--mass KG]
-[--preshape search|synchronized] [--json]``
+[--preshape search|synchronized] [--closing-baseline] [--json]``
 (the reachgrasp ``plan()`` headline is the median of ``--repeats`` timed calls);
 ``--json`` prints one JSON object as the last line.
 """
@@ -135,6 +135,36 @@ def _timed_plan(scene, planner: str, steps: int, seed: int, repeats: int = 1, **
     return res, float(np.median(times)), split, times
 
 
+def _closing_baseline(scene, steps: int, seed: int, repeats: int, **opts) -> dict:
+    """``reachgrasp`` plan() with and without the closing's conservative advancement (every closing step checked, as
+    before it), interleaved call by call so that the machine's drift hits both alike: medians, their ratio, and
+    whether the grasps are the same (they must be, bit for bit)."""
+    from reachgrasp.grasping import autograsp
+    from reachgrasp.grasping.planner import plan
+
+    def step_by_step():
+        of = autograsp._Clearance.of
+        autograsp._Clearance.of = classmethod(lambda cls, *a: None)
+        try:
+            return plan(scene, "reachgrasp", steps=steps, seed=seed, **opts)
+        finally:
+            autograsp._Clearance.of = of
+
+    with_cl = plan(scene, "reachgrasp", steps=steps, seed=seed, **opts)
+    without = step_by_step()
+    same = [g.model_dump(mode="json") for g in with_cl.grasps] == [g.model_dump(mode="json") for g in without.grasps]
+    t_with, t_without = [], []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        plan(scene, "reachgrasp", steps=steps, seed=seed, **opts)
+        t_with.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        step_by_step()
+        t_without.append(time.perf_counter() - t0)
+    a, b = float(np.median(t_with)), float(np.median(t_without))
+    return {"seconds": a, "step_by_step_seconds": b, "ratio": a / b, "same_grasps": same}
+
+
 def _bench_one(scene, planner: str, steps: int, seed: int) -> dict:
     from reachgrasp.grasping.energy import GraspEnergy
     from reachgrasp.grasping.planner import run_chain
@@ -180,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed reachgrasp plan() calls (the median is reported)")
     ap.add_argument("--mass", type=float, default=None, help="reachgrasp: the object's mass (kg, object_mass_kg)")
     ap.add_argument("--preshape", default=None, help="reachgrasp: 'search' or 'synchronized' (default: PlanRequest's)")
+    ap.add_argument("--closing-baseline", action="store_true",
+                    help="also time reachgrasp plan() with every closing step checked (the closing before conservative "
+                    "advancement), interleaved, and print the ratio")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     robots = [r.strip() for r in args.hands.split(",") if r.strip()]
@@ -222,6 +255,15 @@ def main(argv: list[str] | None = None) -> int:
             out[f"reachgrasp_{short}_plan_seconds_each"] = rg_times
             out[f"reachgrasp_{short}_force_closure_fraction"] = rg_fc
             out[f"reachgrasp_{short}_rounds"] = len(rg_res.stats)
+            if args.closing_baseline:
+                cb = _closing_baseline(scene, args.steps, args.seed, args.repeats, **opts)
+                print(f"  closing baseline (every closing step checked), interleaved medians of {args.repeats}: "
+                      f"{cb['seconds']:.3f} s with conservative advancement, {cb['step_by_step_seconds']:.3f} s "
+                      f"without (ratio {cb['ratio']:.2f}); same grasps: {cb['same_grasps']}")
+                out[f"reachgrasp_{short}_plan_seconds_interleaved"] = cb["seconds"]
+                out[f"reachgrasp_{short}_plan_seconds_step_by_step"] = cb["step_by_step_seconds"]
+                out[f"reachgrasp_{short}_plan_ratio_to_step_by_step"] = cb["ratio"]
+                out[f"reachgrasp_{short}_same_grasps_as_step_by_step"] = cb["same_grasps"]
             s = rows["sa-ours"]["seconds"]
             print(f"SA-Ours {args.steps} steps: {s:.3f} s (target {TARGET_SECONDS.get(robot, float('nan'))} s; "
                   f"paper GraspIt {PAPER_SECONDS.get(robot, float('nan'))} s -> {PAPER_SECONDS.get(robot, float('nan')) / s:.1f}x faster)")

@@ -151,7 +151,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
             if dof_val[k] == target[k]:
                 dof_done[k] = True
         if clear is not None:
-            clear.after_step(q, bool(hit))
+            clear.after_step(q, bool(hit), ~joint_stopped & ~dof_done[dof_of])
     # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
     dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
     pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
@@ -214,12 +214,15 @@ class _Clearance:
             return None
         return cls(hand, T_wp, world)
 
-    def refresh(self, q: F64) -> None:
-        """Clearances of the movable geometries at the collision-free joint values ``q`` (J,)."""
-        h, gs = self.hand, self.movable
-        T = self.T_wp @ h._geometry_transforms_q(q)[gs]
-        self.bound[:] = np.inf
-        self.bound[gs] = self.world.clearance([h.geometries[i] for i in gs], T, h.geom_aabb_local[gs])
+    def refresh(self, q: F64, moving: NDArray[np.bool_] | None = None) -> None:
+        """Clearances at the collision-free joint values ``q`` (J,) of the geometries that the joints still
+        ``moving`` (J,) (default: all) move; the others get 0 (they stay where they are)."""
+        h = self.hand
+        gs = self.movable if moving is None else np.flatnonzero(self.reach[:, moving].any(axis=1))
+        self.bound[:] = 0.0
+        if len(gs):
+            T = self.T_wp @ h._geometry_transforms_q(q)[gs]
+            self.bound[gs] = self.world.clearance([h.geometries[i] for i in gs], T, h.geom_aabb_local[gs])
         self.q_ref = q.copy()
         self.usable = True
         self._fresh = True
@@ -232,11 +235,12 @@ class _Clearance:
             self._fresh = False
         return n
 
-    def after_step(self, q: F64, hit: bool) -> None:
-        """After a checked step that reached ``q``: refresh unless the last refresh already gave no step (the hand
-        is about to touch; refreshing again before a link stops would cost more than it saves)."""
+    def after_step(self, q: F64, hit: bool, moving: NDArray[np.bool_]) -> None:
+        """After a checked step that reached ``q``, the joints ``moving`` (J,) still closing: refresh unless the
+        last refresh already gave no step (the hand is about to touch; refreshing again before a link stops would
+        cost more than it saves)."""
         if hit or not self._fresh:
-            self.refresh(q)
+            self.refresh(q, moving)
 
 
 @nb.njit(cache=True)
