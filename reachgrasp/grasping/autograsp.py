@@ -73,6 +73,8 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
     ``obj`` (points on its surface, world frame, outward object normals), found within ``contact_tol`` (m).
     ``object_name``: the world's body (and its convex pieces ``name#i``) that is ``obj`` (default ``"object"``); a
     link stopped by another body (the table, an obstacle) reports no contact with ``obj`` it does not touch.
+    Steps that cannot touch anything (each moving link stays within its distance to the world, :class:`_Clearance`)
+    are taken without the collision check: the result is the one checking every step gives.
     """
     T_wp = np.asarray(T_world_palm, dtype=np.float64)
     d0 = hand.clamp(np.asarray(dofs, dtype=np.float64).reshape(-1))

@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.grasping.autograsp import AutograspResult, _geometry_reach, _joint_reach, autograsp
 from reachgrasp.kinematics.obb import obb_overlap as _obb_overlap
+from reachgrasp.kinematics.obb import world_box
 from reachgrasp.grasping.hand_config import (
     DofSpec,
     HandConfig,
@@ -168,16 +169,9 @@ def moved_geometries_clear(q_new: F64, q: F64, T_wp: F64, parent: Any, T_pj: F64
         else:
             Tg[:, :] = Tj[j] @ T_jg[g]
         Tw[:, :] = T_wp @ Tg
+        world_box(aabb_local[g], Tw, cw, hw)
         for a in range(3):
-            c = 0.0
-            h = 0.0
-            for b in range(3):
-                lc = 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
-                lh = 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
-                c += Tw[a, b] * lc
-                h += abs(Tw[a, b]) * lh
-            cw[a] = c + Tw[a, 3]
-            hw[a] = h + margin
+            hw[a] += margin
         if not (np.isfinite(cw[0]) and np.isfinite(cw[1]) and np.isfinite(cw[2]) and np.isfinite(hw[0])
                 and np.isfinite(hw[1]) and np.isfinite(hw[2])):
             return False  # let the exact check decide

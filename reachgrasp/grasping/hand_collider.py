@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from reachgrasp.grasping.hand import _frames
 from reachgrasp.kinematics.obb import obb_filter as _narrow_candidates
+from reachgrasp.kinematics.obb import world_box
 
 __all__ = ["HandCollider", "scene_bodies"]
 
@@ -57,16 +58,7 @@ def _broadphase(T_wp, T_pg, aabb, bc, bh, T_wg, pairs):
                 T_wg[g, i, j] = s
         cx = np.empty(3)
         hx = np.empty(3)
-        for i in range(3):
-            c = 0.0
-            h = 0.0
-            for k in range(3):
-                lc = 0.5 * (aabb[g, 0, k] + aabb[g, 1, k])
-                lh = 0.5 * (aabb[g, 1, k] - aabb[g, 0, k])
-                c += T_wg[g, i, k] * lc
-                h += abs(T_wg[g, i, k]) * lh
-            cx[i] = c + T_wg[g, i, 3]
-            hx[i] = h
+        world_box(aabb[g], T_wg[g], cx, hx)
         for b in range(B):
             if (abs(cx[0] - bc[b, 0]) <= hx[0] + bh[b, 0] and abs(cx[1] - bc[b, 1]) <= hx[1] + bh[b, 1]
                     and abs(cx[2] - bc[b, 2]) <= hx[2] + bh[b, 2]):

@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from reachgrasp.kinematics.obb import obb_filter
+from reachgrasp.kinematics.obb import obb_filter, world_box
 
 __all__ = ["CollisionWorld", "to_transform3s", "from_transform3s", "local_aabb"]
 
@@ -73,16 +73,7 @@ def _overlap_pairs(aabb_local: F64, T: F64, centers: F64, halves: F64, lo: F64, 
     cw = np.empty(3)
     hw = np.empty(3)
     for g in range(G):
-        for a in range(3):
-            c = 0.0
-            h = 0.0
-            for b in range(3):
-                lc = 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
-                lh = 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
-                c += T[g, a, b] * lc
-                h += abs(T[g, a, b]) * lh
-            cw[a] = c + T[g, a, 3]
-            hw[a] = h
+        world_box(aabb_local[g], T[g], cw, hw)
         if not (np.isfinite(cw[0]) and np.isfinite(cw[1]) and np.isfinite(cw[2]) and np.isfinite(hw[0])
                 and np.isfinite(hw[1]) and np.isfinite(hw[2])):
             continue
@@ -107,14 +98,7 @@ def _box_distances(aabb_local: F64, T: F64, centers: F64, halves: F64) -> F64:
     cw = np.empty(3)
     hw = np.empty(3)
     for g in range(G):
-        for a in range(3):
-            c = 0.0
-            h = 0.0
-            for b in range(3):
-                c += T[g, a, b] * 0.5 * (aabb_local[g, 0, b] + aabb_local[g, 1, b])
-                h += abs(T[g, a, b]) * 0.5 * (aabb_local[g, 1, b] - aabb_local[g, 0, b])
-            cw[a] = c + T[g, a, 3]
-            hw[a] = h
+        world_box(aabb_local[g], T[g], cw, hw)
         for m in range(B):
             s = 0.0
             for a in range(3):

@@ -6,7 +6,23 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["obb_filter", "obb_overlap"]
+__all__ = ["obb_filter", "obb_overlap", "world_box"]
+
+
+@nb.njit(cache=True)
+def world_box(box, T, cw, hw) -> None:
+    """World AABB of a local box ``box`` (2, 3) (min, max corners) posed by ``T`` (4, 4): centre into ``cw`` (3,), half
+    extents into ``hw`` (3,)."""
+    for a in range(3):
+        c = 0.0
+        h = 0.0
+        for b in range(3):
+            lc = 0.5 * (box[0, b] + box[1, b])
+            lh = 0.5 * (box[1, b] - box[0, b])
+            c += T[a, b] * lc
+            h += abs(T[a, b]) * lh
+        cw[a] = c + T[a, 3]
+        hw[a] = h
 
 
 @nb.njit(cache=True)
