@@ -13,6 +13,7 @@ import trimesh
 from reachgrasp.grasping.hand import Hand
 from reachgrasp.grasping.objects import GraspObject
 from reachgrasp.kinematics.collision_world import CollisionWorld, to_transform3s
+from reachgrasp.obstacles import MeshObstacle
 
 ROBOTS = ["fetch", "staubli_barrett"]
 
@@ -103,7 +104,12 @@ def _scenes(hand: Hand) -> list[tuple[CollisionWorld, GraspObject, np.ndarray, n
         T_t = np.eye(4)  # a plate beyond the object along the approach, which long fingers can touch
         ax = 0 if fetch else 2
         T_t[ax, 3] = T_o[ax, 3] + rng.uniform(0.035, 0.05) * (1.0 if fetch else 2.0)
-        world.add("plate", coal.Box(*[0.04 if i == ax else 0.5 for i in range(3)]), T_t)
+        size = [0.04 if k == ax else 0.5 for k in range(3)]
+        if i % 2:  # a triangle mesh (coal BVH), as mesh obstacles are, on every other scene
+            box = trimesh.creation.box(size)
+            world.add("plate", MeshObstacle(np.asarray(box.vertices), np.asarray(box.faces)).to_coal()[0], T_t)
+        else:
+            world.add("plate", coal.Box(*size), T_t)
         T_p = np.eye(4)
         ang = rng.uniform(-0.15, 0.15, 3)
         T_p[:3, :3] = trimesh.transformations.euler_matrix(*ang)[:3, :3]
