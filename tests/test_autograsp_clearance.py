@@ -67,6 +67,9 @@ def test_clearance_is_a_lower_bound_of_the_distance_and_exact_when_near() -> Non
             far += 1
     assert near and far and touching
     assert CollisionWorld().clearance([probe], np.eye(4)[None], A[None])[0] == np.inf
+    bad = np.eye(4)
+    bad[0, 3] = np.nan
+    assert world.clearance([probe], bad[None], A[None])[0] == 0.0  # no certificate, and coal never sees it
 
 
 def test_geometry_reach_bounds_how_far_each_geometry_moves(hand: Hand) -> None:

@@ -281,7 +281,8 @@ class CollisionWorld:
                 pairs count the distance between the boxes, which no point of either can be nearer than.
 
         Returns:
-            (G,) distances, 0 for a geometry touching or intersecting a body, +inf in an empty world.
+            (G,) distances, 0 for a geometry touching or intersecting a body or posed by a non-finite transform
+            (coal never sees one), +inf in an empty world.
         """
         import coal
 
@@ -290,7 +291,11 @@ class CollisionWorld:
         box_d = _box_distances(np.ascontiguousarray(A.reshape(-1, 2, 3)), np.ascontiguousarray(T), self._centers, self._halves)
         out = np.full(len(T), np.inf)
         req, res = self._dreq, self._dres
+        finite = np.isfinite(T).all(axis=(1, 2))
         for gi in range(len(T)):
+            if not finite[gi]:
+                out[gi] = 0.0
+                continue
             tf = None
             row = box_d[gi].tolist()
             for bi in sorted(range(len(row)), key=row.__getitem__):  # nearest boxes first
