@@ -153,7 +153,7 @@ def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "Co
             if dof_val[k] == target[k]:
                 dof_done[k] = True
         if clear is not None:
-            clear.after_step(q, bool(hit), ~joint_stopped & ~dof_done[dof_of])
+            clear.after_step(q, bool(hit), joint_stopped, dof_done, dof_of)
     # DOFs as the driving joints' values (the proximal joint may have stopped before the DOF value)
     dofs_out = q[hand.drive_index] / ratio[hand.drive_index]
     pts, nrm, links = np.zeros((0, 3)), np.zeros((0, 3)), ()
@@ -237,12 +237,12 @@ class _Clearance:
             self._fresh = False
         return n
 
-    def after_step(self, q: F64, hit: bool, moving: NDArray[np.bool_]) -> None:
-        """After a checked step that reached ``q``, the joints ``moving`` (J,) still closing: refresh unless the
-        last refresh already gave no step (the hand is about to touch; refreshing again before a link stops would
-        cost more than it saves)."""
+    def after_step(self, q: F64, hit: bool, joint_stopped: Any, dof_done: Any, dof_of: Any) -> None:
+        """After a checked step that reached ``q``: refresh (for the joints still closing) unless the last refresh
+        already gave no step (the hand is about to touch; refreshing again before a link stops would cost more than
+        it saves)."""
         if hit or not self._fresh:
-            self.refresh(q, moving)
+            self.refresh(q, ~joint_stopped & ~dof_done[dof_of])
 
 
 @nb.njit(cache=True)
@@ -336,6 +336,11 @@ def _step_check(hand: "Hand", T_wp: F64, world: "CollisionWorld",
     return check
 
 
+def _box_corners(box: F64) -> F64:
+    """The 8 corners (8, 3) of a box given by its min and max corners (2, 3)."""
+    return np.array([[box[x][0], box[y][1], box[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+
+
 def _joint_reach(hand: "Hand") -> F64:
     """Per joint, a bound (m per rad, or 1 for prismatic) of how far any point of the links it moves travels:
     the largest distance from the joint origin to the AABB corners of its descendant geometries, at q = 0."""
@@ -357,7 +362,7 @@ def _joint_reach(hand: "Hand") -> F64:
             if j not in chain:
                 continue
             a = hand.geom_aabb_local[gi]
-            c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+            c = _box_corners(a)
             pw = c @ T[gi][:3, :3].T + T[gi][:3, 3]
             r = max(r, float(np.max(np.linalg.norm(pw - o, axis=1))))
         reach[j] = r
@@ -375,7 +380,7 @@ def _geometry_reach(hand: "Hand") -> F64:
     span = np.maximum(np.abs(k.lower), np.abs(k.upper))
     for g in range(G):
         a = hand.geom_aabb_local[g]
-        c = np.array([[a[x][0], a[y][1], a[z][2]] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+        c = _box_corners(a)
         T = hand._T_joint_geom[g]
         r = float(np.max(np.linalg.norm(c @ T[:3, :3].T + T[:3, 3], axis=1)))  # from the geometry's joint origin
         j = int(hand._geom_joint[g])
