@@ -66,6 +66,24 @@ def test_heavier_box_within_the_grip_force_still_lifts(fetch_scene):
     assert simulate_lift(fetch_scene, _top_down(fetch_scene), mass_kg=0.6).success
 
 
+def test_fingers_stalled_on_a_thin_object_push_with_the_drive_force_limit():
+    # a 2 cm slab: each finger stalls 1 cm from its closed limit, where the servo alone (3000 N/m) would pull 30 N
+    robot = load_robot("fetch")
+    slab = GraspObject(trimesh.creation.box((0.05, 0.02, 0.05)))
+    table = Box(size=(0.6, 0.8, 0.04), T_base_obstacle=T(0.8, 0.0, TABLE_TOP - 0.02))
+    sc = Scene(robot, slab, T(0.75, 0.0, TABLE_TOP + 0.025), [table])
+    g = _top_down(sc)
+    s = LiftSettings()
+    at_limit = simulate_lift(sc, g, mass_kg=0.1)
+    servo = simulate_lift(sc, g, mass_kg=0.1, settings=LiftSettings(stall_at_force_limit=False))
+    assert at_limit.success and servo.success
+    assert np.allclose(np.abs(at_limit.details["drive_forces_after_close"]), s.finger_force, rtol=0.02)
+    assert np.all(np.abs(servo.details["drive_forces_after_close"]) < 0.6 * s.finger_force)
+    for r in (at_limit, servo):  # both stalled on the slab's faces
+        j = r.details["final_joints"]
+        assert 0.017 < j["l_gripper_finger_joint"] + j["r_gripper_finger_joint"] < 0.021
+
+
 def test_hand_beside_the_box_touching_one_side_fails(fetch_scene):
     # one finger's outer face rests on the box's +y side; the fingers close away from it, on air
     g = _top_down(fetch_scene, dy=0.025 + 0.05 + FINGER)

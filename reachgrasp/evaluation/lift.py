@@ -29,8 +29,12 @@ Sequence (timestep 2 ms, gravity on, elliptic friction cones, friction 1.0 slidi
    (``grasp.pregrasp_dofs`` if present, else fully open), object resting;
 2. close: the closing DOFs' targets move to their closed limit at the driving joints' URDF velocity limits (Fetch
    0.05 m/s per finger, Barrett 2.0 rad/s; ``LiftSettings.velocity_limited_closing``), the fingers following with
-   limited force, until the targets arrived and the fingers stall (every hand joint slower than 5 mm/s or 5 mrad/s
-   for 50 ms), at least 0.3 s, at most 1 s after the targets arrived;
+   limited force, and on past the limit by the drive's force limit over its servo gain (Fetch 2 cm, Barrett 0.083
+   rad; ``LiftSettings.stall_at_force_limit``): a finger stalled on the object pushes with its force limit wherever
+   it stalls, as a gripper commanded closed with a maximum effort does (ROS ``control_msgs/GripperCommand``:
+   ``position`` and ``max_effort``), not with a servo's pull towards its closed limit (on the Fetch's 3000 N/m, 42 N
+   on a 2.8 cm handle). The closing ends when the targets arrived and the fingers stall (every hand joint slower
+   than 5 mm/s or 5 mrad/s for 50 ms), at least 0.3 s, at most 1 s after the targets arrived;
 3. lift: the mocap rises ``lift_height`` along world +z over 1 s (minimum-jerk profile);
 4. hold ``hold_seconds``.
 
@@ -89,6 +93,13 @@ class LiftSettings:
     self_locking_slack_rad: float = 0.002
     # the closing targets move at the URDF's velocity limit of each driving joint (a step target otherwise)
     velocity_limited_closing: bool = True
+    # a finger stalled on the object pushes with its drive's force limit wherever it stalls, as a gripper commanded
+    # closed with a maximum effort does; False: the drives' targets stop at the closed limits, and a finger stalled
+    # within (force limit / servo gain) of its closed limit pushes with only the servo's gain times that distance
+    stall_at_force_limit: bool = True
+    # the hand joints' limits (the URDF's, and the self-locking opening limits) are as stiff as the contacts (time
+    # constant 2 timesteps); False: MuJoCo's default 20 ms, which a 60 N drive pushes about 1 cm past a hard stop
+    stiff_joint_limits: bool = True
 
 
 @dataclass
@@ -244,10 +255,11 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
         typ = "slide" if kin.prismatic[j] else "hinge"
         lo, hi = kin.lower[j], kin.upper[j]
         damp = 150.0 if kin.prismatic[j] else 0.4
+        limit_ref = f' solreflimit="{2 * s.timestep:g} 1"' if s.stiff_joint_limits else ""
         inner = "".join(body(c) for c in children.get(j, []))
         return (f'<body name="b_{jn}" {_pose_attr(kin.T_parent_joint[j])} gravcomp="1">'
                 f'<joint name="{jn}" type="{typ}" axis="{ax[0]:.9g} {ax[1]:.9g} {ax[2]:.9g}" range="{lo:.9g} {hi:.9g}" '
-                f'limited="true" damping="{damp}" armature="0.001"/>'
+                f'limited="true"{limit_ref} damping="{damp}" armature="0.001"/>'
                 + "".join(geoms_of.get(j, [])) + inner + "</body>")
 
     palm = ('<body name="palm" gravcomp="1"><freejoint name="palm_free"/>'
@@ -257,6 +269,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
     plan: list[tuple[int, float]] = []  # per actuator: its DOF and its target's ratio to the DOF's motor
     breaks: list[tuple[int, str]] = []  # (DOF, coupling equality) that breaks away when the DOF's drive is blocked
     locks: list[tuple[int, str]] = []  # (DOF, equality holding its drive joint where it broke away)
+    overshoot: list[float] = []  # per DOF: how far past a position its drive's target must be to push at the limit
     for k, d in enumerate(hand.config.dofs):
         drive = d.drive
         j = kin.joint_names.index(drive)
@@ -265,6 +278,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             f, kp = s.finger_force, 3000.0
         else:
             f, kp = (s.finger_torque if closing else s.hold_torque), 30.0
+        overshoot.append(f / kp if closing else 0.0)
         acts.append(f'<position name="a_{d.name}" joint="{drive}" kp="{kp}" forcelimited="true" '
                     f'forcerange="{-f} {f}" ctrllimited="false"/>')
         plan.append((k, 1.0))
@@ -281,7 +295,7 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
             eqs.append(f'<joint name="lock_{drive}" joint1="{drive}" polycoef="0 0 0 0 0" active="false" '
                        f'solref="{2 * s.timestep:g} 1"/>')
             locks.append((k, f"lock_{drive}"))
-    return assets, palm, acts, eqs, {"actuators": plan, "breakaway": breaks, "locks": locks}
+    return assets, palm, acts, eqs, {"actuators": plan, "breakaway": breaks, "locks": locks, "stall_overshoot": overshoot}
 
 
 def build_lift_model(scene: Any, mass_kg: float, settings: LiftSettings | None = None) -> tuple[str, dict[str, Any]]:
@@ -389,7 +403,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     d = mujoco.MjData(m)
     T_palm = _palm_matrix(grasp)
     pre = getattr(grasp, "pregrasp_dofs", None)
-    close_target = hand.closed_dofs
+    close_limit = hand.closed_dofs
     open_dofs = hand.open_dofs
     if pre is not None and len(pre) == hand.n_dof:
         d0 = hand.clamp(np.asarray(pre, dtype=np.float64))
@@ -453,8 +467,12 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     dt = s.timestep
     step(s.settle_s / dt)
     p_rest = obj_pos()
-    # close until stall: the targets ramp from the opening to the closed limits at the joints' speed limits
+    # close until stall: the targets ramp from the opening to the closed limits (with stall_at_force_limit: past
+    # them, by the drive's force limit over its servo gain) at the joints' speed limits
     closing = hand.close_velocity != 0
+    close_target = close_limit.copy()
+    if s.stall_at_force_limit:
+        close_target = close_limit + np.sign(close_limit - ctrl_open) * np.asarray(info["stall_overshoot"])
     vmax = _dof_speed_limits(scene, hand) if s.velocity_limited_closing else np.full(hand.n_dof, np.inf)
     span = np.abs(close_target - ctrl_open)
     ramp_s = float(np.max(np.where(closing, span / vmax, 0.0), initial=0.0))
@@ -491,7 +509,8 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         motor = np.where(close_target >= ctrl_open, np.minimum(motor + advance, close_target),
                          np.maximum(motor + advance, close_target))
         drive(motor)
-        lag = np.abs(motor - d.qpos[drive_qadr]) > s.blocked_rad  # the finger is blocked
+        reached = np.where(close_limit >= ctrl_open, np.minimum(motor, close_limit), np.maximum(motor, close_limit))
+        lag = np.abs(reached - d.qpos[drive_qadr]) > s.blocked_rad  # the finger is blocked
         if breaks and lag.any():
             lag &= proximal_touching()  # by its proximal link
         for k, e in breaks:
@@ -511,6 +530,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         if t >= max(s.close_min_s, ramp_s) and still >= s.stall_s:
             break
     close_time = t
+    drive_forces = [float(v) for v in d.actuator_force]
     contacts_closed, others_closed = hand_contacts()
     p0 = obj_pos()
     T0 = palm_T()
@@ -542,6 +562,7 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         "final_dofs": [float(d.qpos[m.joint(dd.drive).qposadr[0]]) for dd in hand.config.dofs],
         "final_joints": {jn: float(d.qpos[m.joint(jn).qposadr[0]]) for jn in hand.joint_names},
         "broke_away": [hand.config.dofs[k].name for k in sorted(broke_away)],
+        "drive_forces_after_close": drive_forces,  # per actuator (N or N m; info["actuators"] names its DOF)
         "max_penetration_m": float(max([-c.dist for c in d.contact[: d.ncon]], default=0.0)),
         "mass_kg": float(mass_kg),
         **info,
