@@ -170,9 +170,7 @@ class Scene:
         return "none" if self.spec is None else str(self.spec.embedding)
 
     # -- collision world ----------------------------------------------------------------------------------
-    @cached_property
-    def world(self) -> Any:
-        """CollisionWorld in the base frame: "object", "obstacle_<i>", "env_<i>"."""
+    def _world_with_object(self) -> Any:
         if self.world_factory is None:
             from reachgrasp.kinematics.collision_world import CollisionWorld
 
@@ -184,6 +182,18 @@ class Scene:
                 w.add("object" if i == 0 else f"object#{i}", g, self.T_base_object)
         else:
             w.add_object(self.object, "object", self.T_base_object)
+        return w
+
+    @cached_property
+    def object_world(self) -> Any:
+        """CollisionWorld in the base frame holding the object alone ("object" and its pieces): the hand's world
+        once the object is lifted off the table, away from the obstacles."""
+        return self._world_with_object()
+
+    @cached_property
+    def world(self) -> Any:
+        """CollisionWorld in the base frame: "object", "obstacle_<i>", "env_<i>"."""
+        w = self._world_with_object()
         for i, ob in enumerate(self.obstacles):
             g, _ = ob.to_coal()
             w.add(f"obstacle_{i}", g, np.asarray(ob.T_base_obstacle))

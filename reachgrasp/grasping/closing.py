@@ -97,7 +97,7 @@ def _hull_quality(w: NDArray[np.float64], volume: bool) -> GWSQuality:
 
 
 def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArray[np.float64], grasp_obj: Any,
-              defer_hull: bool = False, volume: bool = False) -> Closed:  # fmt: skip
+              defer_hull: bool = False, volume: bool = False, world: Any = None) -> Closed:  # fmt: skip
     """Close the hand from ``pre_dofs`` at ``T_base_palm``; quality in the object frame (GraspIt's world), torques
     scaled by the object's max radius. A grasp whose pre-grasp or closed posture makes two hand links touch that
     the robot's SRDF does not let pass (:attr:`Hand.self_collision`) counts as in collision.
@@ -108,9 +108,11 @@ def close_one(scene: "Scene", T_base_palm: NDArray[np.float64], pre_dofs: NDArra
     ``defer_hull``: decide force closure only where that needs neither a hull nor the separation test (no contacts, degenerate
     wrenches); otherwise leave the quality to :func:`screen` (the separation test that can prove "no force closure") and
     :func:`finish_quality`, so a caller that rejects the grasp on other grounds (e.g. its arm has no IK) never pays
-    for them. The finished quality is the same as without deferring."""
+    for them. The finished quality is the same as without deferring.
+
+    ``world``: the collision world the hand closes in (default ``scene.world``)."""
     hand, obj = scene.hand, scene.object
-    res = hand.autograsp(T_base_palm, pre_dofs, scene.world, grasp_obj)
+    res = hand.autograsp(T_base_palm, pre_dofs, scene.world if world is None else world, grasp_obj)
     closed = np.asarray(res.dofs, dtype=np.float64).ravel()
     jv = getattr(res, "joint_values", None)
     if jv is None:

@@ -161,6 +161,8 @@ class _VerifiedStats:
     budget_stop: bool = False
     too_weak: int = 0
     synchronized: int = 0
+    lifted_reclosed: int = 0
+    lifted_lost: int = 0
     antipodal: int = 0
 
 
@@ -184,6 +186,27 @@ def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     return dataclasses.replace(c, order=order)
 
 
+LIFT_TOUCH_TOL = 1e-3
+"""A hand link within this distance (m) of the table or an obstacle at the closed posture may be held back by it
+(the autograsp's contact tolerance)."""
+
+
+def _lifted(scene: "Scene", T_bp: NDArray[np.float64], closed: Any, grasp_obj: Any, volume: bool) -> Any:
+    """The grasp once the object has left the table: a finger the table or an obstacle held back closes on (the
+    drives keep pushing), so its force closure and holding weight are those of the hand closed on from ``closed`` in
+    a world of the object alone (:attr:`Scene.object_world`). ``closed`` itself when no hand link touches anything
+    but the object, or when none moves on."""
+    hand = scene.hand
+    T_geoms = T_bp @ hand._geometry_transforms_q(np.asarray(closed.joint_values, dtype=np.float64))
+    if not scene.world.geometries_near(hand.geometries, T_geoms, LIFT_TOUCH_TOL, "object", hand.geom_aabb_local,
+                                       other_than=True):  # fmt: skip
+        return closed
+    again = close_one(scene, T_bp, closed.dofs, grasp_obj, volume=volume, world=scene.object_world)
+    if again.in_collision or np.array_equal(again.dofs, closed.dofs):
+        return closed
+    return finish_quality(again, volume=volume)
+
+
 def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest, params: AnnealParams,
                       progress: Callable[[int], None], on_progress: ProgressFn | None,
                       should_stop: StopFn | None) -> tuple[list[Grasp], _VerifiedStats, list[dict[str, Any]]]:  # fmt: skip
@@ -195,7 +218,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     closure fill the list when too few hold.
     With ``request.object_mass_kg`` a grasp with force closure counts as found only if it also holds the object's
     weight (:func:`~reachgrasp.grasping.gravity.grasp_holding_weight`); the too-weak ones follow the found ones,
-    strongest first.
+    strongest first. Force closure and holding weight are judged on the grasp as it will be once lifted
+    (:func:`_lifted`: fingers the table or an obstacle held back close on); a grasp that loses force closure then is
+    dropped.
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
     derived from ``request.seed``) supply more candidates; when none of them gave a verified grasp that holds, up
     to ``request.rescue_rounds`` more run until one does (a hard scene gets more search, a found grasp stops it).
@@ -246,12 +271,20 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             if synced is not None:
                 cg, ig, closed, ik = synced
                 st.synchronized += 1
+        held = closed
+        if fc:
+            held = _lifted(scene, T_bp, closed, grasp_obj, request.gws_volume)
+            if held is not closed:
+                st.lifted_reclosed += 1
+                if not held.epsilon > 0.0:
+                    st.lifted_lost += 1
+                    return
         g = make_grasp(scene, cg, ig, T_bp, closed, request)
         g.reachable, g.reachability_test = True, "ik"
         g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
         if fc and weight_n is not None:
-            g.holding_weight_n = grasp_holding_weight(scene.hand, T_bp, closed.joint_values, closed.contact_points,
-                                                      closed.contact_normals, closed.contact_links, com_base)  # fmt: skip
+            g.holding_weight_n = grasp_holding_weight(scene.hand, T_bp, held.joint_values, held.contact_points,
+                                                      held.contact_normals, held.contact_links, com_base)  # fmt: skip
             if g.holding_weight_n < weight_n:
                 weak.append(g)
                 st.too_weak += 1
@@ -380,7 +413,10 @@ def plan(
                 why = (f"{vst.rounds} annealing round(s)"
                        + (f" and {vst.antipodal} antipodal pinch candidates" if vst.antipodal else "")
                        + f", {vst.closed} candidates closed: {vst.dropped} collided, "
-                       f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; {n_fc} verified grasps "
+                       f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; "
+                       + (f"{vst.lifted_lost} lost force closure once lifted (a finger the table or an obstacle had held "
+                          "back closed on); " if vst.lifted_lost else "")
+                       + f"{n_fc} verified grasps "
                        f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}"
                        + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else "")
                        + (f"; {why}" if why else ""))  # fmt: skip

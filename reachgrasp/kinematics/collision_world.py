@@ -312,8 +312,9 @@ class CollisionWorld:
         return out
 
     def geometries_near(self, geometries: Sequence[Any], T_world: ArrayLike, margin: float, prefix: str,
-                        aabb_local: ArrayLike | None = None) -> set[int]:  # fmt: skip
-        """Indices of the query geometries within ``margin`` (m) of a body named ``prefix`` or ``prefix#i``.
+                        aabb_local: ArrayLike | None = None, other_than: bool = False) -> set[int]:  # fmt: skip
+        """Indices of the query geometries within ``margin`` (m) of a body named ``prefix`` or ``prefix#i``
+        (``other_than``: of any body not so named).
 
         Exact coal distances on the pairs whose boxes, grown by ``margin``, overlap (not the hot path)."""
         import coal
@@ -325,7 +326,7 @@ class CollisionWorld:
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         for gi, bi in self._candidates(A, T).tolist():
             b = self._bodies[bi]
-            if gi in out or b.name.split("#")[0] != prefix:
+            if gi in out or (b.name.split("#")[0] != prefix) != other_than:
                 continue
             res.clear()
             tf = coal.Transform3s(T[gi, :3, :3], T[gi, :3, 3])
