@@ -159,3 +159,35 @@ def test_patch_components_and_reduction_match_the_numpy_and_scipy_references() -
         np.testing.assert_array_equal(patch_labels(P, PATCH_GAP), _labels_reference(P, PATCH_GAP))
         if n > 8:
             np.testing.assert_array_equal(_farthest_points(P, P.mean(0), 8), _farthest_reference(P, 8))
+
+
+def test_a_finger_held_back_by_an_obstacle_closes_on_once_lifted() -> None:
+    """The grasp once the object leaves the table: the finger a plate held back reaches the ball when the hand closes
+    in the object's world alone (``Scene.object_world``); a grasp nothing else touches is its own lifted grasp."""
+    from reachgrasp.grasping.closing import close_one
+    from reachgrasp.grasping.planner import _lifted
+    from reachgrasp.obstacles import Box
+    from reachgrasp.resources import load_robot
+    from reachgrasp.scene import Scene
+
+    robot = load_robot("fetch")
+    T_bp = np.eye(4)
+    T_bp[:3, 3] = [0.6, 0.0, 1.3]  # palm frame = base frame rotated by nothing; fingers close along y
+    T_bo = T_bp.copy()
+    T_bo[0, 3] += 0.175  # the ball between the pads
+    ball = GraspObject(trimesh.creation.icosphere(subdivisions=4, radius=0.02), name="ball")
+    T_plate = T_bo.copy()
+    T_plate[1, 3] += 0.0275  # a 5 mm plate between the +y finger and the ball
+    plate = Box(size=(0.04, 0.005, 0.04), T_base_obstacle=T_plate)
+    held = Scene(robot, ball, T_bo, [plate])
+    free = Scene(robot, ball, T_bo, [])
+    hand = held.hand
+    on_table = close_one(held, T_bp, hand.dof_upper.copy(), held.object)
+    assert not on_table.in_collision and set(on_table.contact_links) == {"l_gripper_finger_link"}
+    assert not on_table.epsilon > 0  # one finger on the ball
+    lifted = _lifted(held, T_bp, hand.dof_upper.copy(), on_table, held.object, False)
+    assert lifted is not on_table
+    assert set(lifted.contact_links) == {"l_gripper_finger_link", "r_gripper_finger_link"} and lifted.epsilon > 0
+    assert held.object_world.names == tuple(n for n in held.world.names if n.startswith("object"))
+    alone = close_one(free, T_bp, hand.dof_upper.copy(), free.object)
+    assert alone.epsilon > 0 and _lifted(free, T_bp, hand.dof_upper.copy(), alone, free.object, False) is alone

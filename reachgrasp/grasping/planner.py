@@ -191,18 +191,20 @@ LIFT_TOUCH_TOL = 1e-3
 (the autograsp's contact tolerance)."""
 
 
-def _lifted(scene: "Scene", T_bp: NDArray[np.float64], closed: Any, grasp_obj: Any, volume: bool) -> Any:
+def _lifted(scene: "Scene", T_bp: NDArray[np.float64], pre: NDArray[np.float64], closed: Any, grasp_obj: Any,
+            volume: bool) -> Any:  # fmt: skip
     """The grasp once the object has left the table: a finger the table or an obstacle held back closes on (the
-    drives keep pushing), so its force closure and holding weight are those of the hand closed on from ``closed`` in
-    a world of the object alone (:attr:`Scene.object_world`). ``closed`` itself when no hand link touches anything
-    but the object, or when none moves on."""
+    drives keep pushing), so its force closure and holding weight are those of the hand closed from the pre-shape
+    ``pre`` in a world of the object alone (:attr:`Scene.object_world`); the fingers that closed on the object take
+    the same path there. ``closed`` (closed from ``pre`` in the scene) itself when no hand link touches anything
+    but the object, or when the closing comes out the same."""
     hand = scene.hand
     T_geoms = T_bp @ hand._geometry_transforms_q(np.asarray(closed.joint_values, dtype=np.float64))
     if not scene.world.geometries_near(hand.geometries, T_geoms, LIFT_TOUCH_TOL, "object", hand.geom_aabb_local,
                                        other_than=True):  # fmt: skip
         return closed
-    again = close_one(scene, T_bp, closed.dofs, grasp_obj, volume=volume, world=scene.object_world)
-    if again.in_collision or np.array_equal(again.dofs, closed.dofs):
+    again = close_one(scene, T_bp, pre, grasp_obj, volume=volume, world=scene.object_world)
+    if again.in_collision or np.array_equal(again.joint_values, closed.joint_values):
         return closed
     return finish_quality(again, volume=volume)
 
@@ -273,7 +275,7 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                 st.synchronized += 1
         held = closed
         if fc:
-            held = _lifted(scene, T_bp, closed, grasp_obj, request.gws_volume)
+            held = _lifted(scene, T_bp, cg.pre[ig], closed, grasp_obj, request.gws_volume)
             if held is not closed:
                 st.lifted_reclosed += 1
                 if not held.epsilon > 0.0:
