@@ -161,7 +161,6 @@ class _VerifiedStats:
     budget_stop: bool = False
     too_weak: int = 0
     synchronized: int = 0
-    lifted_reclosed: int = 0
     lifted_lost: int = 0
     antipodal: int = 0
 
@@ -276,11 +275,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
         held = closed
         if fc:
             held = _lifted(scene, T_bp, cg.pre[ig], closed, grasp_obj, request.gws_volume)
-            if held is not closed:
-                st.lifted_reclosed += 1
-                if not held.epsilon > 0.0:
-                    st.lifted_lost += 1
-                    return
+            if held is not closed and not held.epsilon > 0.0:
+                st.lifted_lost += 1
+                return
         g = make_grasp(scene, cg, ig, T_bp, closed, request)
         g.reachable, g.reachability_test = True, "ik"
         g.arm_joint_values = {j: float(v) for j, v in zip(joint_names, np.asarray(ik.q).ravel())}
