@@ -470,9 +470,8 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
     # close until stall: the targets ramp from the opening to the closed limits (with stall_at_force_limit: past
     # them, by the drive's force limit over its servo gain) at the joints' speed limits
     closing = hand.close_velocity != 0
-    close_target = close_limit.copy()
-    if s.stall_at_force_limit:
-        close_target = close_limit + np.sign(close_limit - ctrl_open) * np.asarray(info["stall_overshoot"])
+    over = np.asarray(info["stall_overshoot"]) if s.stall_at_force_limit else 0.0
+    close_target = close_limit + np.sign(close_limit - ctrl_open) * over
     vmax = _dof_speed_limits(scene, hand) if s.velocity_limited_closing else np.full(hand.n_dof, np.inf)
     span = np.abs(close_target - ctrl_open)
     ramp_s = float(np.max(np.where(closing, span / vmax, 0.0), initial=0.0))

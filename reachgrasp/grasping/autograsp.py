@@ -59,9 +59,13 @@ class AutograspResult:
     joint_values: F64 | None = None
 
 
+CONTACT_TOL = 1e-3
+"""A hand link this near (m) to a body touches it: the closing's contacts with the object are found within it."""
+
+
 def autograsp(hand: "Hand", T_world_palm: ArrayLike, dofs: ArrayLike, world: "CollisionWorld",
               obj: "GraspObject | None" = None, *, max_steps: int = 500, resolution: float = 1e-4,
-              contact_tol: float = 1e-3, object_name: str | None = None) -> AutograspResult:
+              contact_tol: float = CONTACT_TOL, object_name: str | None = None) -> AutograspResult:
     """Close the fingers until contact, as GraspIt's static ``Hand::autoGrasp`` (graspit_spec.md section 8).
 
     Every DOF with a non-zero ``close_velocity`` moves toward its limit in steps of

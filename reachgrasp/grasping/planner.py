@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.antipodal import antipodal_candidates
+from reachgrasp.grasping.autograsp import CONTACT_TOL
 from reachgrasp.grasping.annealing import ANNEAL_DEFAULT, AnnealParams, AnnealResult, BestList, anneal
 from reachgrasp.grasping.closing import (Candidates, GridClosest, approach_base, close_one, ee_matrix, finish_quality,
                                         make_grasp, score_candidates, score_poses, screen)
@@ -185,21 +186,16 @@ def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     return dataclasses.replace(c, order=order)
 
 
-LIFT_TOUCH_TOL = 1e-3
-"""A hand link within this distance (m) of the table or an obstacle at the closed posture may be held back by it
-(the autograsp's contact tolerance)."""
-
-
 def _lifted(scene: "Scene", T_bp: NDArray[np.float64], pre: NDArray[np.float64], closed: Any, grasp_obj: Any,
             volume: bool) -> Any:  # fmt: skip
     """The grasp once the object has left the table: a finger the table or an obstacle held back closes on (the
     drives keep pushing), so its force closure and holding weight are those of the hand closed from the pre-shape
     ``pre`` in a world of the object alone (:attr:`Scene.object_world`); the fingers that closed on the object take
     the same path there. ``closed`` (closed from ``pre`` in the scene) itself when no hand link touches anything
-    but the object, or when the closing comes out the same."""
+    but the object (within the closing's contact tolerance), or when the closing comes out the same."""
     hand = scene.hand
     T_geoms = T_bp @ hand._geometry_transforms_q(np.asarray(closed.joint_values, dtype=np.float64))
-    if not scene.world.geometries_near(hand.geometries, T_geoms, LIFT_TOUCH_TOL, "object", hand.geom_aabb_local,
+    if not scene.world.geometries_near(hand.geometries, T_geoms, CONTACT_TOL, "object", hand.geom_aabb_local,
                                        other_than=True):  # fmt: skip
         return closed
     again = close_one(scene, T_bp, pre, grasp_obj, volume=volume, world=scene.object_world)
