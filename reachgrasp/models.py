@@ -444,7 +444,8 @@ class Grasp(BaseModel):
     )
     holding_weight_n: float | None = Field(
         default=None, description="largest weight (N) the closed grasp's contacts hold against gravity in the scene, "
-        "with the hand's friction and drive limits; null unless the request gave object_mass_kg"
+        "with the hand's friction and drive limits (self-locking fingers push with at least theirs; 100000 when no "
+        "drive limit binds); null unless the request gave object_mass_kg"
     )
 
 

@@ -415,6 +415,7 @@ class Hand:
         self.T_palm_approach = approach_frame(hc.approach_point, hc.approach_direction)
         self.close_velocity = np.array([d.close_velocity for d in hc.dofs])
         self.breakaway = np.array([d.breakaway for d in hc.dofs])
+        self.self_locking = np.array([d.self_locking for d in hc.dofs], dtype=bool)
 
         # Collision geometry: URDF collision meshes of the hand links, as convex hulls (BVH kept for link_meshes).
         T_palm_world = np.linalg.inv(_palm_in_reduced_world(model, robot_config.palm_frame))

@@ -52,6 +52,8 @@ class DofSpec:
     graspit_offset: float = 0.0
     close_velocity: float = 1.0
     breakaway: bool = False
+    self_locking: bool = False
+    """The drive cannot be back-driven (a worm gear): a load on the finger cannot open it, only the drive moves it."""
     limits: tuple[float, float] | None = None
     effort: float | None = None
     """Force (N, prismatic) or torque (N m, revolute) limit of the driving joint; None: the URDF's ``effort``."""
@@ -112,6 +114,7 @@ class HandConfig:
                         graspit_offset=float(d.get("graspit_offset", 0.0)),
                         close_velocity=float(d.get("close_velocity", 1.0)),
                         breakaway=bool(d.get("breakaway", False)),
+                        self_locking=bool(d.get("self_locking", False)),
                         limits=(float(lim[0]), float(lim[1])) if lim is not None else None,
                         effort=float(d["effort"]) if "effort" in d else None,
                         graspit_joint_map={str(k): (float(v[0]), float(v[1]))

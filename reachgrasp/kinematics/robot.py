@@ -48,8 +48,8 @@ CONFIG_KEYS: dict[str, set[str]] = {
     "collision": {"geometry", "keep_mesh"},
     "hand": {"radius", "name", "links", "mu", "contacts", "approach_point", "approach_direction", "eigengrasps",
              "eg_origin", "amplitude_range", "dofs"},
-    "hand.dofs": {"name", "drive", "coupled", "graspit_scale", "graspit_offset", "close_velocity", "breakaway", "effort",
-                  "limits", "graspit_joint_map"},
+    "hand.dofs": {"name", "drive", "coupled", "graspit_scale", "graspit_offset", "close_velocity", "breakaway",
+                  "self_locking", "effort", "limits", "graspit_joint_map"},
     "tcp": {"pose"},
     "grids.*": {"x", "y", "z", "roll", "pitch", "yaw"},
 }  # fmt: skip
