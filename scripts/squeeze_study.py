@@ -74,7 +74,7 @@ def squeeze_weight(hand: Any, T_bp: np.ndarray, joint_values: np.ndarray, points
     """Largest weight (N) the closed grasp holds in the variant's squeeze model (base frame, gravity -z)."""
     from scipy.optimize import linprog
 
-    from reachgrasp.grasping.gravity import W_CAP, _cone_edges, _joint_frames, _unit, joint_loads
+    from reachgrasp.grasping.gravity import W_CAP, _cone_edges, _joint_frames, _unit, contact_joints, joint_loads
 
     k = hand.kin
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -84,15 +84,7 @@ def squeeze_weight(hand: Any, T_bp: np.ndarray, joint_values: np.ndarray, points
     q = np.asarray(joint_values, dtype=np.float64)
     Tj = np.asarray(T_bp, dtype=np.float64) @ _joint_frames(hand, q)
     axes = np.einsum("jab,jb->ja", Tj[:, :3, :3], k.axis)
-    on_joint = np.zeros((J, len(P)), dtype=bool)
-    touching = np.zeros(J, dtype=bool)
-    for ci, name in enumerate(links):
-        j = int(k.link_joint[k.link_index(str(name))])
-        if j >= 0:
-            touching[j] = True
-        while j >= 0:
-            on_joint[j, ci] = True
-            j = int(k.parent[j])
+    on_joint, touching = contact_joints(hand, links)
     edges = _cone_edges(_unit(normals), float(hand.config.mu))
     L_all = joint_loads(P, edges, on_joint, axes, Tj[:, :3, 3], k.prismatic)
     K = edges.shape[0] * edges.shape[1]

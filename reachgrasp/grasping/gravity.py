@@ -34,7 +34,7 @@ from reachgrasp.grasping.quality import contact_tangents
 if TYPE_CHECKING:  # pragma: no cover
     from reachgrasp.grasping.hand import Hand
 
-__all__ = ["GRAVITY", "holding_weight", "joint_loads", "grasp_holding_weight", "self_locking_pushes"]
+__all__ = ["GRAVITY", "contact_joints", "holding_weight", "joint_loads", "grasp_holding_weight", "self_locking_pushes"]
 
 F64 = NDArray[np.float64]
 
@@ -152,6 +152,31 @@ def _joint_frames(hand: "Hand", joint_values: F64) -> F64:
     return _frames(q, np.eye(J), *hand._kin_args(), np.arange(J, dtype=np.int64), np.tile(np.eye(4), (J, 1, 1)))[0]
 
 
+def contact_joints(hand: "Hand", links: Any) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Which hand joints each contact loads.
+
+    Args:
+        hand: the hand.
+        links: (M,) the hand link of each contact.
+
+    Returns:
+        ``on_joint`` (J, M) bool, contact ``c`` is on the link of joint ``j`` or of a joint distal to it, and
+        ``touching`` (J,) bool, joint ``j``'s own link carries a contact.
+    """
+    k = hand.kin
+    J = len(k.joint_names)
+    on_joint = np.zeros((J, len(links)), dtype=bool)
+    touching = np.zeros(J, dtype=bool)
+    for ci, name in enumerate(links):
+        j = int(k.link_joint[k.link_index(str(name))])
+        if j >= 0:
+            touching[j] = True
+        while j >= 0:
+            on_joint[j, ci] = True
+            j = int(k.parent[j])
+    return on_joint, touching
+
+
 def self_locking_pushes(hand: "Hand", joint_values: ArrayLike, on_joint: NDArray[np.bool_],
                         touching: NDArray[np.bool_]) -> tuple[F64, NDArray[np.bool_]]:  # fmt: skip
     """The squeeze of the self-locking fingers that stalled on the object (module docstring).
@@ -220,16 +245,7 @@ def grasp_holding_weight(hand: "Hand", T_base_palm: ArrayLike, joint_values: Arr
     Tj = T_bp @ _joint_frames(hand, np.asarray(joint_values, dtype=np.float64))
     axes = np.einsum("jab,jb->ja", Tj[:, :3, :3], k.axis)
     origins = Tj[:, :3, 3]
-    # contact c loads joint j if j is its link's joint or an ancestor of it
-    on_joint = np.zeros((J, len(P)), dtype=bool)
-    touching = np.zeros(J, dtype=bool)
-    for ci, name in enumerate(links):
-        j = int(k.link_joint[k.link_index(str(name))])
-        if j >= 0:
-            touching[j] = True
-        while j >= 0:
-            on_joint[j, ci] = True
-            j = int(k.parent[j])
+    on_joint, touching = contact_joints(hand, links)
     effort = np.asarray(hand.dof_effort, dtype=np.float64)[hand.joint_dof]
     edges = _cone_edges(_unit(normals), m)
     loads = joint_loads(P, edges, on_joint, axes, origins, k.prismatic)
