@@ -80,7 +80,6 @@ def squeeze_weight(hand: Any, T_bp: np.ndarray, joint_values: np.ndarray, points
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(P) == 0:
         return 0.0
-    J = len(k.joint_names)
     q = np.asarray(joint_values, dtype=np.float64)
     Tj = np.asarray(T_bp, dtype=np.float64) @ _joint_frames(hand, q)
     axes = np.einsum("jab,jb->ja", Tj[:, :3, :3], k.axis)

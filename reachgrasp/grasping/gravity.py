@@ -240,7 +240,6 @@ def grasp_holding_weight(hand: "Hand", T_base_palm: ArrayLike, joint_values: Arr
     m = float(hand.config.mu) if mu is None else float(mu)
     if len(P) == 0:
         return 0.0
-    J = len(k.joint_names)
     T_bp = np.asarray(T_base_palm, dtype=np.float64)
     Tj = T_bp @ _joint_frames(hand, np.asarray(joint_values, dtype=np.float64))
     axes = np.einsum("jab,jb->ja", Tj[:, :3, :3], k.axis)
