@@ -31,6 +31,7 @@ from dramatiq.middleware import Middleware, TimeLimitExceeded
 
 from .broker import make_broker
 from .settings import QUEUE, WorkerSettings
+from .stranded import HeldMessages
 
 __all__ = ["broker", "plan_grasps", "prepare_mesh", "build_scene_sdf", "run_call", "build_reachability_chunk",
            "assemble_reachability", "TIME_LIMIT_GRACE_S"]
@@ -66,6 +67,7 @@ class WarmBoot(Middleware):
 
 
 broker = make_broker(SETTINGS)
+broker.add_middleware(HeldMessages())
 broker.add_middleware(WarmBoot())
 dramatiq.set_broker(broker)
 

@@ -6,6 +6,8 @@
 * maintenance on every broker command (``maintenance_chance`` = the scale), so the requeue happens on the next
   pass of any worker instead of once in a thousand commands.
 * one queue (:data:`workers.settings.QUEUE`); workers run one thread with prefetch 1.
+* a client that counts failed commands (:class:`workers.stranded.CountingRedis`), so a worker can requeue the
+  messages a lost fetch reply stranded in its own acknowledgement set (:mod:`workers.stranded`).
 
 The API enqueues by actor name (:func:`enqueue`) without importing the actors, so it never loads the core.
 """
@@ -15,17 +17,17 @@ from __future__ import annotations
 from typing import Any
 
 import dramatiq
-import redis
 from dramatiq.brokers.redis import MAINTENANCE_SCALE, RedisBroker
 
 from .settings import QUEUE, WorkerSettings
+from .stranded import CountingRedis
 
 __all__ = ["make_broker", "enqueue", "beat"]
 
 
 def make_broker(settings: WorkerSettings, middleware: list[Any] | None = None) -> RedisBroker:
     """A Redis broker on ``settings.redis_url`` (``middleware``: None = Dramatiq's defaults)."""
-    client = redis.Redis.from_url(settings.redis_url, socket_connect_timeout=2, socket_timeout=10,
+    client = CountingRedis.from_url(settings.redis_url, socket_connect_timeout=2, socket_timeout=10,
                                   health_check_interval=5)
     broker = RedisBroker(client=client, heartbeat_timeout=int(settings.broker_heartbeat_s * 1000),
                          maintenance_chance=MAINTENANCE_SCALE, middleware=middleware)

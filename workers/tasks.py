@@ -26,8 +26,9 @@ from .datadir import DataDir
 from .sdf_cache import SDFCache
 from .problems import core_problem as _core_problem, problem as _problem
 from .problems import internal_problem
-from .settings import WorkerSettings
+from .settings import QUEUE, WorkerSettings
 from .store import JobStore
+from .stranded import HeldMessages, StrandedSweeper
 
 __all__ = ["boot", "run_plan", "prepare_mesh", "build_scene_sdf", "run_call", "state", "build_reachability_chunk",
            "assemble_reachability"]
@@ -115,10 +116,14 @@ def _report() -> None:
 def _beat_forever(broker: Any) -> None:
     s: WorkerSettings = _STATE["settings"]
     every = min(s.worker_heartbeat_s, s.broker_heartbeat_s / 3)
+    held = next((m for m in getattr(broker, "middleware", []) if isinstance(m, HeldMessages)), None)
+    sweeper = StrandedSweeper(broker, held, QUEUE) if held is not None else None
     while True:
         try:
             beat(broker)
             _report()
+            if sweeper is not None:
+                sweeper.sweep()
         except Exception as e:  # noqa: BLE001 - Redis away: keep trying; the broker requeues if we stay silent
             log.debug("heartbeat failed: %r", e)
         time.sleep(every)

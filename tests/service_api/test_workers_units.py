@@ -295,3 +295,53 @@ def test_a_job_waits_for_another_workers_running_preparation(rds, tmp_path, monk
     waited = tasks._wait_for_preparation(mesh_id, limit_s=10)
     t.join()
     assert 0.5 <= waited < 5
+
+
+class _Msg:
+    def __init__(self, mid: str) -> None:
+        self.options = {"redis_message_id": mid}
+
+
+def test_a_lost_fetch_reply_is_requeued_after_the_outage(tmp_path):
+    """The fetch script ran on the server but its reply was lost (simulated: the result is dropped), then Redis
+    went away and came back. The broker keeps beating, so Dramatiq's dead-worker requeue never returns the
+    messages; the sweeper requeues the one this process does not hold, after two looks, and only then."""
+    import redis as redis_lib
+
+    from workers.broker import beat, enqueue, make_broker
+    from workers.settings import QUEUE, WorkerSettings
+    from workers.stranded import HeldMessages, StrandedSweeper, ack_set_key
+
+    server = RedisServer(tmp_path / "redis").start()
+    try:
+        broker = make_broker(WorkerSettings(redis_url=server.url, broker_heartbeat_s=1.0), middleware=[])
+        held = HeldMessages()
+        sweeper = StrandedSweeper(broker, held, QUEUE)
+        for i in range(2):
+            enqueue(broker, "plan_grasps", (f"job-{i}",))
+        fetched = broker.do_fetch(QUEUE, 2)  # the reply "lost": nobody processes these two
+        assert len(fetched) == 2
+        acks = ack_set_key(broker, QUEUE)
+        ids = sorted(m.decode() for m in broker.client.smembers(acks))
+        assert len(ids) == 2 and broker.client.llen(f"{broker.namespace}:{QUEUE}") == 0
+        held.before_process_message(broker, _Msg(ids[0]))  # one of them is being worked on after all
+        assert sweeper.sweep() == [] and sweeper.sweep() == []  # no failure seen: nothing to do
+
+        server.stop()
+        with pytest.raises(redis_lib.ConnectionError):
+            beat(broker)
+        assert broker.client.connection_errors >= 1
+        server.start()
+        for _ in range(3):  # the broker's own maintenance: this broker is alive, so nothing comes back
+            beat(broker)
+        assert broker.client.llen(f"{broker.namespace}:{QUEUE}") == 0
+
+        assert sweeper.sweep() == []  # first look
+        assert sweeper.sweep() == [ids[1]]  # second look: unheld both times
+        assert broker.client.lrange(f"{broker.namespace}:{QUEUE}", 0, -1) == [ids[1].encode()]
+        assert [m.decode() for m in broker.client.smembers(acks)] == [ids[0]]
+        assert sweeper.sweep() == []  # disarmed until the next failure
+        held.after_process_message(broker, _Msg(ids[0]))
+        assert held.ids() == set()
+    finally:
+        server.stop()
