@@ -520,6 +520,27 @@ def test_hand_embedding_with_coal_geometry(grid):
     assert not np.all(new)
 
 
+def test_hand_embedding_keeps_a_cell_whose_hand_clears_the_obstacle_within_it(grid):
+    """A fingertip grazing a wall at the cell's centre (5 mm deep) clears it a quarter step back: the cell stays
+    reachable; a cell whose hand crosses the wall at every sample is blocked, as is every cell without the rule."""
+    coal = pytest.importorskip("coal")
+    from reachgrasp.reachability.embedding import cell_offsets
+
+    mask = np.ones(grid.shape, bool)
+    wall = Box((0.05, 1.0, 1.0), pose6_to_matrix([0.36, 0, 0.2, 0, 0, 0]))  # faces at x = 0.335 and 0.385
+    finger = [(coal.Box(0.14, 0.02, 0.02), pose6_to_matrix([0.07, 0, 0, 0, 0, 0]))]  # ee x in [0, 0.14]
+    within = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger)
+    centre = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger, within_cell=False)
+    i_x, iy, iz = int(round(0.2 / 0.1)), 2, 2
+    assert not centre[i_x, iy, iz, 1, 2, 3]  # yaw 0 at x = 0.2: the tip reaches 0.34 > 0.335
+    assert within[i_x, iy, iz, 1, 2, 3]  # at x = 0.175 it reaches 0.315: clear
+    assert not within[i_x + 1, iy, iz, 1, 2, 3] and not centre[i_x + 1, iy, iz, 1, 2, 3]  # x = 0.3: through it
+    assert np.all(within >= centre)  # the rule only ever keeps more cells
+    off = cell_offsets(grid)
+    assert off.shape == (13, 6) and not off[0].any()
+    np.testing.assert_allclose(np.abs(off[1:]).sum(axis=0), 0.5 * np.asarray(grid.steps))
+
+
 def test_arm_embedding_calls_back_with_reachable_cells_only(grid, blob):
     seen = []
 

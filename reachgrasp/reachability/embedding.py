@@ -16,7 +16,13 @@ from numpy.typing import NDArray
 from reachgrasp.reachability.grid import GridSpec
 from reachgrasp.reachability.hand_sweep import HandPoints, hand_points_from_geometry, posed_hand_hits
 
-__all__ = ["embed_obstacles", "obstacle_cells"]
+__all__ = ["embed_obstacles", "obstacle_cells", "cell_offsets", "CELL_SAMPLE_FRACTION"]
+
+CELL_SAMPLE_FRACTION = 0.25
+"""``mode="hand"`` with ``within_cell``: besides a cell's centre, the hand is tested at the 12 poses this fraction of
+a grid step away along each of the six axes (x, y, z, roll, pitch, yaw), and the cell is blocked only when all 13
+touch an obstacle. A cell is the grid's stand-in for the poses around its centre; a hand that clears the obstacle
+a quarter step away keeps the approach a planner would find there."""
 
 
 def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
@@ -43,6 +49,13 @@ def _grid_rotations(grid: GridSpec) -> NDArray[np.float64]:
     r, p, y = grid.axes()[3:]
     R_, P_, Y_ = np.meshgrid(r, p, y, indexing="ij")
     return np.asarray(rpy_to_matrix(np.stack([R_.ravel(), P_.ravel(), Y_.ravel()], axis=1)), dtype=np.float64)
+
+
+def _grid_rpy(grid: GridSpec) -> NDArray[np.float64]:
+    """(nr*np*nyaw, 3) roll, pitch, yaw of the grid's orientations in C order of the last three axes (rad)."""
+    r, p, y = grid.axes()[3:]
+    R_, P_, Y_ = np.meshgrid(r, p, y, indexing="ij")
+    return np.stack([R_.ravel(), P_.ravel(), Y_.ravel()], axis=1)
 
 
 def obstacle_cells(grid: GridSpec, obstacles: Sequence[Any], inflate: float = 0.0) -> NDArray[np.bool_]:
@@ -106,6 +119,7 @@ def embed_obstacles(
     arm_collides: Callable[[NDArray[np.int64]], NDArray[np.bool_]] | None = None,
     reach: float | None = None,
     chunk: int = 65536,
+    within_cell: bool = True,
 ) -> NDArray[np.bool_]:
     """Return a NEW reachability mask with cells blocked by obstacles set False (the input is not modified).
 
@@ -120,7 +134,9 @@ def embed_obstacles(
       pose by pose only for shapes the point model lacks), or ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``.
       Only cells whose position is within ``reach`` (m) of an obstacle are tested; ``reach`` defaults to the
       enclosing radius of the hand (required with a callable). Cells whose position is inside an obstacle are
-      blocked without a test. ``hand_radius`` is ignored.
+      blocked without a test. ``hand_radius`` is ignored. With ``within_cell`` (default) a cell is blocked only
+      when the hand touches at its centre and at the 12 poses :data:`CELL_SAMPLE_FRACTION` of a step away along
+      each axis; without it, when it touches at the centre.
     * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
       solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
       reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``
@@ -160,18 +176,33 @@ def embed_obstacles(
         # covers mesh obstacles, which coal treats as surfaces, swallowing the whole hand).
         mask &= ~obstacle_cells(grid, obstacles)[:, :, :, None, None, None]
         cand = _candidates(mask, grid, obstacles, reach)
+        offsets = cell_offsets(grid) if within_cell else np.zeros((1, 6))
         if hand_collides is None and hand_points is not None:
             n_rot = int(np.prod(grid.shape[3:]))
-            hit = posed_hand_hits(hand_points, _grid_positions(grid), _grid_rotations(grid), cand // n_rot,
-                                  cand % n_rot, obstacles)  # fmt: skip
-            _apply(mask, cand, hit, "hand")
+            positions = _grid_positions(grid)
+            rpy = _grid_rpy(grid)
+
+            def point_hits(idx: NDArray[np.int64], off: NDArray[np.float64]) -> NDArray[np.bool_]:
+                from reachgrasp.rotations import rpy_to_matrix
+
+                R = _grid_rotations(grid) if not off[3:].any() else np.asarray(rpy_to_matrix(rpy + off[3:]), dtype=np.float64)
+                return posed_hand_hits(hand_points, positions + off[:3], R, idx // n_rot, idx % n_rot, obstacles)
+
+            _apply(mask, cand, _hits_within_cell(cand, grid, offsets, point_hits), "hand")
             return mask
         from reachgrasp.rotations import pose6_to_matrix
 
-        for s in range(0, len(cand), chunk):
-            idx = cand[s : s + chunk]
-            hit = np.asarray(hand_collides(pose6_to_matrix(grid.poses(idx))), dtype=bool)
-            _apply(mask, idx, hit, "hand_collides")
+        collides = hand_collides
+        assert collides is not None
+
+        def callable_hits(idx: NDArray[np.int64], off: NDArray[np.float64]) -> NDArray[np.bool_]:
+            out = np.zeros(len(idx), dtype=bool)
+            for s in range(0, len(idx), chunk):
+                out[s : s + chunk] = np.asarray(collides(pose6_to_matrix(grid.poses(idx[s : s + chunk]) + off)), dtype=bool)
+            return out
+
+        hit = _hits_within_cell(cand, grid, offsets, callable_hits)
+        _apply(mask, cand, hit, "hand_collides")
         return mask
     if mode == "arm":
         if arm_collides is None:
@@ -182,6 +213,27 @@ def embed_obstacles(
             _apply(mask, idx, np.asarray(arm_collides(idx), dtype=bool), "arm_collides")
         return mask
     raise ValueError(f"mode must be 'paper', 'hand' or 'arm', got {mode!r}")
+
+
+def cell_offsets(grid: GridSpec, fraction: float = CELL_SAMPLE_FRACTION) -> NDArray[np.float64]:
+    """(13, 6) pose offsets (m, rad) of the within-cell samples: zero, then +- ``fraction`` x step on each axis."""
+    st = np.asarray(grid.steps, dtype=np.float64)
+    off = np.zeros((13, 6))
+    for a in range(6):
+        off[1 + 2 * a, a], off[2 + 2 * a, a] = fraction * st[a], -fraction * st[a]
+    return off
+
+
+def _hits_within_cell(cand: NDArray[np.int64], grid: GridSpec, offsets: NDArray[np.float64],
+                      hits: Callable[[NDArray[np.int64], NDArray[np.float64]], NDArray[np.bool_]]) -> NDArray[np.bool_]:  # fmt: skip
+    """(M,) True where ``hits(cells, offset)`` is True at every offset (tested only where all earlier ones hit)."""
+    hit = np.ones(len(cand), dtype=bool)
+    for off in offsets:
+        live = np.flatnonzero(hit)
+        if not len(live):
+            break
+        hit[live] = np.asarray(hits(cand[live], off), dtype=bool)
+    return hit
 
 
 def _candidates(mask: NDArray[np.bool_], grid: GridSpec, obstacles: Sequence[Any], reach: float) -> NDArray[np.int64]:
