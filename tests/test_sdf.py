@@ -529,8 +529,8 @@ def test_hand_embedding_keeps_a_cell_whose_hand_clears_the_obstacle_within_it(gr
     mask = np.ones(grid.shape, bool)
     wall = Box((0.05, 1.0, 1.0), pose6_to_matrix([0.36, 0, 0.2, 0, 0, 0]))  # faces at x = 0.335 and 0.385
     finger = [(coal.Box(0.14, 0.02, 0.02), pose6_to_matrix([0.07, 0, 0, 0, 0, 0]))]  # ee x in [0, 0.14]
-    within = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger)
-    centre = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger, within_cell=False)
+    within = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger, within_cell=True)
+    centre = embed_obstacles(mask, grid, [wall], mode="hand", hand_geometry=finger)
     i_x, iy, iz = int(round(0.2 / 0.1)), 2, 2
     assert not centre[i_x, iy, iz, 1, 2, 3]  # yaw 0 at x = 0.2: the tip reaches 0.34 > 0.335
     assert within[i_x, iy, iz, 1, 2, 3]  # at x = 0.175 it reaches 0.315: clear

@@ -21,8 +21,7 @@ __all__ = ["embed_obstacles", "obstacle_cells", "cell_offsets", "CELL_SAMPLE_FRA
 CELL_SAMPLE_FRACTION = 0.25
 """``mode="hand"`` with ``within_cell``: besides a cell's centre, the hand is tested at the 12 poses this fraction of
 a grid step away along each of the six axes (x, y, z, roll, pitch, yaw), and the cell is blocked only when all 13
-touch an obstacle. A cell is the grid's stand-in for the poses around its centre; a hand that clears the obstacle
-a quarter step away keeps the approach a planner would find there."""
+touch an obstacle (a cell stands for the poses around its centre)."""
 
 
 def _check_mask(mask: Any, grid: GridSpec) -> NDArray[np.bool_]:
@@ -119,7 +118,7 @@ def embed_obstacles(
     arm_collides: Callable[[NDArray[np.int64]], NDArray[np.bool_]] | None = None,
     reach: float | None = None,
     chunk: int = 65536,
-    within_cell: bool = True,
+    within_cell: bool = False,
 ) -> NDArray[np.bool_]:
     """Return a NEW reachability mask with cells blocked by obstacles set False (the input is not modified).
 
@@ -134,9 +133,9 @@ def embed_obstacles(
       pose by pose only for shapes the point model lacks), or ``hand_collides(T_base_ee (M,4,4)) -> (M,) bool``.
       Only cells whose position is within ``reach`` (m) of an obstacle are tested; ``reach`` defaults to the
       enclosing radius of the hand (required with a callable). Cells whose position is inside an obstacle are
-      blocked without a test. ``hand_radius`` is ignored. With ``within_cell`` (default) a cell is blocked only
-      when the hand touches at its centre and at the 12 poses :data:`CELL_SAMPLE_FRACTION` of a step away along
-      each axis; without it, when it touches at the centre.
+      blocked without a test. ``hand_radius`` is ignored. A cell is blocked when the hand touches at its centre;
+      with ``within_cell``, only when it also touches at the 12 poses :data:`CELL_SAMPLE_FRACTION` of a step away
+      along each axis (keeps more cells; not the scenes' default, see the README's obstacle section).
     * ``mode="arm"``: ``arm_collides(flat_cell_indices (M,) int64) -> (M,) bool`` re-checks the stored joint
       solution of each given reachable cell against the obstacles (supplied by the robot/IK side). Cells passed:
       reachable cells whose position is within ``reach`` (m) of an obstacle, or all reachable cells if ``reach``

@@ -45,7 +45,7 @@ __all__ = ["scene_sdf", "scene_field", "embed_scene_obstacles", "sdf_cache_key",
            "hand_geometry_ee", "hand_points_of", "SDF_KEY_VERSION", "choose_embedding", "EmbeddingChoice",
            "approach_poses", "infer_choice", "target_centre", "FALLBACK_CHAIN", "FALLBACK_MIN_SHARE"]  # fmt: skip
 
-SDF_KEY_VERSION = 3
+SDF_KEY_VERSION = 2
 """Bumped whenever the embedding or the field generation changes what a key's field holds."""
 
 FALLBACK_CHAIN: dict[str, tuple[str, ...]] = {"paper": ("hand", "none"), "hand": ("none",), "arm": ("none",)}
@@ -96,10 +96,7 @@ def _embedding_params(robot: "Robot", embedding: str) -> dict[str, Any]:
     if embedding == "hand":  # robot.hash covers the URDF, meshes and fixed joints, not the [hand] model or palm
         c = robot.config
         hand = json.dumps({"hand": c.raw.get("hand"), "palm_frame": c.palm_frame}, sort_keys=True, default=str)
-        from reachgrasp.reachability.embedding import CELL_SAMPLE_FRACTION
-
-        return {"robot_hash": robot.hash, "hand": hashlib.sha256(hand.encode()).hexdigest()[:16],
-                "within_cell": CELL_SAMPLE_FRACTION}
+        return {"robot_hash": robot.hash, "hand": hashlib.sha256(hand.encode()).hexdigest()[:16]}
     return {}
 
 
