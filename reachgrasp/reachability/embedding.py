@@ -187,7 +187,7 @@ def embed_obstacles(
                 R = _grid_rotations(grid) if not off[3:].any() else np.asarray(rpy_to_matrix(rpy + off[3:]), dtype=np.float64)
                 return posed_hand_hits(hand_points, positions + off[:3], R, idx // n_rot, idx % n_rot, obstacles)
 
-            _apply(mask, cand, _hits_within_cell(cand, grid, offsets, point_hits), "hand")
+            _apply(mask, cand, _hits_within_cell(cand, offsets, point_hits), "hand")
             return mask
         from reachgrasp.rotations import pose6_to_matrix
 
@@ -200,7 +200,7 @@ def embed_obstacles(
                 out[s : s + chunk] = np.asarray(collides(pose6_to_matrix(grid.poses(idx[s : s + chunk]) + off)), dtype=bool)
             return out
 
-        hit = _hits_within_cell(cand, grid, offsets, callable_hits)
+        hit = _hits_within_cell(cand, offsets, callable_hits)
         _apply(mask, cand, hit, "hand_collides")
         return mask
     if mode == "arm":
@@ -223,7 +223,7 @@ def cell_offsets(grid: GridSpec, fraction: float = CELL_SAMPLE_FRACTION) -> NDAr
     return off
 
 
-def _hits_within_cell(cand: NDArray[np.int64], grid: GridSpec, offsets: NDArray[np.float64],
+def _hits_within_cell(cand: NDArray[np.int64], offsets: NDArray[np.float64],
                       hits: Callable[[NDArray[np.int64], NDArray[np.float64]], NDArray[np.bool_]]) -> NDArray[np.bool_]:  # fmt: skip
     """(M,) True where ``hits(cells, offset)`` is True at every offset (tested only where all earlier ones hit)."""
     hit = np.ones(len(cand), dtype=bool)
