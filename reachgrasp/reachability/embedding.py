@@ -45,9 +45,7 @@ def _grid_rotations(grid: GridSpec) -> NDArray[np.float64]:
     """(nr*np*nyaw, 3, 3) ``R_base_ee`` of the grid's orientations in C order of the last three axes."""
     from reachgrasp.rotations import rpy_to_matrix
 
-    r, p, y = grid.axes()[3:]
-    R_, P_, Y_ = np.meshgrid(r, p, y, indexing="ij")
-    return np.asarray(rpy_to_matrix(np.stack([R_.ravel(), P_.ravel(), Y_.ravel()], axis=1)), dtype=np.float64)
+    return np.asarray(rpy_to_matrix(_grid_rpy(grid)), dtype=np.float64)
 
 
 def _grid_rpy(grid: GridSpec) -> NDArray[np.float64]:
@@ -178,13 +176,13 @@ def embed_obstacles(
         offsets = cell_offsets(grid) if within_cell else np.zeros((1, 6))
         if hand_collides is None and hand_points is not None:
             n_rot = int(np.prod(grid.shape[3:]))
-            positions = _grid_positions(grid)
-            rpy = _grid_rpy(grid)
+            from reachgrasp.rotations import rpy_to_matrix
+
+            positions, rpy = _grid_positions(grid), _grid_rpy(grid)
+            R0 = _grid_rotations(grid)
 
             def point_hits(idx: NDArray[np.int64], off: NDArray[np.float64]) -> NDArray[np.bool_]:
-                from reachgrasp.rotations import rpy_to_matrix
-
-                R = _grid_rotations(grid) if not off[3:].any() else np.asarray(rpy_to_matrix(rpy + off[3:]), dtype=np.float64)
+                R = R0 if not off[3:].any() else np.asarray(rpy_to_matrix(rpy + off[3:]), dtype=np.float64)
                 return posed_hand_hits(hand_points, positions + off[:3], R, idx // n_rot, idx % n_rot, obstacles)
 
             _apply(mask, cand, _hits_within_cell(cand, offsets, point_hits), "hand")
