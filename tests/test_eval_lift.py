@@ -174,14 +174,39 @@ def test_srdf_disabled_hand_pairs_do_not_collide():
         for jn, v in zip(hand.joint_names, hand.joint_values(np.array([np.pi, 1.0, 1.0, 1.0]))[0]):
             d.qpos[m.joint(jn).qposadr[0]] = v
         mujoco.mj_forward(m, d)
-        names = {(m.geom(c.geom1).name, m.geom(c.geom2).name) for c in d.contact[: d.ncon]}
+        names = {(m.geom(c.geom1).name.split("__")[0], m.geom(c.geom2).name.split("__")[0])
+                 for c in d.contact[: d.ncon]}  # fmt: skip
         return info["hand_pairs_excluded"], {p for p in names if p[0].startswith("g_") and p[1].startswith("g_")}
 
-    n_off, hulls = hand_pairs(LiftSettings(srdf_excludes=False))
+    n_off, hulls = hand_pairs(LiftSettings(srdf_excludes=False, hand_convex_pieces=False))
     n_on, none = hand_pairs(LiftSettings())
     assert n_off == 0 and n_on > 10
     assert ("g_bh_base_link", "g_bh_finger_12_link") in hulls  # the hull overlap the SRDF rules out
     assert not none
+
+
+def test_a_hand_link_that_is_not_convex_collides_as_its_pieces_not_its_hull():
+    """The Barrett's fingertip is curved: its hull fills the concave face it grasps with. The Fetch's links are
+    convex and stay one hull each."""
+    import mujoco
+
+    def link_geoms(robot_name, link, **kw):
+        robot = load_robot(robot_name)
+        To = T(-0.6, 0.0, -0.405) if robot_name == "staubli_barrett" else T(0.75, 0.0, TABLE_TOP + 0.025)
+        sc = Scene(robot, GraspObject(trimesh.creation.box((0.04, 0.04, 0.04))), To, [])
+        m = mujoco.MjModel.from_xml_string(build_lift_model(sc, 0.1, LiftSettings(**kw))[0])
+        ids = [g for g in range(m.ngeom) if m.geom(g).name.split("__")[0] == f"g_{link}"]
+        hull_volume = sc.hand.link_meshes()[link].convex_hull.volume
+        def volume(g):
+            k = m.geom_dataid[g]
+            return trimesh.convex.convex_hull(m.mesh_vert[m.mesh_vertadr[k]:m.mesh_vertadr[k] + m.mesh_vertnum[k]]).volume
+
+        return len(ids), sum(volume(g) for g in ids) / hull_volume
+
+    n, vol = link_geoms("staubli_barrett", "bh_finger_13_link")
+    assert n > 1 and vol < 0.95  # the pieces leave the concave face open (the link is 0.80 of its hull)
+    assert link_geoms("staubli_barrett", "bh_finger_13_link", hand_convex_pieces=False) == (1, pytest.approx(1.0, rel=1e-3))
+    assert link_geoms("fetch", "l_gripper_finger_link") == (1, pytest.approx(1.0, rel=1e-3))
 
 
 def _barrett_top_down(w: float, h: float, gap: float):

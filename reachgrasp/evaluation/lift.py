@@ -1,9 +1,11 @@
 """Lift test in MuJoCo: close the hand on the object, lift 10 cm, hold, and check the object came along.
 
 The hand is **free-floating** (no arm is simulated): its palm is a free body welded to a mocap body that follows a
-scripted trajectory; gravity is compensated on the hand bodies (``gravcomp``). Its links are convex hulls of the
-URDF collision meshes of the hand links (``Hand.link_meshes``), on the hand's URDF joint tree expressed in the palm
-frame. Each hand DOF is one force-limited position actuator on its driving joint; coupled joints (Fetch: the
+scripted trajectory; gravity is compensated on the hand bodies (``gravcomp``). Its links are the URDF collision
+meshes of the hand links (``Hand.link_meshes``): a convex link as its hull, a link that is not convex (the Barrett's
+curved fingertips, whose hull would fill their concave grasping face) as its V-HACD pieces
+(``LiftSettings.hand_convex_pieces``; MuJoCo collides every mesh geom as its convex hull), on the hand's URDF joint
+tree expressed in the palm frame. Each hand DOF is one force-limited position actuator on its driving joint; coupled joints (Fetch: the
 second finger; Barrett: the second finger's spread, each finger's distal joint at 0.344 x proximal) follow through
 joint equality constraints. Breakaway DOFs (Barrett fingers, ``LiftSettings.breakaway_fingers``) model the hand's
 clutch: once the proximal link is blocked by a contact of its own (its joint 0.05 rad behind the motor's target while
@@ -106,6 +108,10 @@ class LiftSettings:
     # Off by default: the rigid simulation keeps no squeeze in a finger so stopped (no compliance stores it), and
     # lifts the real hand holds are lost (README, the lift section); the drives then push on through the lift
     lock_stalled_fingers: bool = False
+    # MuJoCo collides a mesh geom as its convex hull: a hand link that is not convex (the Barrett's curved distal
+    # links, whose hull fills the concave grasping face) collides as its V-HACD pieces, as the object does; False:
+    # every hand link as one hull
+    hand_convex_pieces: bool = True
 
 
 @dataclass
@@ -171,6 +177,19 @@ def _hull_vertices(mesh: Any) -> F64:
     except Exception:  # qhull failures on degenerate pieces: MuJoCo hulls the raw vertices itself
         pass
     return V
+
+
+def _link_pieces(mesh: Any, pieces: bool) -> list[F64]:
+    """Vertices (n, 3) of the convex pieces a hand link collides as (link frame): its hull when the link is
+    convex or ``pieces`` is off, else its V-HACD pieces (cached on disk, :func:`cached_decomposition_pieces`)."""
+    if pieces and not mesh.is_convex:
+        from reachgrasp.grasping.objects import cached_decomposition_pieces
+
+        out = [v for v, _ in cached_decomposition_pieces(mesh)
+               if len(v) >= 4 and np.linalg.matrix_rank(v - v.mean(0), tol=1e-6) == 3]  # fmt: skip
+        if out:
+            return out
+    return [_hull_vertices(mesh)]
 
 
 def _mesh_asset(name: str, V: F64) -> str:
@@ -245,12 +264,13 @@ def _hand_xml(hand: Any, s: LiftSettings, fr: str) -> tuple[list[str], str, list
     for li, link in enumerate(kin.link_names):
         if link not in meshes:
             continue
-        mname = f"hand_{link}"
-        assets.append(_mesh_asset(mname, _hull_vertices(meshes[link])))
         j = int(kin.link_joint[li])
-        geoms_of.setdefault(j, []).append(
-            f'<geom name="g_{link}" type="mesh" mesh="{mname}" {_pose_attr(kin.T_joint_link[li])} {fr} '
-            f'density="5000" rgba="0.3 0.3 0.35 1"/>')  # ~0.1 kg fingers; lighter ones chatter at 2 ms
+        for q, V in enumerate(_link_pieces(meshes[link], s.hand_convex_pieces)):
+            mname, gname = f"hand_{link}" + (f"__{q}" if q else ""), f"g_{link}" + (f"__{q}" if q else "")
+            assets.append(_mesh_asset(mname, V))
+            geoms_of.setdefault(j, []).append(
+                f'<geom name="{gname}" type="mesh" mesh="{mname}" {_pose_attr(kin.T_joint_link[li])} {fr} '
+                f'density="5000" rgba="0.3 0.3 0.35 1"/>')  # ~0.1 kg fingers; lighter ones chatter at 2 ms
     children: dict[int, list[int]] = {}
     for j in range(len(kin.joint_names)):
         children.setdefault(int(kin.parent[j]), []).append(j)
@@ -462,11 +482,12 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         for c in d.contact[: d.ncon]:
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             if b1 == obj_id and b2 in hand_bodies:
-                links.add(m.geom(c.geom2).name)
+                links.add(m.geom(c.geom2).name.split("__")[0])  # a link's pieces count as the link
             elif b2 == obj_id and b1 in hand_bodies:
-                links.add(m.geom(c.geom1).name)
+                links.add(m.geom(c.geom1).name.split("__")[0])
             elif obj_id not in (b1, b2) and {b1, b2} & hand_bodies:
-                names = (m.geom(c.geom1).name or f"geom{c.geom1}", m.geom(c.geom2).name or f"geom{c.geom2}")
+                names = ((m.geom(c.geom1).name or f"geom{c.geom1}").split("__")[0],
+                         (m.geom(c.geom2).name or f"geom{c.geom2}").split("__")[0])
                 others.add("/".join(sorted(names)))
         return links, others
 
