@@ -176,3 +176,24 @@ def test_convex_pieces_touching_at_a_corner_stay_apart():
     req, res = coal.CollisionRequest(), coal.CollisionResult()
     tf = coal.Transform3s(np.eye(3), np.array([0.08, 0.04, 0.0]))
     assert not any(coal.collide(p, coal.Transform3s(), probe, tf, req, res) for p in pieces)
+
+
+def test_a_large_object_gets_a_coarser_distance_grid_that_stays_exact_on_its_faces(monkeypatch) -> None:
+    """A 50 cm box at the default 2.5 mm would need 10M grid nodes; its grid is coarsened to fit the cap, and its
+    distances stay within a tenth of a cell of the box's (far nodes look among fewer surface samples). A
+    shipped-size object keeps the requested spacing."""
+    from reachgrasp.grasping import objects
+
+    assert GraspObject(trimesh.creation.box((0.21, 0.16, 0.07))).sdf_spacing == 0.0025
+    monkeypatch.setattr(objects, "MAX_FIELD_NODES", 200_000)  # the same rule, a test-sized grid
+    monkeypatch.setattr(objects, "FAR_SAMPLES", 2_000)
+    ext = np.array([0.5, 0.5, 0.3])
+    big = GraspObject(trimesh.creation.box(ext), sdf_margin=0.03)
+    f = big.distance_field
+    assert big.sdf_spacing > 0.0025 and f.spacing == big.sdf_spacing
+    assert np.prod(f.values.shape) <= 200_000 < np.prod(np.ceil((ext + 0.06) / 0.0025) + 1)
+    axes = [f.origin[i] + f.spacing * np.arange(f.values.shape[i]) for i in range(3)]
+    q = np.abs(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)) - ext / 2
+    exact = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+    assert np.abs(f.values - exact).max() < 0.1 * f.spacing
+    assert np.array_equal(np.sign(f.values), np.sign(exact))

@@ -32,6 +32,7 @@ from reachgrasp.errors import ReachgraspError
 from reachgrasp.grasping.triangle_grid import TriangleGrid, build_triangle_grid, closest_on_triangle, closest_points_on_mesh
 
 __all__ = ["GraspObject", "DistanceField", "closest_points_kernel", "MAX_EXTENT", "MIN_EXTENT", "MAX_FACES",
+           "MAX_FIELD_NODES", "field_spacing",
            "MESH_FORMATS", "MeshError", "MeshNotFoundError", "load_mesh", "mesh_id", "mesh_digest",
            "encode_distance_field", "decode_distance_field"]
 
@@ -46,6 +47,11 @@ AUTO_DECOMPOSE_HULLS = 16
 MIN_EXTENT = 0.005  # m; a target thinner than this on some axis (e.g. one flat triangle) is not graspable
 MAX_FACES = 500_000  # default face limit of a target mesh (the distance field build is O(faces))
 MESH_FORMATS = ("stl", "obj", "ply", "glb")
+FAR_SAMPLES = 20_000
+"""Most surface samples the distance grid's far nodes (beyond its band) look among for their nearest faces."""
+MAX_FIELD_NODES = 2_000_000
+"""Most nodes of an object's distance grid: a bigger object's grid is coarsened until it fits (the 2.5 mm default
+holds every shipped object, at most 1.42M nodes; a 50 cm box would need 10.3M, minutes and GBs to build)."""
 EXACT_FALLBACK_LIMIT = 1e3  # m; farther points are answered from the distance grid (see closest_points)
 
 
@@ -225,7 +231,9 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
         d[near], cp[near], f[near] = dn, cpn, fn
     # far from it: the faces of the k nearest samples of a coarse (~4 band/12 spaced) subset
     if len(far):
-        coarse_step = band / 3.0
+        # a large object's subset is capped (deep nodes of a big grid make the k-NN query slow): unchanged up to
+        # FAR_SAMPLES * (band / 3)^2 of surface (0.32 m^2; every shipped object is below 0.12 m^2)
+        coarse_step = max(band / 3.0, math.sqrt(float(mesh.area) / FAR_SAMPLES))
         pick = np.unique(np.floor(S / coarse_step).astype(np.int64), axis=0, return_index=True)[1]
         ctree = cKDTree(S[pick])
         _, nnc = ctree.query(G[far], k=min(k, len(pick)), workers=1)
@@ -253,7 +261,7 @@ def build_distance_field(mesh: Any, spacing: float = 0.0025, margin: float = 0.0
                          offsets=v.reshape(tuple(n) + (3,)).astype(np.float32))
 
 
-_SDF_VERSION = "5"
+_SDF_VERSION = "6"  # 6: far nodes of a large object look among at most FAR_SAMPLES samples
 
 
 def _mesh_cache_file(root: Any, sub: str, mesh: Any, params: str) -> Path:
@@ -301,6 +309,24 @@ _DF_MAGIC = b"RGDF"
 DF_FORMAT_VERSION = 1
 _DF_ARRAYS = ("values", "normals", "offsets")
 _DF_MAX_HEADER = 65536  # bytes
+
+
+def field_spacing(mesh: Any, spacing: float, margin: float, max_nodes: int | None = None) -> float:
+    """The grid spacing (m) :func:`build_distance_field` gets for ``mesh``: ``spacing``, or the smallest larger one
+    (to 1 %) whose grid over the mesh's bounds plus ``margin`` has at most ``max_nodes`` (default
+    :data:`MAX_FIELD_NODES`) nodes."""
+    max_nodes = MAX_FIELD_NODES if max_nodes is None else int(max_nodes)
+    ext = np.asarray(mesh.bounds[1] - mesh.bounds[0], dtype=np.float64) + 2.0 * margin
+
+    def nodes(h: float) -> float:
+        return float(np.prod(np.ceil(ext / h) + 1))
+
+    h = float(spacing)
+    if nodes(h) > max_nodes:
+        h = max(h, float(np.cbrt(np.prod(ext) / max_nodes)))
+        while nodes(h) > max_nodes:
+            h *= 1.01
+    return h
 
 
 def _grid_layout(mesh: Any, spacing: float, margin: float) -> tuple[F64, tuple[int, int, int]]:
@@ -542,7 +568,7 @@ class GraspObject:
     name: str = "object"
     T_base_object: F64 = field(default_factory=lambda: np.eye(4))
     collision_mesh: Any = None
-    sdf_spacing: float = 0.0025
+    sdf_spacing: float = 0.0025  # m; coarsened where the grid would exceed MAX_FIELD_NODES (field_spacing)
     sdf_margin: float = 0.06
     max_faces: int = field(default=MAX_FACES, repr=False)
     """Meshes (target and collision) with more faces are refused."""
@@ -551,6 +577,7 @@ class GraspObject:
         _check_mesh(self.mesh, self.name, self.max_faces)
         if self.collision_mesh is not None:
             _check_mesh(self.collision_mesh, f"{self.name} (collision)", self.max_faces, "collision_mesh")
+        self.sdf_spacing = field_spacing(self.mesh, self.sdf_spacing, self.sdf_margin)  # a big object: coarser
         T = np.asarray(self.T_base_object, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ReachgraspError("pose", f"{self.name}: T_base_object must be a finite 4x4 transform")
