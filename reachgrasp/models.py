@@ -352,12 +352,12 @@ class PlanRequest(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={"examples": [{"planner": "sa-ours", "steps": 10000, "n_grasps": 20, "seed": 0}]},
+        json_schema_extra={"examples": [{"planner": "reachgrasp", "steps": 10000, "n_grasps": 20, "seed": 0}]},
     )
 
     planner: Literal["reachgrasp", "sa-ours", "sa-cp"] = Field(
-        default="sa-ours",
-        description="reachgrasp (SA-Ours + every returned grasp closed and its arm verified by collision-free IK), "
+        default="reachgrasp",
+        description="reachgrasp (the default: SA-Ours + every returned grasp closed and its arm verified by collision-free IK), "
         "sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt! contacts + potential)",
     )
     steps: int = Field(default=10000, ge=1, le=1_000_000, description="simulated-annealing iterations")

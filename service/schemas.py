@@ -131,7 +131,7 @@ class PlanCreate(BaseModel):
     """A plan: a stored scene (``scene_id``) or an inline ``scene`` (stored too), plus the planner settings."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"scene_id": _HASH, "request": {"planner": "sa-ours", "steps": 10000, "n_grasps": 20, "seed": 0, "timeout_s": 60}}]})
+        {"scene_id": _HASH, "request": {"planner": "reachgrasp", "steps": 10000, "n_grasps": 20, "seed": 0, "timeout_s": 60}}]})
     scene_id: str | None = Field(None, description="from POST /v1/scenes")
     scene: SceneSpec | None = Field(None, description="an inline scene instead of scene_id")
     request: PlanRequest = Field(default_factory=PlanRequest)
@@ -175,7 +175,7 @@ class JobTimings(BaseModel):
 
 class Job(BaseModel):
     model_config = _ex({"id": _JOB, "kind": "plan", "status": "succeeded", "scene_id": _HASH,
-                        "request": {"planner": "sa-ours", "steps": 10000, "n_grasps": 20, "seed": 0},
+                        "request": {"planner": "reachgrasp", "steps": 10000, "n_grasps": 20, "seed": 0},
                         "created_at": 1765800000.0, "started_at": 1765800000.1, "finished_at": 1765800003.2,
                         "progress": {"phase": "done", "fraction": 1.0}, "timings": JobTimings.model_config["json_schema_extra"]["examples"][0],  # type: ignore[index]
                         "attempts": 1, "error": None, "result": None})

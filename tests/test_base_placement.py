@@ -63,7 +63,7 @@ def grasps():
     """Ten grasps planned in front of the Fetch (their palm poses in the object frame carry over to any base)."""
     scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]},
                              "obstacles": [{"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0, 0, 1]}]})  # fmt: skip
-    res = plan(scene, PlanRequest(steps=500, n_grasps=10, seed=1))
+    res = plan(scene, PlanRequest(planner="sa-ours", steps=500, n_grasps=10, seed=1))
     GRASPS[:] = res.grasps
     return [{"pose_in_object": g.pose_in_object.model_dump()} for g in res.grasps]
 
@@ -126,7 +126,7 @@ def _planned_grasps(seed: int) -> list[dict]:
     """Ten grasps planned in front of the Fetch at ``seed`` (as the ``grasps`` fixture, which is seed 1)."""
     scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]},
                              "obstacles": [{"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0, 0, 1]}]})  # fmt: skip
-    return [{"pose_in_object": g.pose_in_object.model_dump()} for g in plan(scene, PlanRequest(steps=500, n_grasps=10, seed=seed)).grasps]
+    return [{"pose_in_object": g.pose_in_object.model_dump()} for g in plan(scene, PlanRequest(planner="sa-ours", steps=500, n_grasps=10, seed=seed)).grasps]
 
 
 def test_ranking_agrees_with_ik_ground_truth_over_random_bases(ctx, grasps):

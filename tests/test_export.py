@@ -27,7 +27,7 @@ TABLE = {"type": "box", "size": [0.8, 1.6, 0.04], "pose": [0.82, 0.0, 0.70, 0, 0
 @pytest.fixture(scope="module")
 def planned():
     scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]}, "obstacles": [TABLE]})
-    res = plan(scene, PlanRequest(steps=400, n_grasps=3, seed=0))
+    res = plan(scene, PlanRequest(planner="sa-ours", steps=400, n_grasps=3, seed=0))  # reachable and unreachable ones
     return scene, res
 
 
@@ -88,7 +88,7 @@ def test_given_arm_solutions_are_used_and_checked(planned):
 def test_plan_cli_writes_the_glb(tmp_path):
     out = tmp_path / "scene.glb"
     r = CliRunner().invoke(app, ["plan", "--robot", "fetch", "--mesh", str(MUSTARD), "--object-pose", "0.75 0 0.8 0 0 0 1",
-                                 "--steps", "300", "--n-grasps", "2", "--no-progress", "--glb", str(out)])  # fmt: skip
+                                 "--planner", "sa-ours", "--steps", "300", "--n-grasps", "2", "--no-progress", "--glb", str(out)])  # fmt: skip
     assert r.exit_code == 0, r.output
     names = {n.get("name") for n in _gltf_json(out.read_bytes())["nodes"]}
     assert {"grasp_00", "grasp_01", "object"} <= names

@@ -121,7 +121,7 @@ def test_plan_with_paper_embedding_equals_the_evaluation_planner():
     spec = entry.spec.model_copy(update={"embedding": "paper"})
     scene = rg.Scene.from_spec(spec, base_dir=entry.base_dir)
     assert scene.sdf is not scene.base_sdf and int(scene.sdf.mask.sum()) == int(sdf_e.mask.sum())
-    res = rg.plan(scene, steps=500, n_grasps=5, seed=7)
+    res = rg.plan(scene, "sa-ours", steps=500, n_grasps=5, seed=7)
     assert [g.model_dump() for g in res.grasps] == [g.model_dump() for g in ev.grasps]
     assert res.embedding == scene.embedding and res.sdf_cache_key == scene.sdf_cache_key
 
@@ -157,7 +157,13 @@ def test_result_is_self_describing():
     assert d["units"]["quaternion"] == "xyzw" and d["version"] == rg.__version__
     assert d["object_pose"]["position"] == POSE[:3] and d["request"]["steps"] == 300
     assert d["n_requested"] == 2 and d["n_returned"] == len(d["grasps"])
+    assert d["request"]["planner"] == "reachgrasp"  # the default: every grasp's arm verified by IK
     for g in d["grasps"]:
+        assert g["reachability_test"] == "ik" and g["force_closure"] and g["epsilon"] > 0 and g["arm_joint_values"]
+    for k in ("annealing", "closing", "total"):  # the split is measured for the verified planner too
+        assert 0.0 <= d["timings"][k] <= d["timings"]["total"] + 1e-9, k
+    sd = json.loads(rg.plan(scene, "sa-ours", steps=300, n_grasps=2, seed=0).model_dump_json())
+    for g in sd["grasps"]:
         assert g["reachability_test"] == "sdf" and (g["epsilon"] is None) == (not g["force_closure"])
 
 

@@ -215,7 +215,8 @@ def test_barrett_on_tx60l_worked_example(tmp_path):
     r = _cli("plan", "--robot", d, "--mesh", mesh, "--object-pose", "0.6 0 0.2 0 0 0 1", "--sdf", sdf, "--steps", "200",
              "--n-grasps", "2", "--no-progress", "--json")
     assert r.exit_code == 0, r.output
-    assert len(json.loads(r.stdout)["grasps"]) == 2
+    grasps = json.loads(r.stdout)["grasps"]  # the default planner: each one's arm verified by IK on the new robot
+    assert 1 <= len(grasps) <= 2 and all(g["reachability_test"] == "ik" and g["arm_joint_values"] for g in grasps)
 
 
 # -- broken packages ------------------------------------------------------------------------------------------------

@@ -373,7 +373,7 @@ def test_cli_plan_and_rank_end_to_end(tmp_path):
     r = CliRunner().invoke(app, ["plan", *args, "--steps", "300", "--n-grasps", "5", "--json", "--no-progress"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["planner"] == "sa-ours" and len(out["grasps"]) > 0
+    assert out["planner"] == "reachgrasp" and len(out["grasps"]) > 0  # the default
     gfile = tmp_path / "grasps.json"
     gfile.write_text(json.dumps(out))
     r2 = CliRunner().invoke(app, ["rank", *args, "--grasps", str(gfile), "--json"])

@@ -137,7 +137,7 @@ def plan_command(
     obstacles: Optional[Path] = typer.Option(None, "--obstacles", help="Obstacles file (.json / .toml with an 'obstacles' list), base frame."),
     embedding: str = typer.Option("paper", "--embedding", help="How --obstacles enter the reachability SDF: paper (the paper's: grown by the hand radius; the default, best on the tuning scenes), hand, arm or none; one that leaves too few approaches to the object falls back to a milder one (paper -> hand -> none) and the result says so."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz (default: the robot's shipped reachability space)."),
-    planner: str = typer.Option("sa-ours", "--planner", help="reachgrasp (sa-ours + every grasp closed and its arm verified by collision-free IK), sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt contacts + potential)."),
+    planner: str = typer.Option("reachgrasp", "--planner", help="reachgrasp (the default: sa-ours + every grasp closed and its arm verified by collision-free IK), sa-ours (the paper's reachability-aware energy) or sa-cp (GraspIt contacts + potential)."),
     steps: int = typer.Option(10000, "--steps", help="Annealing iterations (the paper: 10000 or 40000)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same inputs + seed = same grasps)."),
     n_grasps: int = typer.Option(20, "--n-grasps", help="Grasps returned (GraspIt: 20)."),

@@ -164,6 +164,7 @@ class _VerifiedStats:
     synchronized: int = 0
     lifted_lost: int = 0
     antipodal: int = 0
+    annealing_s: float = 0.0  # wall time in the annealing chains (the rest is closing, scoring and IK)
 
 
 def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
@@ -303,7 +304,9 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
         if r >= rounds and budget is not None and time.perf_counter() - t_start >= budget:
             st.budget_stop = True
             break
+        ta = time.perf_counter()
         res, _ = run_chain(scene, energy, int(request.steps), seeds[r], request.n_candidates, params, progress=progress)
+        st.annealing_s += time.perf_counter() - ta
         stats.append(res.stats.to_dict())
         st.rounds += 1
         c = score_candidates(scene, res.states, energy, request, True)
@@ -394,7 +397,8 @@ def plan(
             on_progress("annealing", 0.0)
         if req.planner == "reachgrasp":
             grasps, vst, stats = _close_and_verify(scene, energy, req, params, progress, on_progress, should_stop)
-            t1 = t2 = time.perf_counter()
+            t2 = time.perf_counter()
+            t1 = t0 + vst.annealing_s  # the rounds interleave: annealing is their chains' time, closing the rest
             dropped = vst.dropped
             n_fc = sum(g.force_closure for g in grasps)
             why = None
@@ -459,10 +463,9 @@ def plan(
 
 def _timings(scene: "Scene", t0: float, t1: float, t2: float, verified: bool) -> dict[str, float]:
     d = {"sdf": float(getattr(scene, "embed_seconds", 0.0)), "total": t2 - t0}
+    d["annealing"], d["closing"] = t1 - t0, t2 - t1  # verified: closing includes scoring and the arm's IK
     if verified:
         d["annealing_and_verification"] = t2 - t0
-    else:
-        d["annealing"], d["closing"] = t1 - t0, t2 - t1
     return d
 
 
