@@ -120,10 +120,13 @@ def _finish(c: httpx.Client, job_id: str) -> dict:
     return c.get(f"/v1/jobs/{job_id}").json()
 
 
+PLANNER = ["sa-ours"]  # the plans' planner (--planner)
+
+
 def _timed_plan(c: httpx.Client, scene: dict, steps: int, seed: int) -> tuple[float, dict]:
     t = time.perf_counter()
     sid = c.post("/v1/scenes", json=scene).json()["scene_id"]
-    job = c.post("/v1/plans", json={"scene_id": sid, "request": {"steps": steps, "n_grasps": 20, "seed": seed}}).json()
+    job = c.post("/v1/plans", json={"scene_id": sid, "request": {"planner": PLANNER[0], "steps": steps, "n_grasps": 20, "seed": seed}}).json()
     rec = _finish(c, job["id"])
     e2e = time.perf_counter() - t
     if rec["status"] != "succeeded":
@@ -158,7 +161,7 @@ def throughput(svc: Service, steps: int, jobs: int) -> float:
     with httpx.Client(base_url=svc.url, timeout=120) as c:
         mesh_id = c.post("/v1/meshes", files={"file": (MESH.name, MESH.read_bytes())}).json()["mesh_id"]
         sid = c.post("/v1/scenes", json=_scene(mesh_id, 0.3)).json()["scene_id"]
-        body = {"scene_id": sid, "request": {"steps": steps, "n_grasps": 20, "seed": 0}}
+        body = {"scene_id": sid, "request": {"planner": PLANNER[0], "steps": steps, "n_grasps": 20, "seed": 0}}
         for _ in range(2):  # every runner prepares the mesh and loads the field once
             ids = [c.post("/v1/plans", json=body).json()["id"] for _ in range(2)]
             [_finish(c, i) for i in ids]
@@ -197,8 +200,12 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=4, help="plans submitted at once for the throughput")
     ap.add_argument("--redis-workers", default="1,2,4",
                     help="worker process counts of the Redis backend (comma-separated; empty: skip it)")
+    ap.add_argument("--planner", default="sa-ours", choices=["reachgrasp", "sa-ours", "sa-cp"],
+                    help="the plans' planner (default sa-ours, as the README's figures were measured; the service's "
+                         "own default is reachgrasp)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    PLANNER[0] = a.planner
     res: dict = {"steps": a.steps, "n": a.n, "jobs": a.jobs}
     redis_counts = [int(x) for x in a.redis_workers.split(",") if x.strip()]
     with tempfile.TemporaryDirectory() as d:
