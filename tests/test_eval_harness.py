@@ -325,7 +325,7 @@ def test_cli_bad_input(tmp_path):
 
 
 def test_cli_quick_writes_everything(tmp_path):
-    """The real pipeline (planner, IK ground truth, RRT-Connect, MuJoCo lift) on 2 scenes x 3 planners x 2 steps."""
+    """The real pipeline (planner, IK ground truth, RRT-Connect, MuJoCo lift) on 2 scenes x 4 planners x 2 steps."""
     pytest.importorskip("mujoco", reason="MuJoCo (the 'eval' extra) runs the lift test")
     pytest.importorskip("ompl", reason="OMPL (the 'eval' extra) plans the arm motions")
     out = tmp_path / "quick"
@@ -333,8 +333,8 @@ def test_cli_quick_writes_everything(tmp_path):
                             "--quick", "--json", "--no-progress"])  # fmt: skip
     assert r.exit_code == 0, r.output + (r.stderr or "")
     s = json.loads(r.stdout)
-    assert s["runs"] == 12 and s["errors"] == 0, s["error_examples"]
-    assert s["planners"] == ["sa-cp", "sa-ours", "sa-ours-embedded"] and s["report_steps"] == 1000
+    assert s["runs"] == 16 and s["errors"] == 0, s["error_examples"]
+    assert s["planners"] == ["sa-cp", "sa-ours", "sa-ours-embedded", "reachgrasp"] and s["report_steps"] == 1000
     for name in ("runs.jsonl", "runs.csv", "summary.json", "summary.md", "reachable_vs_steps.png", "plan_attempts.png",
                  "lift_success.png", "planning_time.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name

@@ -96,7 +96,7 @@ def eval_command(
     robot: str = typer.Option(..., "--robot", help="Robot name (robots/<name>) or config path, e.g. fetch."),
     scenes: Path = typer.Option(..., "--scenes", help="Scene file (.toml / .json): a list of scenes, e.g. scenes/fetch.toml."),
     out: Path = typer.Option(..., "--out", help="Output directory (runs.jsonl, runs.csv, summary.json/.md, PNGs)."),
-    planners: Optional[str] = typer.Option(None, "--planners", help="Comma-separated: sa-cp, sa-ours, sa-ours-embedded, sa-ours-hand, sa-ours-arm (default: the first three)."),
+    planners: Optional[str] = typer.Option(None, "--planners", help="Comma-separated: sa-cp, sa-ours, sa-ours-embedded, sa-ours-hand, sa-ours-arm, reachgrasp, reachgrasp-embedded (default: sa-cp, sa-ours, sa-ours-embedded, reachgrasp)."),
     steps: Optional[str] = typer.Option(None, "--steps", help="Comma-separated annealing step counts (default 1000,2000,5000,10000,20000,40000; --quick 500,1000)."),
     seeds: Optional[str] = typer.Option(None, "--seeds", help="Comma-separated seeds (default 0,1,2; --quick 0)."),
     sdf: Optional[Path] = typer.Option(None, "--sdf", help="Reachability SDF .npz for every scene instead of each scene's own 'sdf' (e.g. one built on the dense grid); use its own --out."),

@@ -67,7 +67,7 @@ __all__ = [
 ]
 
 PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "sa-ours-hand", "sa-ours-arm", "reachgrasp", "reachgrasp-embedded")
-DEFAULT_PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded")
+DEFAULT_PLANNERS = ("sa-cp", "sa-ours", "sa-ours-embedded", "reachgrasp")  # the baselines beside the new one
 EMBED_MODES = {"sa-ours-embedded": "paper", "sa-ours-hand": "hand", "sa-ours-arm": "arm", "reachgrasp-embedded": "paper"}
 """Planner name -> :func:`reachgrasp.reachability.sdf.embed_obstacles` mode."""
 RUNS_FILE = "runs.jsonl"
