@@ -44,7 +44,7 @@ def _chromium() -> str | None:
 @pytest.fixture(scope="module")
 def served():
     scene = Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": [0.75, 0.0, 0.8, 0, 0, 0, 1]}, "obstacles": [TABLE]})
-    res = plan(scene, PlanRequest(steps=400, n_grasps=4, seed=0))
+    res = plan(scene, PlanRequest(planner="sa-ours", steps=400, n_grasps=4, seed=0))  # four grasps to click through
     glb = scene_glb(scene, res)
     slice_png, ext = reachability_slice_png(scene.base_sdf, 0.8, resolution=0.04)
     place = plan_base_placement({"object_pose": res.object_pose.model_dump(), "grasps": [g.model_dump() for g in res.grasps], "obstacles": [TABLE]})
