@@ -5,7 +5,7 @@ Run:  python bench/object_field.py [--sizes 0.2,0.5,1.0,2.0] [--baseline 0.5] [-
 Each object is a cube of the given edge (m), prepared as the planner prepares any target (``GraspObject``'s
 spacing, coarsened where the grid would exceed ``MAX_FIELD_NODES``) and built without the on-disk cache.
 ``--baseline EDGES`` also builds those cubes as before the caps (the 2.5 mm default spacing whatever the size, far
-nodes among every coarse sample) and prints the ratio; it takes minutes from 0.5 m on (and ~6 GB at 1 m). Every
+nodes among every coarse sample) and prints the ratio; it takes minutes from 0.5 m on (and GBs from 1 m on). Every
 number printed is measured in this run; with ``--json`` the LAST line is one JSON object (keys carry units).
 """
 
