@@ -149,6 +149,18 @@ def test_plan_from_several_threads_on_one_scene_is_safe_and_deterministic():
         assert [g.model_dump() for g in r.grasps] == [g.model_dump() for g in want.grasps]
 
 
+def test_an_object_wider_than_the_hand_says_so_when_nothing_holds(tmp_path):
+    import trimesh
+
+    trimesh.creation.box((0.12, 0.12, 0.12)).export(tmp_path / "cube.obj")  # the Fetch opens to 9.9 cm
+    spec = {"robot": "fetch", "object": {"mesh": str(tmp_path / "cube.obj"), "pose": [0.7, 0.0, 0.781, 0, 0, 0, 1]},
+            "obstacles": [TABLE]}
+    quick = dict(steps=200, n_grasps=2, seed=0, extra_rounds=0, rescue_rounds=0, antipodal_rescue=False)
+    res = rg.plan(rg.Scene.from_spec(spec), **quick)
+    assert res.n_returned == 0 and "narrowest width (12.0 cm" in res.shortfall_reason
+    assert "narrowest width" not in (rg.plan(rg.Scene.from_spec(_spec(obstacles=[TABLE])), **quick).shortfall_reason or "")
+
+
 def test_result_is_self_describing():
     scene = rg.Scene.from_spec(_spec())
     res = rg.plan(scene, steps=300, n_grasps=2, seed=0)

@@ -419,6 +419,9 @@ def plan(
                        f"with force closure{f' and {len(grasps) - n_fc} without' if len(grasps) > n_fc else ''}"
                        + (f"; rescue rounds stopped at the {req.rescue_budget_s:g} s budget" if vst.budget_stop else "")
                        + (f"; {why}" if why else ""))  # fmt: skip
+                hint = _too_wide(scene) if n_fc == 0 else None
+                if hint:
+                    why += f"; {hint}"
         else:
             # The chain's seed is the first child of SeedSequence(seed): the stream earlier versions used, so a
             # seed gives the same grasps as before.
@@ -459,6 +462,23 @@ def plan(
         dropped_in_collision=dropped,
         stats=stats,
     )
+
+
+def _too_wide(scene: "Scene") -> str | None:
+    """Why no grasp may hold, when the object is wider than the hand opens in every direction (its oriented
+    bounding box's smallest extent against the widest fingertip gap of the hand's pinch); None otherwise."""
+    from reachgrasp.grasping.antipodal import pinch_family
+
+    fam = pinch_family(scene.hand)
+    if fam is None:
+        return None
+    widest = float(np.max(fam[0]))
+    narrowest = float(np.min(scene.object.mesh.bounding_box_oriented.extents))
+    if narrowest <= widest:
+        return None
+    return (f"the object's narrowest width ({100 * narrowest:.1f} cm across its oriented bounding box) exceeds the "
+            f"hand's widest opening ({100 * widest:.1f} cm between its fingertips): only an edge, a rim or a handle "
+            "could be held")
 
 
 def _timings(scene: "Scene", t0: float, t1: float, t2: float, verified: bool) -> dict[str, float]:
