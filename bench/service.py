@@ -120,13 +120,10 @@ def _finish(c: httpx.Client, job_id: str) -> dict:
     return c.get(f"/v1/jobs/{job_id}").json()
 
 
-PLANNER = ["sa-ours"]  # the plans' planner (--planner)
-
-
-def _timed_plan(c: httpx.Client, scene: dict, steps: int, seed: int) -> tuple[float, dict]:
+def _timed_plan(c: httpx.Client, scene: dict, steps: int, seed: int, planner: str) -> tuple[float, dict]:
     t = time.perf_counter()
     sid = c.post("/v1/scenes", json=scene).json()["scene_id"]
-    job = c.post("/v1/plans", json={"scene_id": sid, "request": {"planner": PLANNER[0], "steps": steps, "n_grasps": 20, "seed": seed}}).json()
+    job = c.post("/v1/plans", json={"scene_id": sid, "request": {"planner": planner, "steps": steps, "n_grasps": 20, "seed": seed}}).json()
     rec = _finish(c, job["id"])
     e2e = time.perf_counter() - t
     if rec["status"] != "succeeded":
@@ -138,16 +135,16 @@ def _pct(xs: list[float]) -> dict[str, float]:
     return {"p50": float(np.percentile(xs, 50)), "p95": float(np.percentile(xs, 95))}
 
 
-def latency(svc: Service, steps: int, n: int) -> dict:
+def latency(svc: Service, steps: int, n: int, planner: str) -> dict:
     with httpx.Client(base_url=svc.url, timeout=120) as c:
         mesh_id = c.post("/v1/meshes", files={"file": (MESH.name, MESH.read_bytes())}).json()["mesh_id"]
-        _timed_plan(c, _scene(mesh_id, 0.3), steps, 0)  # prepares the mesh and caches the scene's field
+        _timed_plan(c, _scene(mesh_id, 0.3), steps, 0, planner)  # prepares the mesh and caches the scene's field
         out: dict[str, dict] = {}
         for kind in ("cached", "new_obstacles"):
             e2e, over, plan_s, sdf_s = [], [], [], []
             for i in range(n):
                 y = 0.3 if kind == "cached" else 0.31 + 0.01 * i + 0.001 * steps % 7  # a new field every time
-                t, rec = _timed_plan(c, _scene(mesh_id, y), steps, i)
+                t, rec = _timed_plan(c, _scene(mesh_id, y), steps, i, planner)
                 assert rec["timings"]["sdf_cache_hit"] is (kind == "cached"), rec["timings"]
                 e2e.append(t)
                 plan_s.append(rec["timings"]["plan"])
@@ -157,11 +154,11 @@ def latency(svc: Service, steps: int, n: int) -> dict:
     return out
 
 
-def throughput(svc: Service, steps: int, jobs: int) -> float:
+def throughput(svc: Service, steps: int, jobs: int, planner: str) -> float:
     with httpx.Client(base_url=svc.url, timeout=120) as c:
         mesh_id = c.post("/v1/meshes", files={"file": (MESH.name, MESH.read_bytes())}).json()["mesh_id"]
         sid = c.post("/v1/scenes", json=_scene(mesh_id, 0.3)).json()["scene_id"]
-        body = {"scene_id": sid, "request": {"planner": PLANNER[0], "steps": steps, "n_grasps": 20, "seed": 0}}
+        body = {"scene_id": sid, "request": {"planner": planner, "steps": steps, "n_grasps": 20, "seed": 0}}
         for _ in range(2):  # every runner prepares the mesh and loads the field once
             ids = [c.post("/v1/plans", json=body).json()["id"] for _ in range(2)]
             [_finish(c, i) for i in ids]
@@ -205,7 +202,6 @@ def main() -> None:
                          "own default is reachgrasp)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    PLANNER[0] = a.planner
     res: dict = {"steps": a.steps, "n": a.n, "jobs": a.jobs}
     redis_counts = [int(x) for x in a.redis_workers.split(",") if x.strip()]
     with tempfile.TemporaryDirectory() as d:
@@ -213,15 +209,15 @@ def main() -> None:
             svc = Service(Path(d) / f"data{workers}", workers)
             try:
                 if workers == 1:
-                    res["latency"] = latency(svc, a.steps, a.n)
-                res[f"throughput_{workers}"] = throughput(svc, a.steps, a.jobs)
+                    res["latency"] = latency(svc, a.steps, a.n, a.planner)
+                res[f"throughput_{workers}"] = throughput(svc, a.steps, a.jobs, a.planner)
             finally:
                 svc.close()
         for workers in redis_counts:
             svc = Service(Path(d) / f"redis-data{workers}", workers, redis=True)
             try:
-                res.setdefault("redis", {})[str(workers)] = {"latency": latency(svc, a.steps, a.n),
-                                                             "throughput": throughput(svc, a.steps, a.jobs)}
+                res.setdefault("redis", {})[str(workers)] = {"latency": latency(svc, a.steps, a.n, a.planner),
+                                                             "throughput": throughput(svc, a.steps, a.jobs, a.planner)}
                 if "cache_hit_ms" not in res:
                     res["cache_hit_ms"] = cache_hit_ms(svc.redis_url)
             finally:

@@ -192,6 +192,11 @@ def _link_pieces(mesh: Any, pieces: bool) -> list[F64]:
     return [_hull_vertices(mesh)]
 
 
+def _link_of(geom_name: str) -> str:
+    """The hand link geom a piece's geom name belongs to (``g_<link>__<k>`` -> ``g_<link>``)."""
+    return geom_name.split("__")[0]
+
+
 def _mesh_asset(name: str, V: F64) -> str:
     return f'<mesh name="{name}" vertex="{" ".join(f"{v:.7g}" for v in V.ravel())}"/>'
 
@@ -482,12 +487,12 @@ def simulate_lift(scene: Any, grasp: Any, mass_kg: float, lift_height: float = 0
         for c in d.contact[: d.ncon]:
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             if b1 == obj_id and b2 in hand_bodies:
-                links.add(m.geom(c.geom2).name.split("__")[0])  # a link's pieces count as the link
+                links.add(_link_of(m.geom(c.geom2).name))  # a link's pieces count as the link
             elif b2 == obj_id and b1 in hand_bodies:
-                links.add(m.geom(c.geom1).name.split("__")[0])
+                links.add(_link_of(m.geom(c.geom1).name))
             elif obj_id not in (b1, b2) and {b1, b2} & hand_bodies:
-                names = ((m.geom(c.geom1).name or f"geom{c.geom1}").split("__")[0],
-                         (m.geom(c.geom2).name or f"geom{c.geom2}").split("__")[0])
+                names = (_link_of(m.geom(c.geom1).name or f"geom{c.geom1}"),
+                         _link_of(m.geom(c.geom2).name or f"geom{c.geom2}"))
                 others.add("/".join(sorted(names)))
         return links, others
 

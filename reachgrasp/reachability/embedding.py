@@ -179,7 +179,7 @@ def embed_obstacles(
             from reachgrasp.rotations import rpy_to_matrix
 
             positions, rpy = _grid_positions(grid), _grid_rpy(grid)
-            R0 = _grid_rotations(grid)
+            R0 = np.asarray(rpy_to_matrix(rpy), dtype=np.float64)  # the grid's own orientations, once
 
             def point_hits(idx: NDArray[np.int64], off: NDArray[np.float64]) -> NDArray[np.bool_]:
                 R = R0 if not off[3:].any() else np.asarray(rpy_to_matrix(rpy + off[3:]), dtype=np.float64)
