@@ -74,7 +74,7 @@ def test_candidates_put_the_pinch_on_the_object_with_a_free_pre_grasp():
 def test_planner_falls_back_to_antipodal_candidates_only_when_annealing_found_nothing(monkeypatch):
     scene = rg.Scene.from_spec({"robot": "fetch", "object": {"mesh": str(MUSTARD), "pose": POSE}, "obstacles": [TABLE]})
     kw = dict(steps=1, n_grasps=2, seed=0, extra_rounds=0, rescue_rounds=0)
-    off = rg.plan(scene, "reachgrasp", antipodal_rescue=False, **kw)
+    off = rg.plan(scene, "reachgrasp", antipodal_rescue=False, reach_repair=False, **kw)
     assert off.n_returned == 0  # one annealing step finds no grasp
     on = rg.plan(scene, "reachgrasp", antipodal_candidates=60, **kw)
     assert on.n_returned >= 1

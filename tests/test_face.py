@@ -155,7 +155,7 @@ def test_an_object_wider_than_the_hand_says_so_when_nothing_holds(tmp_path):
     trimesh.creation.box((0.12, 0.12, 0.12)).export(tmp_path / "cube.obj")  # the Fetch opens to 9.9 cm
     spec = {"robot": "fetch", "object": {"mesh": str(tmp_path / "cube.obj"), "pose": [0.7, 0.0, 0.781, 0, 0, 0, 1]},
             "obstacles": [TABLE]}
-    quick = dict(steps=200, n_grasps=2, seed=0, extra_rounds=0, rescue_rounds=0, antipodal_rescue=False)
+    quick = dict(steps=200, n_grasps=2, seed=0, extra_rounds=0, rescue_rounds=0, antipodal_rescue=False, reach_repair=False)
     res = rg.plan(rg.Scene.from_spec(spec), **quick)
     assert res.n_returned == 0 and "narrowest width (12.0 cm" in res.shortfall_reason
     assert "narrowest width" not in (rg.plan(rg.Scene.from_spec(_spec(obstacles=[TABLE])), **quick).shortfall_reason or "")
@@ -234,7 +234,7 @@ def test_reachgrasp_searches_on_only_while_no_grasp_holds(monkeypatch):
     assert len(more.stats) == k and [g.model_dump() for g in more.grasps] == [g.model_dump() for g in found.grasps]
     if k > 1:  # the first round alone found none
         assert rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=0,
-                       antipodal_rescue=False).n_returned == 0
+                       antipodal_rescue=False, reach_repair=False).n_returned == 0
 
     monkeypatch.setattr(verify.GraspVerifier, "verify_pose", lambda self, T, dofs: verify.GraspIK(False, None, "no_ik"))
     none = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3)

@@ -164,6 +164,7 @@ class _VerifiedStats:
     synchronized: int = 0
     lifted_lost: int = 0
     antipodal: int = 0
+    repaired: int = 0
     annealing_s: float = 0.0  # wall time in the annealing chains (the rest is closing, scoring and IK)
 
 
@@ -185,6 +186,60 @@ def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     rest = np.flatnonzero(~c.terms.reachable)
     order = np.concatenate([ok[np.argsort(lever[ok], kind="stable")], rest[np.argsort(-c.terms.R[rest], kind="stable")]])
     return dataclasses.replace(c, order=order)
+
+
+REPAIR_KEEP = 2000
+"""Near misses (closed, collision-free, no IK) a plan keeps for the reach repair."""
+
+REPAIR_ANGLES = (0.1, -0.1, 0.2, -0.2, 0.3, -0.3, 0.4, -0.4)
+"""Turns (rad) of a near miss about its contacts' centroid that the reach repair tries, smallest first."""
+
+REPAIR_PER_GRASP = 2
+"""Reachable turns of one near miss the repair closes at most (the smallest)."""
+
+
+def _repaired(scene: "Scene", energy: GraspEnergy, request: PlanRequest, verifier: Any,
+              near: list[tuple[Candidates, int, Any]]) -> Candidates | None:  # fmt: skip
+    """Near misses (closed, collision-free, force closure, no IK) turned about their contacts' centroid, about each
+    palm axis by each of :data:`REPAIR_ANGLES`, where the arm reaches them (a turn about a pinch's axis keeps its
+    contacts; a small one about another axis keeps them near): at most :data:`REPAIR_PER_GRASP` turns per near miss,
+    the smallest, near misses with the most real contacts first; None when none qualifies."""
+    from scipy.spatial.transform import Rotation
+
+    T_bo = np.asarray(scene.T_base_object, dtype=np.float64)
+    T_ob = np.linalg.inv(T_bo)
+    T_palm_ee = np.linalg.inv(np.asarray(scene.robot.T_ee_palm, dtype=np.float64))
+    rotvecs = np.array([a * e for a in REPAIR_ANGLES for e in np.eye(3)])  # (K, 3), palm frame, smallest first
+    turns = Rotation.from_rotvec(rotvecs).as_matrix()
+    fc = []
+    for c, i, closed in near:
+        closed = finish_quality(closed, volume=False)
+        if closed.epsilon > 0.0 and closed.contact_points is not None and len(closed.contact_points):
+            fc.append((c, i, closed))
+    if not fc:
+        return None
+    fc.sort(key=lambda x: -x[2].n_contacts)
+    poses = np.empty((len(fc), len(turns), 4, 4))
+    for m, (c, i, closed) in enumerate(fc):
+        T_op = c.T_op[i]
+        centre = T_ob[:3, :3] @ closed.contact_points.mean(axis=0) + T_ob[:3, 3]  # object frame
+        R = T_op[:3, :3] @ turns @ T_op[:3, :3].T  # (K, 3, 3) turns about the palm's axes, object frame
+        poses[m] = np.eye(4)
+        poses[m, :, :3, :3] = R @ T_op[:3, :3]
+        poses[m, :, :3, 3] = centre + (R @ (T_op[:3, 3] - centre)[:, None])[..., 0]
+    T_be = T_bo @ poses.reshape(-1, 4, 4) @ T_palm_ee
+    ok = verifier.screen_poses(T_be).reshape(len(fc), len(turns))
+    T_sel, pre_sel = [], []
+    for m, (c, i, _closed) in enumerate(fc):
+        for k in np.flatnonzero(ok[m])[:REPAIR_PER_GRASP]:
+            T_sel.append(poses[m, k])
+            pre_sel.append(c.pre[i])
+    if not T_sel:
+        return None
+    T_op_all, pre = np.array(T_sel), np.array(pre_sel)
+    amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64).reshape(len(pre), -1)
+    c = score_poses(scene, T_op_all, pre, amps, energy, request, True)
+    return dataclasses.replace(c, order=np.arange(len(T_op_all)))
 
 
 def _lifted(scene: "Scene", T_bp: NDArray[np.float64], pre: NDArray[np.float64], closed: Any, grasp_obj: Any,
@@ -258,6 +313,8 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
         st.ik_checked += 1
         if not ik.success:
             st.ik_failed += 1
+            if repairing and ik.reason in ("no_ik", "out_of_reach") and len(near_misses) < REPAIR_KEEP:
+                near_misses.append((c, i, closed))
             return
         closed = finish_quality(closed, volume=request.gws_volume)
         fc = closed.epsilon > 0.0
@@ -290,6 +347,8 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
             on_progress("closing", min(1.0, len(good) / n))
 
     st = _VerifiedStats()
+    repairing = bool(request.reach_repair)
+    near_misses: list[tuple[Candidates, int, Any]] = []  # closed, collision-free, no IK: (candidates, index, closed)
     stats: list[dict[str, Any]] = []
     rounds = 1 + int(request.extra_rounds)
     rescue = int(request.rescue_rounds)
@@ -323,6 +382,13 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                 break
             st.antipodal += 1
             consider(ca, int(i))
+    if not good and repairing:  # near misses: grasps that hold, moved to where the arm reaches
+        cr = _repaired(scene, energy, request, verifier, near_misses)
+        for i in [] if cr is None else cr.order:
+            if len(good) >= n:
+                break
+            st.repaired += 1
+            consider(cr, int(i))
     if on_progress is not None:
         on_progress("closing", 1.0)
     if request.order == "contacts":  # stable: ties keep the search order
@@ -411,6 +477,7 @@ def plan(
             if n_fc < req.n_grasps:
                 why = (f"{vst.rounds} annealing round(s)"
                        + (f" and {vst.antipodal} antipodal pinch candidates" if vst.antipodal else "")
+                       + (f" and {vst.repaired} reach-repaired candidates" if vst.repaired else "")
                        + f", {vst.closed} candidates closed: {vst.dropped} collided, "
                        f"{vst.ik_failed} of {vst.ik_checked} verified had no collision-free IK; "
                        + (f"{vst.lifted_lost} lost force closure once lifted (a finger the table or an obstacle had held "

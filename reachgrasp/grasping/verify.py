@@ -84,6 +84,7 @@ class GraspVerifier:
         self._world: RobotWorld | None = None  # one collision world, its hand re-posed per closed posture
         self._world_key: tuple | None = None
         self._posed: dict[tuple, NDArray[np.float64]] = {}
+        self._screen: IKSolver | None = None
 
     def verify(self, grasp: Any) -> GraspIK:
         """Collision-free IK of one grasp (``ee_pose`` and closed ``dofs``)."""
@@ -119,6 +120,17 @@ class GraspVerifier:
             collisions={c: n for c, n in world.hits.items() if n},
             seconds=time.perf_counter() - t0,
         )
+
+
+    def screen_poses(self, T_base_ee: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N,) whether the arm reaches each end-effector pose (N, 4, 4) by the offline build's IK effort
+        (``IKSettings()``) and the robot's own collision checks (itself, its static environment), the scene's
+        obstacles and object not checked: a fast screen, the verdict is :meth:`verify_pose`'s."""
+        T = np.asarray(T_base_ee, dtype=np.float64).reshape(-1, 4, 4)
+        if self._screen is None:
+            self._screen = IKSolver(self.scene.robot, IKSettings(seed=self.settings.seed))
+        h = int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
+        return self._screen.solve(T, seeds=self.scene.robot.home, rng=np.random.default_rng([self.settings.seed, h])).success
 
 
 def verify_grasps(scene: "Scene", grasps: Sequence[Any], settings: IKSettings | None = None,
