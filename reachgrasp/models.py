@@ -386,9 +386,9 @@ class PlanRequest(BaseModel):
     antipodal_candidates: int = Field(default=300, ge=1, le=5000, description="reachgrasp: the antipodal candidates "
                                       "closed at most, in SA-Ours order")
     reach_repair: bool = Field(default=True, description="reachgrasp: when neither the annealing nor the antipodal "
-                               "pinches gave a verified grasp that holds, move the closed grasps that have force "
-                               "closure but no IK to the nearest pose the arm reaches (at most 3 cm and 0.25 rad "
-                               "away) and close the hand there again")
+                               "pinches gave a verified grasp that holds, turn the closed grasps that have force "
+                               "closure but no IK about their contacts (by 0.1-0.4 rad about each palm axis) to "
+                               "where the arm reaches, and close and verify them there again")
     require_force_closure: bool = Field(default=True, description="reachgrasp: return only IK-verified grasps whose closed "
                                         "hand has force closure (fewer, with shortfall_reason, when fewer exist); "
                                         "false: fill the list with IK-verified grasps without it")

@@ -277,7 +277,8 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
     derived from ``request.seed``) supply more candidates; when none of them gave a verified grasp that holds, up
     to ``request.rescue_rounds`` more run until one does (a hard scene gets more search, a found grasp stops it).
-    Deterministic for a given seed."""
+    Still none: antipodal pinches (``request.antipodal_rescue``, :func:`_antipodal`), then the near misses turned
+    to where the arm reaches (``request.reach_repair``, :func:`_repaired`). Deterministic for a given seed."""
     from reachgrasp.grasping.verify import GraspVerifier
 
     n = int(request.n_grasps)

@@ -121,7 +121,6 @@ class GraspVerifier:
             seconds=time.perf_counter() - t0,
         )
 
-
     def screen_poses(self, T_base_ee: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(N,) whether the arm reaches each end-effector pose (N, 4, 4) by the offline build's IK effort
         (``IKSettings()``) and the robot's own collision checks (itself, its static environment), the scene's
