@@ -168,6 +168,13 @@ class _VerifiedStats:
     annealing_s: float = 0.0  # wall time in the annealing chains (the rest is closing, scoring and IK)
 
 
+def _pose_candidates(scene: "Scene", energy: GraspEnergy, request: PlanRequest, T_op: NDArray[np.float64],
+                     pre: NDArray[np.float64]) -> Candidates:  # fmt: skip
+    """Scored candidates at palm poses ``T_op`` (N, 4, 4, object frame) with pre-grasp DOFs ``pre`` (N, n_dof)."""
+    amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64).reshape(len(pre), -1)
+    return score_poses(scene, T_op, pre, amps, energy, request, True)
+
+
 def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                seed: np.random.SeedSequence) -> Candidates | None:  # fmt: skip
     """Antipodal pinch candidates (:mod:`reachgrasp.grasping.antipodal`): the SDF-reachable ones first, those
@@ -177,8 +184,7 @@ def _antipodal(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     T_op, pre, target = antipodal_candidates(scene, np.random.default_rng(seed))
     if len(T_op) == 0:
         return None
-    amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64)
-    c = score_poses(scene, T_op, pre, amps, energy, request, True)
+    c = _pose_candidates(scene, energy, request, T_op, pre)
     lever = np.linalg.norm(target - np.asarray(scene.object.center_of_mass, dtype=np.float64), axis=1)
     if not c.has_sdf:
         return dataclasses.replace(c, order=np.argsort(lever, kind="stable"))
@@ -236,10 +242,8 @@ def _repaired(scene: "Scene", energy: GraspEnergy, request: PlanRequest, verifie
             pre_sel.append(c.pre[i])
     if not T_sel:
         return None
-    T_op_all, pre = np.array(T_sel), np.array(pre_sel)
-    amps = np.asarray(scene.hand.amplitudes_from_dofs(pre), dtype=np.float64).reshape(len(pre), -1)
-    c = score_poses(scene, T_op_all, pre, amps, energy, request, True)
-    return dataclasses.replace(c, order=np.arange(len(T_op_all)))
+    c = _pose_candidates(scene, energy, request, np.array(T_sel), np.array(pre_sel))
+    return dataclasses.replace(c, order=np.arange(len(T_sel)))
 
 
 def _lifted(scene: "Scene", T_bp: NDArray[np.float64], pre: NDArray[np.float64], closed: Any, grasp_obj: Any,

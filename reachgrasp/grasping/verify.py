@@ -62,6 +62,11 @@ class GraspIK:
     seconds: float = 0.0
 
 
+def _pose_hash(T: NDArray[np.float64]) -> int:
+    """64-bit hash of poses (N, 4, 4): seeds random IK starts by the pose itself, not by its place in a list."""
+    return int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
+
+
 def _ee_matrix(grasp: Any) -> NDArray[np.float64]:
     p = grasp.ee_pose
     if hasattr(p, "matrix"):
@@ -108,7 +113,7 @@ class GraspVerifier:
         self.solver.checker = world  # collision-aware restarts: every converged start is checked against the scene
         T = np.asarray(T_base_ee, dtype=np.float64).reshape(1, 4, 4)
         seeds = robot.home[None] if self.seed_home else None
-        h = int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
+        h = _pose_hash(T)
         res = self.solver.solve(T, seeds=seeds, rng=np.random.default_rng([s.seed, h]))
         ok = bool(res.success[0])
         return GraspIK(
@@ -128,7 +133,7 @@ class GraspVerifier:
         T = np.asarray(T_base_ee, dtype=np.float64).reshape(-1, 4, 4)
         if self._screen is None:
             self._screen = IKSolver(self.scene.robot, IKSettings(seed=self.settings.seed))
-        h = int.from_bytes(hashlib.sha256(np.ascontiguousarray(T).tobytes()).digest()[:8], "little")
+        h = _pose_hash(T)
         return self._screen.solve(T, seeds=self.scene.robot.home, rng=np.random.default_rng([self.settings.seed, h])).success
 
 
