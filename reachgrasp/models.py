@@ -404,6 +404,12 @@ class PlanRequest(BaseModel):
                                          "object's mass (kg); when given, grasps that hold its weight against gravity "
                                          "with the hand's drive limits (holding_weight_n) count as found and lead, "
                                          "the others follow them (default: not checked)")
+    min_epsilon: float = Field(default=0.01, ge=0, le=1.0, allow_inf_nan=False, description="reachgrasp: a verified "
+                               "grasp whose closed hand has force closure but a Ferrari-Canny epsilon below this "
+                               "(the grasp resists some wrench only weakly, so small errors in where the fingers "
+                               "land lose it) is marginal: marginal grasps follow the others, and the search goes "
+                               "on (rescue rounds, then the last resorts) while every grasp it found is marginal; "
+                               "0 turns the distinction off. Chosen on the tuning scenes for lift success")
 
     @model_validator(mode="after")
     def _candidates(self) -> "PlanRequest":

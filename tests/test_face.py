@@ -227,14 +227,15 @@ def test_reachgrasp_searches_on_only_while_no_grasp_holds(monkeypatch):
     from reachgrasp.grasping import verify
 
     scene = rg.Scene.from_spec(_spec(obstacles=[TABLE]))
-    found = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=6)
+    weak_ok = {"min_epsilon": 0.0}  # any grasp that holds counts as found (the marginal ones are test_marginal's)
+    found = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=6, **weak_ok)
     k = len(found.stats)
     assert found.n_returned == 1 and k < 7  # the rounds stop at the first round that found one
-    more = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=9)
+    more = rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=9, **weak_ok)
     assert len(more.stats) == k and [g.model_dump() for g in more.grasps] == [g.model_dump() for g in found.grasps]
     if k > 1:  # the first round alone found none
         assert rg.plan(scene, "reachgrasp", steps=600, n_grasps=1, seed=2, extra_rounds=0, rescue_rounds=0,
-                       antipodal_rescue=False, reach_repair=False).n_returned == 0
+                       antipodal_rescue=False, reach_repair=False, **weak_ok).n_returned == 0
 
     monkeypatch.setattr(verify.GraspVerifier, "verify_pose", lambda self, T, dofs: verify.GraspIK(False, None, "no_ik"))
     none = rg.plan(scene, "reachgrasp", steps=300, n_grasps=1, seed=2, extra_rounds=1, rescue_rounds=3)

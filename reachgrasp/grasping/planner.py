@@ -165,6 +165,7 @@ class _VerifiedStats:
     lifted_lost: int = 0
     antipodal: int = 0
     repaired: int = 0
+    marginal: int = 0
     annealing_s: float = 0.0  # wall time in the annealing chains (the rest is closing, scoring and IK)
 
 
@@ -275,7 +276,11 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     closure fill the list when too few hold.
     With ``request.object_mass_kg`` a grasp with force closure counts as found only if it also holds the object's
     weight (:func:`~reachgrasp.grasping.gravity.grasp_holding_weight`); the too-weak ones follow the found ones,
-    strongest first. Force closure and holding weight are judged on the grasp as it will be once lifted
+    strongest first. A grasp that holds but whose epsilon is below ``request.min_epsilon`` is marginal: the search
+    stops only once it holds ``n_grasps`` grasps at least one of which is not marginal (the rescue rounds and the
+    last resorts run while every grasp found is marginal), and the marginal ones follow the others (highest epsilon
+    first), ahead of the too-weak.
+    Force closure and holding weight are judged on the grasp as it will be once lifted
     (:func:`_lifted`: fingers the table or an obstacle held back close on); a grasp that loses force closure then is
     dropped.
     When a round's best list runs out first, up to ``request.extra_rounds`` further annealing chains (seeds
@@ -292,13 +297,19 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     joint_names = list(getattr(scene.robot, "joint_names", []))
     good: list[Grasp] = []
     weak: list[Grasp] = []  # force closure, but too weak for the object's weight (with object_mass_kg)
+    marginal: list[Grasp] = []  # force closure and strong enough, but epsilon below request.min_epsilon
+    min_eps = float(request.min_epsilon)
     fill: list[Grasp] = []
     fill_cap = 0 if request.require_force_closure else n
     weight_n = None if request.object_mass_kg is None else float(request.object_mass_kg) * GRAVITY
     com_base = T_bo[:3, :3] @ np.asarray(scene.object.center_of_mass, dtype=np.float64) + T_bo[:3, 3]
 
     def fill_full() -> bool:
-        return len(fill) >= min(fill_cap, n - len(good))
+        return len(fill) >= min(fill_cap, n - len(good) - len(marginal))
+
+    def enough() -> bool:
+        """``n`` grasps that hold, at least one of them not marginal: the search may stop."""
+        return len(good) >= n or (bool(good) and len(good) + len(marginal) >= n)
 
     def consider(c: Candidates, i: int) -> None:
         """Close candidate ``i``, verify its arm and file it under good / weak / fill (or drop it)."""
@@ -347,6 +358,10 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
                 weak.append(g)
                 st.too_weak += 1
                 return
+        if fc and closed.epsilon < min_eps:
+            marginal.append(g)
+            st.marginal += 1
+            return
         (good if fc else fill).append(g)
         if on_progress is not None:
             on_progress("closing", min(1.0, len(good) / n))
@@ -375,22 +390,22 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
         st.rounds += 1
         c = score_candidates(scene, res.states, energy, request, True)
         for i in c.order:
-            if len(good) >= n:
+            if enough():
                 break
             consider(c, int(i))
-        if len(good) >= n:
+        if enough():
             break
     if not good and request.antipodal_rescue:  # the last resort: pinch candidates from the object's surface
         ca = _antipodal(scene, energy, request, seeds_last)
         for i in [] if ca is None else ca.order[: int(request.antipodal_candidates)]:
-            if len(good) >= n:
+            if enough():
                 break
             st.antipodal += 1
             consider(ca, int(i))
     if not good and repairing:  # near misses: grasps that hold, moved to where the arm reaches
         cr = _repaired(scene, energy, request, verifier, near_misses)
         for i in [] if cr is None else cr.order:
-            if len(good) >= n:
+            if enough():
                 break
             st.repaired += 1
             consider(cr, int(i))
@@ -399,8 +414,10 @@ def _close_and_verify(scene: "Scene", energy: GraspEnergy, request: PlanRequest,
     if request.order == "contacts":  # stable: ties keep the search order
         good.sort(key=lambda g: -g.n_contacts)
         fill.sort(key=lambda g: -g.n_contacts)
+    marginal.sort(key=lambda g: -(g.epsilon or 0.0))  # stable: ties keep the search order
     weak.sort(key=lambda g: -(g.holding_weight_n or 0.0))  # the strongest of the too-weak first
-    held = good + weak[: n - len(good)]
+    held = good + marginal[: n - len(good)]
+    held += weak[: n - len(held)]
     return held + fill[: min(fill_cap, n - len(held))], st, stats
 
 
@@ -479,6 +496,11 @@ def plan(
                 if n_hold < req.n_grasps:
                     why = (f"{n_hold} returned grasps hold the object's weight ({w:.2f} N); {vst.too_weak} with "
                            "force closure were too weak for it (they follow, strongest first)")
+            n_marginal = sum(bool(g.force_closure) and (g.epsilon or 0.0) < req.min_epsilon for g in grasps)
+            if vst.marginal and n_marginal and n_fc - n_marginal < req.n_grasps:
+                why = ((why + "; ") if why else "") + (
+                    f"{n_marginal} returned grasps are marginal (force closure with epsilon below "
+                    f"{req.min_epsilon:g}; they follow the others)")
             if n_fc < req.n_grasps:
                 why = (f"{vst.rounds} annealing round(s)"
                        + (f" and {vst.antipodal} antipodal pinch candidates" if vst.antipodal else "")
