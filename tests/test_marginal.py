@@ -33,7 +33,7 @@ def test_marginal_grasps_follow_the_others_highest_epsilon_first(plans):
     assert 0 < n_good < len(eps), "the scene should give both kinds"
     assert all(e >= 0.02 for e in eps[:n_good])
     assert eps[n_good:] == sorted(eps[n_good:], reverse=True)
-    assert "marginal" in (res.shortfall_reason or "")
+    assert res.shortfall_reason is None  # n grasps, one of them not marginal: nothing is missing
 
 
 def test_the_threshold_only_reorders_and_extends_the_search(plans):
@@ -60,4 +60,4 @@ def test_n_marginal_grasps_do_not_stop_the_search():
     assert len(searched.stats) == 1 + 2 and searched.n_returned == 2
     eps = [g.epsilon for g in searched.grasps]
     assert eps == sorted(eps, reverse=True) and eps[0] >= max(g.epsilon for g in stopped.grasps)
-    assert "marginal" in searched.shortfall_reason
+    assert "every returned grasp is marginal" in searched.shortfall_reason

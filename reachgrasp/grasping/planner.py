@@ -497,10 +497,10 @@ def plan(
                     why = (f"{n_hold} returned grasps hold the object's weight ({w:.2f} N); {vst.too_weak} with "
                            "force closure were too weak for it (they follow, strongest first)")
             n_marginal = sum(bool(g.force_closure) and (g.epsilon or 0.0) < req.min_epsilon for g in grasps)
-            if vst.marginal and n_marginal and n_fc - n_marginal < req.n_grasps:
+            if n_marginal and n_marginal == n_fc:  # the search went on for a better one and found none
                 why = ((why + "; ") if why else "") + (
-                    f"{n_marginal} returned grasps are marginal (force closure with epsilon below "
-                    f"{req.min_epsilon:g}; they follow the others)")
+                    f"every returned grasp is marginal (force closure with epsilon below {req.min_epsilon:g}; "
+                    f"{vst.marginal} such grasps found, the highest epsilon first)")
             if n_fc < req.n_grasps:
                 why = (f"{vst.rounds} annealing round(s)"
                        + (f" and {vst.antipodal} antipodal pinch candidates" if vst.antipodal else "")
