@@ -16,13 +16,17 @@ QUICK = {"steps": 2000, "n_grasps": 6, "seed": 0, "rescue_rounds": 1, "antipodal
 
 
 @pytest.fixture(scope="module")
-def plans():
-    scene = rg.Scene.from_spec(SPEC)
+def scene():
+    return rg.Scene.from_spec(SPEC)
+
+
+@pytest.fixture(scope="module")
+def plans(scene):
     return {m: rg.plan(scene, "reachgrasp", min_epsilon=m, **QUICK) for m in (0.0, 0.02)}
 
 
-def _pose_keys(result):
-    return {tuple(round(v, 6) for v in g.pose_in_base.position) for g in result.grasps}
+def _pose_keys(grasps):
+    return {tuple(round(v, 6) for v in g.pose_in_base.position) for g in grasps}
 
 
 def test_marginal_grasps_follow_the_others_highest_epsilon_first(plans):
@@ -40,8 +44,8 @@ def test_the_threshold_only_reorders_and_extends_the_search(plans):
     off, on = plans[0.0], plans[0.02]
     assert "marginal" not in (off.shortfall_reason or "")
     assert any(g.epsilon < 0.02 for g in off.grasps[:-1]) and off.grasps[0].epsilon < 0.02  # search order: mixed
-    good_off = {tuple(round(v, 6) for v in g.pose_in_base.position) for g in off.grasps if g.epsilon >= 0.02}
-    assert good_off <= _pose_keys(on)  # the search goes on at least as far: every strong grasp is still found
+    good_off = _pose_keys(g for g in off.grasps if g.epsilon >= 0.02)
+    assert good_off <= _pose_keys(on.grasps)  # the search goes on at least as far: every strong grasp is still found
     assert on.grasps[0].epsilon >= 0.02
 
 
@@ -50,9 +54,8 @@ def test_min_epsilon_is_validated():
         rg.models.validate(rg.models.PlanRequest, {"min_epsilon": -0.1}, "request")
 
 
-def test_n_marginal_grasps_do_not_stop_the_search():
+def test_n_marginal_grasps_do_not_stop_the_search(scene):
     """With every grasp marginal the rescue rounds all run, the grasps come back highest epsilon first."""
-    scene = rg.Scene.from_spec(SPEC)
     quick = {**QUICK, "n_grasps": 2, "extra_rounds": 0, "rescue_rounds": 2}
     stopped = rg.plan(scene, "reachgrasp", min_epsilon=0.0, **quick)
     assert stopped.n_returned == 2 and len(stopped.stats) == 1  # two grasps that hold in the first round: done
